@@ -1,0 +1,73 @@
+"""Time one Simulator step (RK4 / semi-implicit, ideal / lagged motors) against the floor.
+
+The floor is what any Pinocchio free-flyer step must pay: for semi-implicit Euler one
+``pin.aba`` + one ``pin.integrate``; for RK4 four of each.  Prints median and p99 over
+``--steps`` steps (default 100 000) after a warm-up.
+
+Run: ``.venv/bin/python bench/bench_simulator.py [--steps N]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import pinocchio as pin
+
+from dynamics.motors import MotorConfig
+from dynamics.simulator import Simulator, SimulatorConfig
+from dynamics.state import State
+from dynamics.vehicle import default_urdf_path, load_vehicle
+
+
+def _times_us(fn, n: int) -> np.ndarray:
+    out = np.empty(n)
+    clock = time.perf_counter_ns
+    for _ in range(min(2000, n)):
+        fn()
+    for i in range(n):
+        t0 = clock()
+        fn()
+        out[i] = clock() - t0
+    return out / 1e3
+
+
+def _row(label: str, t: np.ndarray, floor: float | None = None) -> str:
+    med, p99 = np.median(t), np.percentile(t, 99)
+    ratio = f"{med / floor:5.2f}x floor" if floor else ""
+    return f"{label:<34} median {med:7.2f} us   p99 {p99:7.2f} us   {ratio}"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=100_000)
+    args = parser.parse_args()
+    n = args.steps
+    vehicle = load_vehicle(default_urdf_path())
+    base = Simulator(vehicle)
+    model, data = base.body.model, base.body.data
+    q, v, tau = pin.neutral(model), np.zeros(6), np.zeros(6)
+    q[2] = 1.0
+
+    def floor_step() -> None:
+        pin.aba(model, data, q, v, tau)
+        pin.integrate(model, q, v)
+
+    floor = float(np.median(_times_us(floor_step, n)))
+    print(f"{'floor: aba + integrate':<34} median {floor:7.2f} us")
+    print(f"{'floor x4 (RK4 stages)':<34} median {4 * floor:7.2f} us")
+    for integ in ("rk4", "semi_implicit"):
+        for lag in (False, True):
+            cfg = SimulatorConfig(integrator=integ, motors=MotorConfig(lag=lag, saturate=lag))
+            sim = Simulator(vehicle, cfg)
+            u = sim.allocation.hover_u(vehicle.mass_kg, cfg.g_m_s2)
+            sim.reset(State.at_rest([0.0, 0.0, 1.0]), u_hz2=u)
+            t = _times_us(lambda sim=sim, u=u: sim.step(u), n)
+            ref = 4 * floor if integ == "rk4" else floor
+            label = f"Simulator.step {integ} {'lag+sat' if lag else 'ideal'}"
+            print(_row(label, t, ref))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,170 @@
+"""The plant: rigid body + actuators + disturbances + ground, stepped at a fixed ``dt``.
+
+Ground contact (when enabled) is a unilateral constraint on the body origin at ``z = 0``:
+while the vehicle rests there it stays at rest until the rotors' world-vertical force
+exceeds its weight, and on touchdown its velocity is zeroed (an inelastic landing whose
+impact speed is recorded in :attr:`Simulator.touchdown_speed_m_s`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import NDArray
+
+from dynamics.allocation import Allocation
+from dynamics.disturbances import ConstantWrench, PlantMismatch
+from dynamics.frames import quat_to_rot, wxyz_to_xyzw
+from dynamics.integrate import INTEGRATORS, stepper
+from dynamics.motors import MotorConfig, Motors
+from dynamics.rigid_body import STANDARD_GRAVITY_M_S2, RigidBody
+from dynamics.state import State
+from dynamics.vehicle import VehicleModel
+
+Vec = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class SimulatorConfig:
+    """Plant options.
+
+    Attributes
+    ----------
+    dt_s : float
+        Physics step [s] (default 1 ms).
+    integrator : str
+        ``"rk4"`` (Runge-Kutta-Munthe-Kaas, default) or ``"semi_implicit"``.
+    g_m_s2 : float
+        Gravity [m/s^2].
+    motors : MotorConfig
+        Motor lag and saturation switches (both off: the thesis' ideal actuators).
+    mismatch : PlantMismatch
+        Mass and inertia scale factors of the plant.
+    disturbance : ConstantWrench
+        Constant world force and body torque.
+    ground : bool
+        Ground contact at ``z = 0``.
+    """
+
+    dt_s: float = 1e-3
+    integrator: str = "rk4"
+    g_m_s2: float = STANDARD_GRAVITY_M_S2
+    motors: MotorConfig = field(default_factory=MotorConfig)
+    mismatch: PlantMismatch = field(default_factory=PlantMismatch)
+    disturbance: ConstantWrench = field(default_factory=ConstantWrench)
+    ground: bool = False
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.dt_s) and 0.0 < self.dt_s <= 0.1):
+            raise ValueError(f"dt_s must be in (0, 0.1] s, got {self.dt_s!r}")
+        if self.integrator not in INTEGRATORS:
+            raise ValueError(f"integrator must be one of {INTEGRATORS}, got {self.integrator!r}")
+        if not (math.isfinite(self.g_m_s2) and self.g_m_s2 >= 0.0):
+            raise ValueError(f"g_m_s2 must be a non-negative number, got {self.g_m_s2!r}")
+
+
+class Simulator:
+    """Fixed-step plant of one vehicle.
+
+    Examples
+    --------
+    >>> from dynamics.vehicle import load_vehicle, default_urdf_path
+    >>> sim = Simulator(load_vehicle(default_urdf_path()))
+    >>> sim.reset(State.at_rest([0.0, 0.0, 1.0]))
+    >>> u = sim.allocation.hover_u(sim.vehicle.mass_kg, 9.81)
+    >>> for _ in range(1000):
+    ...     sim.step(u)
+    >>> abs(sim.state.p_W[2] - 1.0) < 1e-9
+    True
+    """
+
+    def __init__(self, vehicle: VehicleModel, config: SimulatorConfig | None = None) -> None:
+        self.config = config or SimulatorConfig()
+        self.vehicle = vehicle
+        self.allocation = Allocation(vehicle)
+        mm = self.config.mismatch
+        self.plant_vehicle = vehicle.scaled(mm.mass_scale, mm.inertia_scale)
+        dist = self.config.disturbance
+        self._force_W = np.array(dist.force_W_n)
+        self._torque_B = np.array(dist.torque_B_nm)
+        self._has_torque = bool(np.any(self._torque_B))
+        self.body = RigidBody(self.plant_vehicle, self.config.g_m_s2, self._force_W)
+        self.motors = Motors(vehicle, self.config.motors, self.config.dt_s)
+        self._step = stepper(self.config.integrator)
+        self._A = self.allocation.A
+        self._wrench = np.zeros(6)
+        self._model, self._data = self.body.model, self.body.data
+        self.t_s = 0.0
+        self.q = pin.neutral(self._model)
+        self.v = np.zeros(6)
+        self.on_ground = False
+        self.touchdown_speed_m_s: float | None = None
+        self.u_applied_hz2 = np.zeros(vehicle.n_rotors)
+
+    # --- state in and out -----------------------------------------------------------------
+
+    def reset(self, state: State, t_s: float = 0.0, u_hz2: Vec | None = None) -> None:
+        """Place the vehicle at ``state`` at time ``t_s``; rotors spin at ``u_hz2`` (default 0)."""
+        if not state.is_finite():
+            raise ValueError("initial state has non-finite values")
+        q_WB = np.asarray(state.q_WB, dtype=float)
+        q_WB = q_WB / np.linalg.norm(q_WB)
+        R = quat_to_rot(q_WB)
+        self.q = np.concatenate([state.p_W, wxyz_to_xyzw(q_WB)])
+        self.v = np.concatenate([R.T @ state.v_W, state.w_B])
+        self.t_s = float(t_s)
+        self.on_ground = self.config.ground and state.p_W[2] <= 1e-9
+        if self.on_ground:
+            self.q[2] = 0.0
+            self.v[:] = 0.0
+        self.touchdown_speed_m_s = None
+        n = self.vehicle.n_rotors
+        self.motors.reset(np.zeros(n) if u_hz2 is None else np.asarray(u_hz2, dtype=float))
+        self.u_applied_hz2 = np.zeros(n)
+
+    @property
+    def state(self) -> State:
+        """The true state in the controller's conventions."""
+        q = self.q
+        q_WB = np.array([q[6], q[3], q[4], q[5]])
+        R = quat_to_rot(q_WB)
+        return State(q[:3].copy(), R @ self.v[:3], q_WB, self.v[3:].copy())
+
+    # --- stepping -------------------------------------------------------------------------
+
+    def _accel(self, q: Vec, v: Vec) -> Vec:
+        return pin.aba(self._model, self._data, q, v, self._wrench)
+
+    def step(self, u_cmd_hz2: Vec) -> None:
+        """Advance one ``dt_s`` with rotor commands ``u_cmd_hz2`` [Hz^2] held over the step."""
+        u = self.motors.step(u_cmd_hz2)
+        self.u_applied_hz2 = u
+        wrench = self._A @ u
+        if self._has_torque:
+            wrench[3:] += self._torque_B
+        self._wrench = wrench
+        dt = self.config.dt_s
+        self.t_s += dt
+        if self.on_ground and not self._lifts_off(wrench):
+            return
+        self.on_ground = False
+        self.q, self.v = self._step(self.q, self.v, dt, self._accel, self.body.integrate)
+        if self.config.ground and self.q[2] < 0.0:
+            self._touch_down()
+
+    def _lifts_off(self, wrench: Vec) -> bool:
+        q = self.q
+        R = quat_to_rot(np.array([q[6], q[3], q[4], q[5]]))
+        up_force = float(R[2] @ wrench[:3]) + self._force_W[2]
+        return up_force > self.plant_vehicle.mass_kg * self.config.g_m_s2
+
+    def _touch_down(self) -> None:
+        q = self.q
+        R = quat_to_rot(np.array([q[6], q[3], q[4], q[5]]))
+        self.touchdown_speed_m_s = float(np.linalg.norm(R @ self.v[:3]))
+        self.q[2] = 0.0
+        self.v = np.zeros(6)
+        self.on_ground = True

@@ -1,0 +1,1 @@
+"""MAVLink 2 link, codec, clock and the simulated vehicle process."""
