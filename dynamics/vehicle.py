@@ -411,13 +411,13 @@ def load_vehicle(
     base = base_link or tree.root_link()
     if base not in tree.links:
         raise UrdfError(f"{path}: base link {base!r} not found")
-    mass, inertia = _mass_properties(tree, base)
     rotor_names = find_rotor_links(list(tree.links))
     if not rotor_names:
         raise UrdfError(
             f"{path}: no rotors found: no link name ends in 'rotor_<n>' (links: "
             f"{sorted(tree.links)[:8]}...); name each rotor link rotor_1, rotor_2, ..."
         )
+    mass, inertia = _mass_properties(tree, base)
     plugins = _plugin_params(root)
     defaults, per_rotor = _side_params(Path(rotor_params) if rotor_params else None)
     rotors = []

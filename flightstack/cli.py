@@ -84,6 +84,3 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"flightstack {args._name}: interrupted", file=sys.stderr)
         return 130
 
-
-if __name__ == "__main__":
-    sys.exit(main())
