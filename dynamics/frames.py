@@ -38,9 +38,14 @@ def vee(S: Vec) -> Vec:
 
 def cross(a: Vec, b: Vec) -> Vec:
     """Cross product of two 3-vectors (much faster than ``np.cross`` on single vectors)."""
-    a0, a1, a2 = a[0], a[1], a[2]
-    b0, b1, b2 = b[0], b[1], b[2]
+    a0, a1, a2 = a.tolist() if isinstance(a, np.ndarray) else a
+    b0, b1, b2 = b.tolist() if isinstance(b, np.ndarray) else b
     return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
+def norm3(a: Vec) -> float:
+    """Euclidean norm of a short vector (cheaper than ``np.linalg.norm`` per call)."""
+    return math.sqrt(float(a @ a))
 
 
 # --- quaternions, Hamilton, scalar first --------------------------------------------------
@@ -48,8 +53,8 @@ def cross(a: Vec, b: Vec) -> Vec:
 
 def quat_mul(p: Vec, q: Vec) -> Vec:
     """Hamilton product ``p * q`` of two ``[w, x, y, z]`` quaternions."""
-    pw, px, py, pz = p
-    qw, qx, qy, qz = q
+    pw, px, py, pz = p.tolist() if isinstance(p, np.ndarray) else p
+    qw, qx, qy, qz = q.tolist() if isinstance(q, np.ndarray) else q
     return np.array(
         [
             pw * qw - px * qx - py * qy - pz * qz,
@@ -80,14 +85,16 @@ def quat_shortest(q: Vec) -> Vec:
 
 def quat_to_rot(q: Vec) -> Vec:
     """Rotation matrix of a unit ``[w, x, y, z]`` quaternion."""
-    w, x, y, z = q
+    w, x, y, z = q.tolist() if isinstance(q, np.ndarray) else q
+    xx, yy, zz = x * x, y * y, z * z
+    xy, xz, yz, wx, wy, wz = x * y, x * z, y * z, w * x, w * y, w * z
     return np.array(
         [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+            1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy),
+            2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx),
+            2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy),
         ]
-    )
+    ).reshape(3, 3)
 
 
 def rot_to_quat(R: Vec) -> Vec:

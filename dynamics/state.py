@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -32,12 +33,9 @@ class State:
     w_B: Vec
 
     def is_finite(self) -> bool:
-        return bool(
-            np.all(np.isfinite(self.p_W))
-            and np.all(np.isfinite(self.v_W))
-            and np.all(np.isfinite(self.q_WB))
-            and np.all(np.isfinite(self.w_B))
-        )
+        # NaN and inf propagate through a sum, so one scalar test covers all 13 numbers.
+        total = float(self.p_W.sum() + self.v_W.sum() + self.q_WB.sum() + self.w_B.sum())
+        return math.isfinite(total)
 
     @classmethod
     def at_rest(cls, p_W: Vec | None = None, q_WB: Vec | None = None) -> State:

@@ -75,9 +75,13 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    from flightstack.control.base import ControllerError
+    from flightstack.runner import RunError
+    from flightstack.tasks import TaskError
+
     try:
         return int(args._handler(args))
-    except VehicleModelError as exc:
+    except (VehicleModelError, ControllerError, TaskError, RunError) as exc:
         print(f"flightstack {args._name}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:

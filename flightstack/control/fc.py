@@ -1,0 +1,88 @@
+"""Flatness-based controller (thesis section 4.2.2) with the corrections of SPEC section 5.
+
+State ``x = [p, v, delta, w]`` (delta = ZYX Euler angles), flat input ``mu = [f_W, tau]`` with
+``x' = A(delta) x + B mu - g``.  The LQR gain ``K_f`` comes from ``A_0 = A(delta = 0)`` (T = I)
+by ``scipy.linalg.solve_continuous_are``; option ``schedule=True`` recomputes it at
+``T(delta_r)`` whenever the reference attitude changes.
+``mu = mu_r - K_f (x - x_r)``, ``mu_r = [m (p_r'' + g e3); J w_r']`` and
+``u = A^-1 [R(delta)^T mu_p; mu_tau + w x J w]``.  The yaw error is wrapped to (-pi, pi].
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import scipy.linalg
+from numpy.typing import NDArray
+
+from dynamics.allocation import Allocation
+from dynamics.frames import cross, euler_rate_matrix, euler_zyx_from_quat, quat_to_rot
+from dynamics.rigid_body import STANDARD_GRAVITY_M_S2
+from dynamics.state import State
+from dynamics.vehicle import VehicleModel
+from flightstack.control.gains import FCGains
+from flightstack.reference import Reference
+
+Vec = NDArray[np.float64]
+E3 = np.array([0.0, 0.0, 1.0])
+
+
+def lqr_gain(mass_kg: float, J: Vec, gains: FCGains, T: Vec | None = None) -> Vec:
+    """``K_f`` (6 x 12) of the flat model linearised with Euler-rate matrix ``T`` (default I)."""
+    A = np.zeros((12, 12))
+    A[0:3, 3:6] = np.eye(3)
+    A[6:9, 9:12] = np.eye(3) if T is None else T
+    B = np.zeros((12, 6))
+    B[3:6, 0:3] = np.eye(3) / mass_kg
+    B[9:12, 3:6] = np.linalg.inv(J)
+    Q, R = np.diag(gains.q_diag), np.diag(gains.r_diag)
+    P = scipy.linalg.solve_continuous_are(A, B, Q, R)
+    return np.linalg.solve(R, B.T @ P)
+
+
+class FlatnessController:
+    """Flatness-based LQR controller; stateless apart from the (scheduled) gain."""
+
+    def __init__(
+        self,
+        vehicle: VehicleModel,
+        gains: FCGains,
+        dt_s: float,
+        schedule: bool = False,
+        g_m_s2: float = STANDARD_GRAVITY_M_S2,
+    ) -> None:
+        self.name = "fc"
+        self.dt_s = dt_s
+        self.gains = gains
+        self.m = vehicle.mass_kg
+        self.J = np.array(vehicle.inertia_kg_m2)
+        self.g = g_m_s2
+        self.schedule = schedule
+        self.alloc = Allocation(vehicle)
+        self.K = lqr_gain(self.m, self.J, gains)
+        self._K0 = self.K
+        self._scheduled_at: Vec | None = None
+
+    def reset(self, t_s: float, state: State, ref: Reference) -> None:
+        self.K = self._K0
+        self._scheduled_at = None
+
+    def _gain(self, delta_r: Vec) -> Vec:
+        if not self.schedule:
+            return self.K
+        if self._scheduled_at is None or np.max(np.abs(delta_r - self._scheduled_at)) > 1e-9:
+            self.K = lqr_gain(self.m, self.J, self.gains, euler_rate_matrix(delta_r))
+            self._scheduled_at = delta_r.copy()
+        return self.K
+
+    def update(self, t_s: float, state: State, ref: Reference) -> Vec:
+        delta = euler_zyx_from_quat(state.q_WB)
+        delta_r = euler_zyx_from_quat(ref.q_WB)
+        e_delta = delta - delta_r
+        e_delta[2] = math.remainder(e_delta[2], 2.0 * math.pi)
+        err = np.concatenate([state.p_W - ref.p_W, state.v_W - ref.v_W, e_delta, state.w_B - ref.w_B])
+        mu = np.concatenate([self.m * (ref.a_W + self.g * E3), self.J @ ref.w_dot_B]) - self._gain(delta_r) @ err
+        R = quat_to_rot(state.q_WB)
+        w = state.w_B
+        return self.alloc.wrench_to_u(R.T @ mu[:3], mu[3:] + cross(w, self.J @ w))

@@ -1,0 +1,63 @@
+"""Geometric controller (thesis section 4.2.1) with the corrections of SPEC section 6.
+
+``e_a = 1/2 vee(R_r^T R - R^T R_r)``, ``e_w = w - R^T R_r w_r``;
+``v_p = p_r'' - K_p1 e_p - K_p2 e_p' - K_p3 int e_p`` and
+``v_R = w_r' - K_R1 e_a - K_R2 e_w - K_R3 int e_a`` (eqs. 4.5-4.6, proportional gains first);
+``u = K_T^-1 (-b + v)`` with ``K_T = blkdiag(R/m, J^-1) A`` and ``b = [-g e3; -J^-1 (w x J w)]``,
+evaluated as ``u = A^-1 [m R^T (v_p + g e3); J v_R + w x J w]`` (the same expression, no 6x6
+inverse per step).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dynamics.allocation import Allocation
+from dynamics.frames import cross, quat_to_rot, vee
+from dynamics.rigid_body import STANDARD_GRAVITY_M_S2
+from dynamics.state import State
+from dynamics.vehicle import VehicleModel
+from flightstack.control.gains import GCGains
+from flightstack.reference import Reference
+
+Vec = NDArray[np.float64]
+E3 = np.array([0.0, 0.0, 1.0])
+
+
+class GeometricController:
+    """Geometric controller with integral terms on position and attitude."""
+
+    def __init__(
+        self, vehicle: VehicleModel, gains: GCGains, dt_s: float, g_m_s2: float = STANDARD_GRAVITY_M_S2
+    ) -> None:
+        self.name = "gc"
+        self.dt_s = dt_s
+        self.gains = gains
+        self.m = vehicle.mass_kg
+        self.J = np.array(vehicle.inertia_kg_m2)
+        self.g = g_m_s2
+        self.alloc = Allocation(vehicle)
+        self._k = {name: np.array(getattr(gains, name)) for name in ("k_p1", "k_p2", "k_p3", "k_r1", "k_r2", "k_r3")}
+        self.int_e_p = np.zeros(3)
+        self.int_e_a = np.zeros(3)
+
+    def reset(self, t_s: float, state: State, ref: Reference) -> None:
+        self.int_e_p = np.zeros(3)
+        self.int_e_a = np.zeros(3)
+
+    def update(self, t_s: float, state: State, ref: Reference) -> Vec:
+        k = self._k
+        R, R_r = quat_to_rot(state.q_WB), quat_to_rot(ref.q_WB)
+        e_p = state.p_W - ref.p_W
+        e_v = state.v_W - ref.v_W
+        RtRr = R.T @ R_r
+        e_a = 0.5 * vee(RtRr.T - RtRr)
+        e_w = state.w_B - RtRr @ ref.w_B
+        v_p = ref.a_W - k["k_p1"] * e_p - k["k_p2"] * e_v - k["k_p3"] * self.int_e_p
+        v_R = ref.w_dot_B - k["k_r1"] * e_a - k["k_r2"] * e_w - k["k_r3"] * self.int_e_a
+        w = state.w_B
+        u = self.alloc.wrench_to_u(self.m * (R.T @ (v_p + self.g * E3)), self.J @ v_R + cross(w, self.J @ w))
+        self.int_e_p = self.int_e_p + self.dt_s * e_p
+        self.int_e_a = self.int_e_a + self.dt_s * e_a
+        return u

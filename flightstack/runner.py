@@ -1,0 +1,217 @@
+"""In-process closed loop: plant + controller + noise, disturbances and mismatch.
+
+The plant steps at ``physics_hz`` and the controller runs at ``control_hz`` (an integer
+divisor), holding its rotor command in between.  The default is the thesis' numerical
+validation: 1 kHz both, ideal actuators, no ground.  KPIs are computed on the true state at
+the control instants.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dynamics.disturbances import ConstantWrench, PlantMismatch
+from dynamics.motors import MotorConfig
+from dynamics.sensors import MeasurementNoise, NoiseConfig
+from dynamics.simulator import Simulator, SimulatorConfig
+from dynamics.state import State
+from dynamics.vehicle import VehicleModel, default_urdf_path, load_vehicle
+from flightstack.control import CONTROLLERS, make_controller
+from flightstack.control.gains import load_gains
+from flightstack.kpi import Kpis, compute_kpis
+from flightstack.tasks import REFERENCE_POLICIES, ReferenceSampler, Task, make_task, reference_row
+
+Vec = NDArray[np.float64]
+
+
+class RunError(ValueError):
+    """A run configuration that cannot be flown."""
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """One closed-loop run.  Every field has the thesis' numerical-validation default."""
+
+    controller: str = "hc"
+    task: str = "nt01"
+    gains: str = "numerical"
+    noise: bool = False
+    seed: int = 0
+    mass_scale: float = 1.0
+    inertia_scale: float = 1.0
+    force_n: float = 0.0
+    torque_nm: float = 0.0
+    saturate: bool = False
+    motor_lag: bool = False
+    reference_derivatives: str = "exact"
+    smooth_wn_rad_s: float = 10.0
+    control_hz: float = 1000.0
+    physics_hz: float = 1000.0
+    duration_s: float | None = None
+    from_s: float = 0.0
+    integrator: str = "rk4"
+    nt02_attitude: str = "x0"
+    w_d_dot: str = "filtered"
+    fc_schedule: bool = False
+    ground: bool | None = None
+    divergence_bound_m: float = 10.0
+    urdf: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.controller not in CONTROLLERS:
+            raise RunError(f"controller must be one of {CONTROLLERS}, got {self.controller!r}")
+        if self.reference_derivatives not in REFERENCE_POLICIES:
+            raise RunError(f"reference_derivatives must be one of {REFERENCE_POLICIES}")
+        for name in ("control_hz", "physics_hz"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and 1.0 <= v <= 20000.0):
+                raise RunError(f"{name} must be in [1, 20000] Hz, got {v!r}")
+        ratio = self.physics_hz / self.control_hz
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise RunError(
+                f"physics_hz ({self.physics_hz}) must be an integer multiple of control_hz ({self.control_hz})"
+            )
+        if self.duration_s is not None and not (self.duration_s > 0 and math.isfinite(self.duration_s)):
+            raise RunError(f"duration_s must be positive, got {self.duration_s!r}")
+        if not self.divergence_bound_m > 0:
+            raise RunError("divergence_bound_m must be positive")
+
+    def label(self) -> str:
+        return f"{self.controller}/{self.task}"
+
+
+@dataclass
+class RunResult:
+    """Time series (row per control instant) and KPIs of one run."""
+
+    config: RunConfig
+    t_s: Vec
+    p_W: Vec
+    v_W: Vec
+    q_WB: Vec
+    w_B: Vec
+    p_r: Vec
+    q_r: Vec
+    u_hz2: Vec
+    u_max_hz2: Vec
+    kpi: Kpis | None
+    diverged: str | None
+    wall_s: float
+
+    @property
+    def sim_s(self) -> float:
+        return float(self.t_s[-1] + 1.0 / self.config.control_hz) if len(self.t_s) else 0.0
+
+    def write_csv(self, path: str | Path) -> None:
+        """All time series as CSV with unit-bearing column names."""
+        cols = {"t_s": self.t_s[:, None]}
+        names = []
+        for prefix, arr, labels in (
+            ("p", self.p_W, ("x_m", "y_m", "z_m")),
+            ("v", self.v_W, ("x_m_s", "y_m_s", "z_m_s")),
+            ("q", self.q_WB, ("w", "x", "y", "z")),
+            ("w", self.w_B, ("x_rad_s", "y_rad_s", "z_rad_s")),
+            ("p_ref", self.p_r, ("x_m", "y_m", "z_m")),
+            ("q_ref", self.q_r, ("w", "x", "y", "z")),
+        ):
+            names += [f"{prefix}_{lab}" for lab in labels]
+            cols[prefix] = arr
+        names += [f"u{i + 1}_hz2" for i in range(self.u_hz2.shape[1])]
+        data = np.hstack([cols["t_s"], *(cols[k] for k in ("p", "v", "q", "w", "p_ref", "q_ref")), self.u_hz2])
+        np.savetxt(path, data, delimiter=",", header="t_s," + ",".join(names), comments="", fmt="%.9g")
+
+
+def build_plant(cfg: RunConfig, vehicle: VehicleModel, task: Task) -> Simulator:
+    ground = task.ground_start if cfg.ground is None else cfg.ground
+    sim_cfg = SimulatorConfig(
+        dt_s=1.0 / cfg.physics_hz,
+        integrator=cfg.integrator,
+        motors=MotorConfig(lag=cfg.motor_lag, saturate=cfg.saturate),
+        mismatch=PlantMismatch(cfg.mass_scale, cfg.inertia_scale),
+        disturbance=ConstantWrench.thesis(cfg.force_n, cfg.torque_nm),
+        ground=ground,
+    )
+    return Simulator(vehicle, sim_cfg)
+
+
+def build_controller(cfg: RunConfig, vehicle: VehicleModel):
+    gains = load_gains(cfg.gains)
+    dt = 1.0 / cfg.control_hz
+    if cfg.controller.startswith("hc"):
+        return make_controller(cfg.controller, vehicle, gains, dt, w_d_dot=cfg.w_d_dot)
+    if cfg.controller == "fc":
+        return make_controller("fc", vehicle, gains, dt, schedule=cfg.fc_schedule)
+    return make_controller(cfg.controller, vehicle, gains, dt)
+
+
+def run_closed_loop(
+    cfg: RunConfig,
+    vehicle: VehicleModel | None = None,
+    progress: Callable[[float], None] | None = None,
+) -> RunResult:
+    """Fly ``cfg``; a diverging run stops early and is returned with ``diverged`` set."""
+    vehicle = vehicle or load_vehicle(cfg.urdf or default_urdf_path())
+    task = make_task(cfg.task, cfg.duration_s, cfg.nt02_attitude)
+    dt = 1.0 / cfg.control_hz
+    n = int(round(task.duration_s * cfg.control_hz))
+    sampler = ReferenceSampler(task, cfg.reference_derivatives, dt, cfg.smooth_wn_rad_s)
+    t_grid = np.arange(n) * dt
+    table = sampler.sample(t_grid)
+    sim = build_plant(cfg, vehicle, task)
+    controller = build_controller(cfg, vehicle)
+    noise = MeasurementNoise(NoiseConfig(), np.random.default_rng(cfg.seed)) if cfg.noise else None
+    sub = int(round(cfg.physics_hz / cfg.control_hz))
+    sim.reset(task.initial_state, u_hz2=None if task.ground_start else sim.allocation.hover_u(vehicle.mass_kg, sim.config.g_m_s2))
+    log = {k: np.zeros((n, m)) for k, m in (("p", 3), ("v", 3), ("q", 4), ("w", 3), ("u", vehicle.n_rotors))}
+    diverged: str | None = None
+    wall0 = time.perf_counter()
+    state = sim.state
+    controller.reset(0.0, noise.apply(state) if noise else state, reference_row(table, 0))
+    k = 0
+    for k in range(n):
+        state = sim.state
+        log["p"][k], log["v"][k], log["q"][k], log["w"][k] = state.p_W, state.v_W, state.q_WB, state.w_B
+        meas = noise.apply(state) if noise else state
+        u = controller.update(t_grid[k], meas, reference_row(table, k))
+        log["u"][k] = u
+        diverged = _divergence(state, u, table["p"][k], cfg.divergence_bound_m, t_grid[k])
+        if diverged:
+            break
+        for _ in range(sub):
+            sim.step(u)
+        if progress is not None and k % 1000 == 0:
+            progress(t_grid[k])
+    wall = time.perf_counter() - wall0
+    m = k + 1
+    u_max = np.array([r.max_u_hz2 for r in vehicle.rotors])
+    kpi = None
+    if t_grid[m - 1] >= cfg.from_s:
+        kpi = compute_kpis(t_grid[:m], log["p"][:m], log["q"][:m], table["p"][:m], table["q"][:m], log["u"][:m], u_max, cfg.from_s)
+    return RunResult(
+        cfg, t_grid[:m], log["p"][:m], log["v"][:m], log["q"][:m], log["w"][:m],
+        table["p"][:m], table["q"][:m], log["u"][:m], u_max, kpi, diverged, wall,
+    )
+
+
+def _divergence(state: State, u: Vec, p_r: Vec, bound_m: float, t: float) -> str | None:
+    if not state.is_finite():
+        return f"non-finite vehicle state at t = {t:.3f} s"
+    if not math.isfinite(float(u.sum())):
+        return f"non-finite rotor command at t = {t:.3f} s"
+    e = state.p_W - p_r
+    err = math.sqrt(float(e @ e))
+    if err > bound_m:
+        return f"position error {err:.2f} m exceeds the divergence bound {bound_m} m at t = {t:.3f} s"
+    return None
+
+
+def with_overrides(cfg: RunConfig, **changes: object) -> RunConfig:
+    return dataclasses.replace(cfg, **changes)

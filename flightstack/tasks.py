@@ -1,0 +1,431 @@
+"""Navigation tasks (thesis sections 4.3.1 and 4.4.1, SPEC section 7) and their references.
+
+A task gives the position reference with three derivatives and the attitude reference as
+ZYX Euler angles split into a smooth part and a list of steps.  :class:`ReferenceSampler`
+turns that into ``q_r, w_r, w_r_dot`` under one of the ``reference_derivatives`` policies:
+
+``exact`` (default)
+    Steps carry no impulse: ``w_r`` and ``w_r_dot`` are the analytic derivatives between steps.
+``numeric``
+    Backward differences at the control rate, as a Simulink Derivative block gives: each step
+    puts a one-sample impulse into ``w_r`` and ``w_r_dot`` (and so into ``d_dot``).
+``smooth``
+    Each step passes a critically damped second-order prefilter (natural frequency
+    ``smooth_wn_rad_s``); errors are measured against the filtered reference.
+
+Everything is vectorised over time so a closed loop samples its whole reference at once.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.interpolate import BPoly
+
+from dynamics.frames import quat_conj, quat_from_euler_zyx, quat_mul
+from dynamics.state import State
+from flightstack.reference import Reference
+
+Vec = NDArray[np.float64]
+DEG = math.pi / 180.0
+REFERENCE_POLICIES = ("exact", "numeric", "smooth")
+TASKS = ("nt01", "nt02", "nt03", "hover")
+
+
+class TaskError(ValueError):
+    """A task that cannot be built (bad file, bad option)."""
+
+
+@dataclass(frozen=True)
+class Steps:
+    """Euler-angle steps: at ``times_s[k]`` the reference jumps by ``jumps_rad[k]`` (3,)."""
+
+    times_s: tuple[float, ...] = ()
+    jumps_rad: tuple[tuple[float, float, float], ...] = ()
+
+
+@dataclass(frozen=True)
+class Task:
+    """A navigation task.
+
+    Attributes
+    ----------
+    name : str
+    duration_s : float
+    position : BPoly-like callable
+        ``position(t, nu)``: nu-th derivative of p_r at times t, shape (N, 3).
+    euler_smooth : callable
+        ``euler_smooth(t, nu)``: nu-th derivative (nu = 0, 1, 2) of the smooth Euler part, (N, 3).
+    steps : Steps
+    initial_state : State
+    ground_start : bool
+        True when the task starts on the ground (ground contact on).
+    """
+
+    name: str
+    duration_s: float
+    position: object
+    euler_smooth: object
+    steps: Steps
+    initial_state: State
+    ground_start: bool = False
+    phase_split_s: tuple[float, ...] = field(default=())
+
+
+# --- building blocks ----------------------------------------------------------------------
+
+
+class Circle:
+    """``p = c + r [cos W(t - t0), sin W(t - t0), 0]`` with all derivatives."""
+
+    def __init__(self, center: Vec, radius_m: float, rate_rad_s: float, t0_s: float = 0.0) -> None:
+        self.c, self.r, self.w, self.t0 = np.asarray(center, float), radius_m, rate_rad_s, t0_s
+
+    def __call__(self, t: Vec, nu: int = 0) -> Vec:
+        ph = self.w * (np.asarray(t, float) - self.t0)
+        c, s = np.cos(ph), np.sin(ph)
+        # d^nu/dt^nu of (cos, sin) = w^nu (cos, sin) rotated by nu * 90 deg
+        rot = [(c, s), (-s, c), (-c, -s), (s, -c)][nu % 4]
+        out = np.zeros((ph.size, 3))
+        out[:, 0] = self.r * self.w**nu * rot[0]
+        out[:, 1] = self.r * self.w**nu * rot[1]
+        if nu == 0:
+            out += self.c
+        return out
+
+
+class Piecewise:
+    """Pieces ``f_k`` valid from ``starts[k]`` on (the last piece extends to +inf)."""
+
+    def __init__(self, starts: list[float], pieces: list[object]) -> None:
+        self.starts = np.asarray(starts, float)
+        self.pieces = pieces
+
+    def __call__(self, t: Vec, nu: int = 0) -> Vec:
+        t = np.atleast_1d(np.asarray(t, float))
+        idx = np.clip(np.searchsorted(self.starts, t, side="right") - 1, 0, len(self.pieces) - 1)
+        out = np.zeros((t.size, 3))
+        for k, piece in enumerate(self.pieces):
+            mask = idx == k
+            if np.any(mask):
+                out[mask] = piece(t[mask], nu)  # type: ignore[operator]
+        return out
+
+
+class Constant:
+    def __init__(self, value: Vec) -> None:
+        self.value = np.asarray(value, float)
+
+    def __call__(self, t: Vec, nu: int = 0) -> Vec:
+        n = np.atleast_1d(t).size
+        return np.tile(self.value, (n, 1)) if nu == 0 else np.zeros((n, 3))
+
+
+class Ramp:
+    """``value0 + rate (t - t0)``."""
+
+    def __init__(self, value0: Vec, rate: Vec, t0: float = 0.0) -> None:
+        self.v0, self.rate, self.t0 = np.asarray(value0, float), np.asarray(rate, float), t0
+
+    def __call__(self, t: Vec, nu: int = 0) -> Vec:
+        t = np.atleast_1d(np.asarray(t, float))
+        if nu == 0:
+            return self.v0 + np.outer(t - self.t0, self.rate)
+        if nu == 1:
+            return np.tile(self.rate, (t.size, 1))
+        return np.zeros((t.size, 3))
+
+
+class Septic:
+    """Degree-7 segments joining given (p, v, a, j) at breakpoints: C^3 everywhere."""
+
+    def __init__(self, times_s: list[float], derivs: list[list[Vec]]) -> None:
+        self._polys = [
+            BPoly.from_derivatives(times_s, [[d[k][axis] for k in range(4)] for d in derivs])
+            for axis in range(3)
+        ]
+
+    def __call__(self, t: Vec, nu: int = 0) -> Vec:
+        t = np.atleast_1d(np.asarray(t, float))
+        return np.column_stack([p(t, nu) for p in self._polys])
+
+
+def _state(p: Vec, v: Vec, rpy_deg: Vec) -> State:
+    return State(np.asarray(p, float), np.asarray(v, float), quat_from_euler_zyx(np.asarray(rpy_deg) * DEG), np.zeros(3))
+
+
+# --- the thesis tasks --------------------------------------------------------------------
+
+CIRCLE_RATE_RAD_S = 0.31416
+CIRCLE_RADIUS_M = 2.0
+
+
+def nt01(duration_s: float = 60.0, rate_rad_s: float = CIRCLE_RATE_RAD_S) -> Task:
+    """Circle at z = 1 with roll/pitch/yaw steps (thesis section 4.3.1)."""
+    pos = Circle(np.array([0.0, 0.0, 1.0]), CIRCLE_RADIUS_M, rate_rad_s)
+    steps_t = [20.0, 40.0] + [12.0 * k for k in range(1, 5)]
+    jumps = [(7 * DEG, 3.5 * DEG, 0.0), (7 * DEG, 3.5 * DEG, 0.0)] + [(0.0, 0.0, 45 * DEG)] * 4
+    order = np.argsort(steps_t, kind="stable")
+    steps = Steps(tuple(steps_t[i] for i in order), tuple(jumps[i] for i in order))
+    v0 = CIRCLE_RADIUS_M * rate_rad_s
+    return Task(
+        "nt01", duration_s, pos, Constant(np.array([-7 * DEG, 0.0, 90 * DEG])), steps,
+        _state([2, 0, 1], [0, v0, 0], [-7, 0, 90]),
+    )
+
+
+def nt02(duration_s: float = 60.0, attitude: str = "x0", rate_rad_s: float = CIRCLE_RATE_RAD_S) -> Task:
+    """Circle at z = 1, yaw ramp at the circle rate.
+
+    ``attitude="x0"``: roll 7 deg, pitch 0 (the thesis' initial state, default);
+    ``attitude="text"``: roll 0, pitch 7 deg (the thesis' prose).
+    """
+    if attitude not in ("x0", "text"):
+        raise TaskError(f"nt02 attitude must be 'x0' or 'text', got {attitude!r}")
+    rp = (7.0, 0.0) if attitude == "x0" else (0.0, 7.0)
+    pos = Circle(np.array([0.0, 0.0, 1.0]), CIRCLE_RADIUS_M, rate_rad_s)
+    euler = Ramp(np.array([rp[0] * DEG, rp[1] * DEG, 0.0]), np.array([0.0, 0.0, rate_rad_s]))
+    v0 = CIRCLE_RADIUS_M * rate_rad_s
+    return Task("nt02", duration_s, pos, euler, Steps(), _state([2, 0, 1], [0, v0, 0], [rp[0], rp[1], 0]))
+
+
+def nt03(duration_s: float = 60.0, rate_rad_s: float = CIRCLE_RATE_RAD_S, altitude_m: float = 2.0) -> Task:
+    """Physics-based task: take-off, roll, a C^3 entry manoeuvre, then 40 s on the circle."""
+    z = altitude_m
+    circle = Circle(np.array([0.0, 0.0, z]), CIRCLE_RADIUS_M, rate_rad_s, t0_s=20.0)
+    zero = np.zeros(3)
+    start, top = np.array([2.0, 0.0, 0.0]), np.array([2.0, 0.0, z])
+    entry = [circle(np.array([20.0]), k)[0] for k in range(4)]
+    climb = Septic([0.0, 5.0], [[start, zero, zero, zero], [top, zero, zero, zero]])
+    manoeuvre = Septic([10.0, 20.0], [[top, zero, zero, zero], entry])
+    pos = Piecewise([0.0, 5.0, 10.0, 20.0], [climb, Constant(top), manoeuvre, circle])
+    third = (duration_s - 20.0) / 3.0
+    steps = Steps(
+        (5.0, 20.0 + third, 20.0 + 2 * third),
+        ((-7 * DEG, 0.0, 0.0), (7 * DEG, 3.5 * DEG, 0.0), (7 * DEG, 3.5 * DEG, 0.0)),
+    )
+    return Task(
+        "nt03", duration_s, pos, Constant(zero), steps, _state(start, zero, zero),
+        ground_start=True, phase_split_s=(20.0,),
+    )
+
+
+def hover(duration_s: float = 10.0, position_m: Vec | None = None, yaw_deg: float = 0.0) -> Task:
+    p = np.array([0.0, 0.0, 1.0]) if position_m is None else np.asarray(position_m, float)
+    return Task(
+        "hover", duration_s, Constant(p), Constant(np.array([0.0, 0.0, yaw_deg * DEG])), Steps(),
+        _state(p, np.zeros(3), [0, 0, yaw_deg]), ground_start=bool(p[2] <= 0.0),
+    )
+
+
+def waypoints(path: str | Path) -> Task:
+    """User task from a CSV (``t_s,x_m,y_m,z_m[,yaw_deg]``) or TOML (``[[waypoint]]``) file.
+
+    Between waypoints the path is a degree-7 polynomial; interior velocities are central
+    differences of the waypoints, accelerations and jerks are zero there, so the reference is
+    C^3 and starts and ends at rest.
+    """
+    t, pts, yaw = _read_waypoints(Path(path))
+    vel = np.zeros_like(pts)
+    yaw_rate = np.zeros_like(yaw)
+    for k in range(1, len(t) - 1):
+        vel[k] = (pts[k + 1] - pts[k - 1]) / (t[k + 1] - t[k - 1])
+        yaw_rate[k] = (yaw[k + 1] - yaw[k - 1]) / (t[k + 1] - t[k - 1])
+    zero = np.zeros(3)
+    pos = Septic(list(t), [[pts[k], vel[k], zero, zero] for k in range(len(t))])
+    euler_pts = [np.array([0.0, 0.0, y]) for y in yaw]
+    euler_vel = [np.array([0.0, 0.0, r]) for r in yaw_rate]
+    euler = Septic(list(t), [[euler_pts[k], euler_vel[k], zero, zero] for k in range(len(t))])
+    p0 = pts[0]
+    return Task(
+        Path(path).stem, float(t[-1]), _Clamped(pos, t[0], t[-1]), _Clamped(euler, t[0], t[-1]),
+        Steps(), _state(p0, zero, [0, 0, yaw[0] / DEG]), ground_start=bool(p0[2] <= 0.0),
+    )
+
+
+class _Clamped:
+    """Hold the end values outside [t0, t1]."""
+
+    def __init__(self, f: Septic, t0: float, t1: float) -> None:
+        self.f, self.t0, self.t1 = f, t0, t1
+
+    def __call__(self, t: Vec, nu: int = 0) -> Vec:
+        tc = np.clip(np.atleast_1d(np.asarray(t, float)), self.t0, self.t1)
+        out = self.f(tc, nu)
+        if nu > 0:
+            out[(np.atleast_1d(t) < self.t0) | (np.atleast_1d(t) > self.t1)] = 0.0
+        return out
+
+
+def _read_waypoints(path: Path) -> tuple[Vec, Vec, Vec]:
+    if not path.is_file():
+        raise TaskError(f"waypoint file not found: {path}")
+    rows: list[dict[str, object]]
+    if path.suffix.lower() == ".toml":
+        try:
+            data = tomllib.loads(path.read_text())
+        except tomllib.TOMLDecodeError as exc:
+            raise TaskError(f"{path}: not valid TOML ({exc})") from exc
+        rows = list(data.get("waypoint", []))
+    elif path.suffix.lower() == ".csv":
+        with path.open(newline="") as fh:
+            rows = list(csv.DictReader(fh))
+    else:
+        raise TaskError(f"{path}: waypoint files are .csv or .toml")
+    if len(rows) < 2:
+        raise TaskError(f"{path}: need at least two waypoints with t_s, x_m, y_m, z_m")
+    try:
+        t = np.array([float(r["t_s"]) for r in rows])  # type: ignore[arg-type]
+        pts = np.array([[float(r[k]) for k in ("x_m", "y_m", "z_m")] for r in rows])  # type: ignore[arg-type]
+        yaw = np.array([float(r.get("yaw_deg", 0.0) or 0.0) * DEG for r in rows])  # type: ignore[arg-type]
+    except (KeyError, ValueError, TypeError) as exc:
+        raise TaskError(f"{path}: each waypoint needs numeric t_s, x_m, y_m, z_m (optional yaw_deg): {exc}") from exc
+    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(pts)) and np.all(np.isfinite(yaw))):
+        raise TaskError(f"{path}: waypoint values must be finite")
+    if np.any(np.diff(t) <= 0):
+        raise TaskError(f"{path}: waypoint times t_s must increase strictly")
+    return t, pts, yaw
+
+
+def make_task(name_or_path: str, duration_s: float | None = None, nt02_attitude: str = "x0") -> Task:
+    """``nt01``, ``nt02``, ``nt03``, ``hover`` or a waypoint file path."""
+    kw = {} if duration_s is None else {"duration_s": duration_s}
+    if name_or_path == "nt01":
+        return nt01(**kw)
+    if name_or_path == "nt02":
+        return nt02(attitude=nt02_attitude, **kw)
+    if name_or_path == "nt03":
+        return nt03(**kw)
+    if name_or_path == "hover":
+        return hover(**kw)
+    if Path(name_or_path).suffix.lower() in (".csv", ".toml"):
+        task = waypoints(name_or_path)
+        if duration_s is not None:
+            task = Task(task.name, duration_s, task.position, task.euler_smooth, task.steps,
+                        task.initial_state, task.ground_start)
+        return task
+    raise TaskError(f"unknown task {name_or_path!r}; choose one of {TASKS} or a .csv/.toml waypoint file")
+
+
+# --- attitude references ------------------------------------------------------------------
+
+
+def euler_rates_to_body(delta: Vec, d_delta: Vec, dd_delta: Vec) -> tuple[Vec, Vec]:
+    """Body rates ``w = T^-1(delta) delta'`` and their derivative, row-wise for (N, 3) inputs."""
+    ph, th = delta[:, 0], delta[:, 1]
+    dph, dth, dps = d_delta[:, 0], d_delta[:, 1], d_delta[:, 2]
+    sph, cph, sth, cth = np.sin(ph), np.cos(ph), np.sin(th), np.cos(th)
+    w = np.column_stack([dph - sth * dps, cph * dth + cth * sph * dps, -sph * dth + cth * cph * dps])
+    a, b, c = dd_delta[:, 0], dd_delta[:, 1], dd_delta[:, 2]
+    w_dot = np.column_stack(
+        [
+            a - sth * c - cth * dth * dps,
+            cph * b - sph * dph * dth + cth * sph * c + (cth * cph * dph - sth * sph * dth) * dps,
+            -sph * b - cph * dph * dth + cth * cph * c - (cth * sph * dph + sth * cph * dth) * dps,
+        ]
+    )
+    return w, w_dot
+
+
+def _step_sum(task: Task, t: Vec, wn: float | None) -> tuple[Vec, Vec, Vec]:
+    """Euler-angle step contributions (raw, or through the critically damped prefilter)."""
+    n = t.size
+    d0, d1, d2 = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3))
+    for ts, jump in zip(task.steps.times_s, task.steps.jumps_rad):
+        J = np.asarray(jump)
+        tau = t - ts
+        on = tau >= 0.0
+        if wn is None:
+            d0[on] += J
+            continue
+        x = wn * np.where(on, tau, 0.0)
+        e = np.exp(-x)
+        d0 += np.outer(np.where(on, 1.0 - (1.0 + x) * e, 0.0), J)
+        d1 += np.outer(np.where(on, wn * x * e, 0.0), J)
+        d2 += np.outer(np.where(on, wn * wn * (1.0 - x) * e, 0.0), J)
+    return d0, d1, d2
+
+
+def _euler(task: Task, t: Vec, wn: float | None) -> tuple[Vec, Vec, Vec]:
+    s0, s1, s2 = _step_sum(task, t, wn)
+    f = task.euler_smooth
+    return f(t, 0) + s0, f(t, 1) + s1, f(t, 2) + s2  # type: ignore[operator]
+
+
+def _quats(delta: Vec) -> Vec:
+    return np.array([quat_from_euler_zyx(row) for row in delta])
+
+
+def _body_rate_from_quats(q_prev: Vec, q_now: Vec, dt: float) -> Vec:
+    out = np.zeros((len(q_now), 3))
+    for k in range(len(q_now)):
+        e = quat_mul(quat_conj(q_prev[k]), q_now[k])
+        if e[0] < 0:
+            e = -e
+        angle = 2.0 * math.atan2(float(np.linalg.norm(e[1:])), e[0])
+        nrm = float(np.linalg.norm(e[1:]))
+        out[k] = (angle / dt) * (e[1:] / nrm) if nrm > 1e-15 else 2.0 * e[1:] / dt
+    return out
+
+
+@dataclass(frozen=True)
+class ReferenceSampler:
+    """Samples a task's full reference under a ``reference_derivatives`` policy.
+
+    Attributes
+    ----------
+    task : Task
+    policy : str
+        ``exact``, ``numeric`` or ``smooth``.
+    dt_s : float
+        Control period: the backward-difference step of ``numeric``.
+    smooth_wn_rad_s : float
+        Natural frequency of the ``smooth`` prefilter [rad/s].
+    """
+
+    task: Task
+    policy: str = "exact"
+    dt_s: float = 1e-3
+    smooth_wn_rad_s: float = 10.0
+
+    def __post_init__(self) -> None:
+        if self.policy not in REFERENCE_POLICIES:
+            raise TaskError(f"reference_derivatives must be one of {REFERENCE_POLICIES}, got {self.policy!r}")
+        if not (self.smooth_wn_rad_s > 0 and math.isfinite(self.smooth_wn_rad_s)):
+            raise TaskError(f"smooth_wn_rad_s must be positive, got {self.smooth_wn_rad_s!r}")
+
+    def sample(self, t: Vec) -> dict[str, Vec]:
+        """Arrays ``p, v, a, j`` (N, 3), ``q`` (N, 4), ``w, w_dot`` (N, 3) at times ``t``."""
+        t = np.atleast_1d(np.asarray(t, float))
+        pos = self.task.position
+        out = {k: pos(t, nu) for nu, k in enumerate(("p", "v", "a", "j"))}  # type: ignore[operator]
+        wn = self.smooth_wn_rad_s if self.policy == "smooth" else None
+        delta, d1, d2 = _euler(self.task, t, wn)
+        out["q"] = _quats(delta)
+        if self.policy == "numeric":
+            q1 = _quats(_euler(self.task, t - self.dt_s, None)[0])
+            q2 = _quats(_euler(self.task, t - 2 * self.dt_s, None)[0])
+            w_now = _body_rate_from_quats(q1, out["q"], self.dt_s)
+            w_prev = _body_rate_from_quats(q2, q1, self.dt_s)
+            out["w"], out["w_dot"] = w_now, (w_now - w_prev) / self.dt_s
+        else:
+            out["w"], out["w_dot"] = euler_rates_to_body(delta, d1, d2)
+        return out
+
+    def at(self, t_s: float) -> Reference:
+        """The reference at one time."""
+        s = self.sample(np.array([t_s]))
+        return Reference(s["p"][0], s["v"][0], s["a"][0], s["j"][0], s["q"][0], s["w"][0], s["w_dot"][0])
+
+
+def reference_row(table: dict[str, Vec], k: int) -> Reference:
+    """Row ``k`` of a sampled table as a :class:`Reference`."""
+    return Reference(
+        table["p"][k], table["v"][k], table["a"][k], table["j"][k], table["q"][k], table["w"][k], table["w_dot"][k]
+    )
