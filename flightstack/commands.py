@@ -105,6 +105,7 @@ def _sim(args: argparse.Namespace) -> int:
 
     from flightstack.kpi import format_kpi_table
     from flightstack.runner import RunConfig, run_closed_loop
+    from dynamics.vehicle import load_vehicle
     from flightstack.tasks import make_task
 
     cfg = RunConfig(
@@ -117,8 +118,8 @@ def _sim(args: argparse.Namespace) -> int:
         nt02_attitude=args.nt02_attitude, w_d_dot=args.w_d_dot, fc_schedule=args.fc_schedule,
         ground=args.ground, urdf=str(args.urdf),
     )
+    total = make_task(args.task, args.duration_s, args.nt02_attitude).duration_s
     vehicle = load_vehicle(args.urdf, args.rotor_params)
-    total = args.duration_s or make_task(args.task).duration_s
     with tqdm(total=round(total, 3), unit="sim-s", disable=None, file=sys.stderr, leave=False) as bar:
         last = [0.0]
 

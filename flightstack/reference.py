@@ -18,6 +18,8 @@ class Reference:
     ----------
     p_W, v_W, a_W, j_W : ndarray (3,)
         Position [m] and its first three derivatives [m/s, m/s^2, m/s^3] in the world frame.
+    s_W : ndarray (3,)
+        Fourth derivative (snap) [m/s^4]; used only by the HC's ``analytic`` w_d_dot.
     q_WB : ndarray (4,)
         Reference attitude ``q_r`` (``[w, x, y, z]``, body -> world).
     w_B : ndarray (3,)
@@ -33,3 +35,4 @@ class Reference:
     q_WB: Vec
     w_B: Vec
     w_dot_B: Vec
+    s_W: Vec

@@ -340,7 +340,7 @@ def _step_sum(task: Task, t: Vec, wn: float | None) -> tuple[Vec, Vec, Vec]:
     for ts, jump in zip(task.steps.times_s, task.steps.jumps_rad):
         J = np.asarray(jump)
         tau = t - ts
-        on = tau >= 0.0
+        on = tau >= -1e-9  # a step at a control instant belongs to that instant
         if wn is None:
             d0[on] += J
             continue
@@ -401,10 +401,10 @@ class ReferenceSampler:
             raise TaskError(f"smooth_wn_rad_s must be positive, got {self.smooth_wn_rad_s!r}")
 
     def sample(self, t: Vec) -> dict[str, Vec]:
-        """Arrays ``p, v, a, j`` (N, 3), ``q`` (N, 4), ``w, w_dot`` (N, 3) at times ``t``."""
+        """Arrays ``p, v, a, j, s`` (N, 3), ``q`` (N, 4), ``w, w_dot`` (N, 3) at times ``t``."""
         t = np.atleast_1d(np.asarray(t, float))
         pos = self.task.position
-        out = {k: pos(t, nu) for nu, k in enumerate(("p", "v", "a", "j"))}  # type: ignore[operator]
+        out = {k: pos(t, nu) for nu, k in enumerate(("p", "v", "a", "j", "s"))}  # type: ignore[operator]
         wn = self.smooth_wn_rad_s if self.policy == "smooth" else None
         delta, d1, d2 = _euler(self.task, t, wn)
         out["q"] = _quats(delta)
@@ -421,11 +421,12 @@ class ReferenceSampler:
     def at(self, t_s: float) -> Reference:
         """The reference at one time."""
         s = self.sample(np.array([t_s]))
-        return Reference(s["p"][0], s["v"][0], s["a"][0], s["j"][0], s["q"][0], s["w"][0], s["w_dot"][0])
+        return reference_row(s, 0)
 
 
 def reference_row(table: dict[str, Vec], k: int) -> Reference:
     """Row ``k`` of a sampled table as a :class:`Reference`."""
     return Reference(
-        table["p"][k], table["v"][k], table["a"][k], table["j"][k], table["q"][k], table["w"][k], table["w_dot"][k]
+        table["p"][k], table["v"][k], table["a"][k], table["j"][k], table["q"][k], table["w"][k],
+        table["w_dot"][k], table["s"][k],
     )

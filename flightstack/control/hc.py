@@ -254,18 +254,22 @@ class HierarchicalController:
         R_d: Vec,
         q_dr: Vec,
     ) -> Vec:
-        """d(w_d)/dt along the nominal model (plant force R(q) d* f_c, f_Delta' = -k_Delta f_Delta).
+        """d(w_d)/dt along the nominal model: the plant force is R(q) d* f_c (F u = d* f_c).
 
-        Neglected: the reference snap, the second derivative of d* and w_r_dot inside q'_Delta.
+        Neglected: the second derivative of d* and w_r_dot inside q'_Delta.
         """
         g_, m, f_c = self.gains, self.m, self.f_c
         R = quat_to_rot(state.q_WB)
+        e_p = state.p_W - ref.p_W
         e_v_dot = R @ d_s * (f_c / m) - self.g * E3 - ref.a_W
+        f_r_dot = m * ref.j_W - g_.k_pp * e_v - g_.k_pd * e_v_dot - self._k_pi * e_p
+        f_delta_dot = R_d @ (cross(w_d, d_s) * f_c + d_s_dot * f_c + d_s * f_c_dot) - f_r_dot
         nu_dot = (
             self._c_ep * e_v
             + self._c_ev * e_v_dot
-            + self._c_xi * (state.p_W - ref.p_W)
-            + self._c_fd * g_.k_delta * f_delta
+            + self._c_xi * e_p
+            - self._c_fd * f_delta_dot
+            + m * ref.s_W
             - R_d @ (cross(w_d, d_s_dot) * f_c + d_s_dot * f_c_dot)
         )
         RdT_nu = R_d.T @ nu
