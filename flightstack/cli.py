@@ -78,10 +78,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     from flightstack.control.base import ControllerError
     from flightstack.runner import RunError
     from flightstack.tasks import TaskError
+    from mavlink_bridge.link import LinkError
 
     try:
         return int(args._handler(args))
-    except (VehicleModelError, ControllerError, TaskError, RunError) as exc:
+    except (VehicleModelError, ControllerError, TaskError, RunError, LinkError) as exc:
         print(f"flightstack {args._name}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:

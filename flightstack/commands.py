@@ -3,35 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
-import numpy as np
 
+from dynamics.vehicle import load_vehicle
 from flightstack.cli import add_vehicle_args, command
-
-
-def _build_demo(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
-    p = sub.add_parser("demo", help="fly a task end to end and print the KPI table")
-    add_vehicle_args(p)
-    p.add_argument("--out", default="demo_out", help="output folder for logs and figures")
-    return p
-
-
-@command("demo", _build_demo)
-def _demo(args: argparse.Namespace) -> int:
-    from dynamics.simulator import Simulator
-    from dynamics.state import State
-    from dynamics.vehicle import load_vehicle
-
-    vehicle = load_vehicle(args.urdf, args.rotor_params)
-    sim = Simulator(vehicle)
-    u = sim.allocation.hover_u(vehicle.mass_kg, sim.config.g_m_s2)
-    sim.reset(State.at_rest([0.0, 0.0, 1.0]), u_hz2=u)
-    for _ in range(5000):
-        sim.step(u)
-    drift = float(np.linalg.norm(sim.state.p_W - np.array([0.0, 0.0, 1.0])))
-    print(f"hovered {vehicle.name} open loop for {sim.t_s:.1f} s; position drift {drift:.2e} m")
-    return 0
 
 
 # --- sim ------------------------------------------------------------------------------------
@@ -99,13 +76,10 @@ def default_gains(task: str) -> str:
 
 @command("sim", _build_sim)
 def _sim(args: argparse.Namespace) -> int:
-    import sys
-
     from tqdm import tqdm
 
     from flightstack.kpi import format_kpi_table
     from flightstack.runner import RunConfig, run_closed_loop
-    from dynamics.vehicle import load_vehicle
     from flightstack.tasks import make_task
 
     cfg = RunConfig(
@@ -144,3 +118,126 @@ def _sim(args: argparse.Namespace) -> int:
         print(f"flightstack sim: diverged: {result.diverged}", file=sys.stderr)
         return 1
     return 0
+
+
+# --- vehicle ------------------------------------------------------------------------------
+
+
+def _triple(text: str) -> tuple[float, float, float]:
+    try:
+        x, y, z = (float(v) for v in text.split(","))
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"expected X,Y,Z in metres, got {text!r}") from exc
+    return (x, y, z)
+
+
+def _build_vehicle(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    p = sub.add_parser("vehicle", help="run the simulated vehicle (physics + MAVLink, like PX4 SITL)")
+    p.add_argument("--link", default="udpout:127.0.0.1:14550", help="MAVLink link string")
+    add_vehicle_args(p)
+    p.add_argument("--rate-hz", type=float, default=100.0, help="odometry/control rate")
+    p.add_argument("--physics-hz", type=float, default=1000.0)
+    p.add_argument("--lockstep", action="store_true", help="advance time only on received commands")
+    p.add_argument("--start-m", type=_triple, default=(2.0, 0.0, 0.0), help="start position X,Y,Z (ENU)")
+    p.add_argument("--start-yaw-deg", type=float, default=0.0)
+    p.add_argument("--latency-ms", type=float, default=0.0, help="odometry latency")
+    p.add_argument("--loss", type=float, default=0.0, help="odometry loss probability (real-time only)")
+    p.add_argument("--noise", action="store_true", help="odometry noise (thesis Table 4.12)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--command-timeout-s", type=float, default=0.5, help="failsafe after this command gap")
+    p.add_argument("--velocity-frame", choices=("body_frd", "local_ned"), default="body_frd")
+    p.add_argument("--max-sim-s", type=float, default=None, help="stop after this much vehicle time")
+    p.add_argument("--exit-when-landed", action="store_true", help="exit once disarmed after a landing")
+    p.add_argument("--tlog", default=None, help="write the vehicle's MAVLink traffic")
+    return p
+
+
+@command("vehicle", _build_vehicle)
+def _vehicle(args: argparse.Namespace) -> int:
+    from mavlink_bridge.link import parse_link
+    from mavlink_bridge.vehicle import SimulatedVehicle, VehicleConfig
+
+    parse_link(args.link)
+    try:
+        cfg = VehicleConfig(
+            link=args.link, urdf=str(args.urdf), rate_hz=args.rate_hz, physics_hz=args.physics_hz,
+            lockstep=args.lockstep, start_m=args.start_m, start_yaw_deg=args.start_yaw_deg,
+            latency_ms=args.latency_ms, loss=args.loss, noise=args.noise, seed=args.seed,
+            command_timeout_s=args.command_timeout_s, velocity_frame=args.velocity_frame,
+            max_sim_s=args.max_sim_s, exit_when_landed=args.exit_when_landed, tlog=args.tlog,
+        )
+    except ValueError as exc:
+        print(f"flightstack vehicle: error: {exc}", file=sys.stderr)
+        return 2
+    return SimulatedVehicle(cfg, load_vehicle(args.urdf, args.rotor_params)).run()
+
+
+# --- offboard -----------------------------------------------------------------------------
+
+
+def _build_offboard(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    p = sub.add_parser("offboard", help="fly a controller on a task against a MAVLink vehicle")
+    p.add_argument("--link", default="udp:127.0.0.1:14550", help="MAVLink link string (udp: listens)")
+    add_vehicle_args(p)
+    add_flight_args(p)
+    p.add_argument("--rate-hz", type=float, default=100.0, help="control rate (the vehicle's odometry rate)")
+    p.add_argument("--log", type=Path, default=None, help="folder for offboard.tlog, offboard.csv, summary.json")
+    p.add_argument("--heartbeat-timeout-s", type=float, default=10.0)
+    p.add_argument("--odometry-timeout-s", type=float, default=0.2, help="stop when odometry is older")
+    p.add_argument("--no-land", action="store_true", help="do not command a landing at the end")
+    p.set_defaults(task="nt03")
+    return p
+
+
+@command("offboard", _build_offboard)
+def _offboard(args: argparse.Namespace) -> int:
+    from flightstack.kpi import format_kpi_table
+    from flightstack.offboard import OffboardConfig, OffboardError, OffboardSession
+    from mavlink_bridge.link import LinkError, parse_link
+
+    parse_link(args.link)
+    cfg = OffboardConfig(
+        link=args.link, controller=args.controller, task=args.task, gains=args.gains or default_gains(args.task),
+        rate_hz=args.rate_hz, reference_derivatives=args.reference_derivatives,
+        smooth_wn_rad_s=args.smooth_wn_rad_s, nt02_attitude=args.nt02_attitude, w_d_dot=args.w_d_dot,
+        fc_schedule=args.fc_schedule, duration_s=args.duration_s, log_dir=str(args.log) if args.log else None,
+        heartbeat_timeout_s=args.heartbeat_timeout_s, odometry_timeout_s=args.odometry_timeout_s,
+        land_at_end=not args.no_land, urdf=str(args.urdf),
+    )
+    session = OffboardSession(cfg, load_vehicle(args.urdf, args.rotor_params),
+                              announce=lambda line: print(line, file=sys.stderr, flush=True))
+    try:
+        result = session.fly()
+    except OffboardError as exc:
+        print(f"flightstack offboard: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except LinkError as exc:
+        print(f"flightstack offboard: error: {exc}", file=sys.stderr)
+        return 2
+    extra = {"cycles": session.cycles, "rejected_odometry": session.rejected_odometry,
+             "link": session.ep.stats.as_dict()}
+    if args.json:
+        print(result_json(result, extra))
+    elif result.kpi is not None:
+        print(format_kpi_table([(cfg.controller + "/" + cfg.task + " (MAVLink)", result.kpi)]))
+        print(f"{session.cycles} control cycles; link {session.ep.stats.as_dict()}")
+    return 0
+
+
+# --- demo ---------------------------------------------------------------------------------
+
+
+def _build_demo(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    p = sub.add_parser("demo", help="vehicle + offboard as two processes over UDP: fly NT03, print KPIs, plot")
+    p.add_argument("--out", type=Path, default=Path("demo_out"), help="folder for logs and the figure")
+    p.add_argument("--controller", default="hc")
+    p.add_argument("--duration-s", type=float, default=None)
+    p.add_argument("--rate-hz", type=float, default=100.0)
+    return p
+
+
+@command("demo", _build_demo)
+def _demo(args: argparse.Namespace) -> int:
+    from flightstack.demo import run_demo
+
+    return run_demo(args.out, args.controller, args.duration_s, args.rate_hz)

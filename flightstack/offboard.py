@@ -1,0 +1,263 @@
+"""Offboard runtime: fly a controller on a task against a MAVLink vehicle.
+
+Sequence: open the link, wait for the vehicle's HEARTBEAT, arm, enter OFFBOARD, then answer
+every ODOMETRY with one HIL_ACTUATOR_CONTROLS computed by the controller, until the task ends
+(then it commands a landing).  The time base is the vehicle's: ``t = time_usec - t0`` of the
+first ODOMETRY after OFFBOARD was accepted, so lockstep runs are reproducible.  Stale or
+non-finite odometry stops commanding with a message and a non-zero exit; Ctrl-C disarms.
+Logs: the MAVLink traffic as ``offboard.tlog`` and the controller's time series as
+``offboard.csv`` (written on every exit path).
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink2
+
+from dynamics.vehicle import VehicleModel, default_urdf_path, load_vehicle
+from flightstack.kpi import compute_kpis
+from flightstack.runner import RunConfig, RunResult, build_controller
+from flightstack.tasks import ReferenceSampler, make_task, reference_row
+from mavlink_bridge import codec
+from mavlink_bridge.link import MavEndpoint
+
+EXIT_STALE = 3
+EXIT_NO_VEHICLE = 4
+EXIT_REFUSED = 5
+
+
+class OffboardError(RuntimeError):
+    """The flight had to stop; ``exit_code`` tells the CLI how."""
+
+    def __init__(self, message: str, exit_code: int) -> None:
+        super().__init__(message)
+        self.exit_code = exit_code
+
+
+class _Terminate(Exception):
+    pass
+
+
+@dataclass(frozen=True)
+class OffboardConfig:
+    """Options of ``flightstack offboard`` (units in names)."""
+
+    link: str = "udp:127.0.0.1:14550"
+    controller: str = "hc"
+    task: str = "nt03"
+    gains: str = "physics"
+    rate_hz: float = 100.0
+    reference_derivatives: str = "exact"
+    smooth_wn_rad_s: float = 10.0
+    nt02_attitude: str = "x0"
+    w_d_dot: str = "filtered"
+    fc_schedule: bool = False
+    duration_s: float | None = None
+    log_dir: str | None = None
+    heartbeat_timeout_s: float = 10.0
+    odometry_timeout_s: float = 0.2
+    command_timeout_s: float = 2.0
+    land_at_end: bool = True
+    urdf: str | None = None
+
+    def run_config(self) -> RunConfig:
+        return RunConfig(
+            controller=self.controller, task=self.task, gains=self.gains,
+            reference_derivatives=self.reference_derivatives, smooth_wn_rad_s=self.smooth_wn_rad_s,
+            control_hz=self.rate_hz, physics_hz=self.rate_hz, duration_s=self.duration_s,
+            nt02_attitude=self.nt02_attitude, w_d_dot=self.w_d_dot, fc_schedule=self.fc_schedule,
+            urdf=self.urdf,
+        )
+
+
+class OffboardSession:
+    """One offboard flight.  The constructor does no I/O; :meth:`fly` does."""
+
+    def __init__(self, cfg: OffboardConfig, vehicle: VehicleModel | None = None, announce=print) -> None:
+        self.cfg = cfg
+        self.vehicle = vehicle or load_vehicle(cfg.urdf or default_urdf_path())
+        self.run_cfg = cfg.run_config()
+        self.task = make_task(cfg.task, cfg.duration_s, cfg.nt02_attitude)
+        self.controller = build_controller(self.run_cfg, self.vehicle)
+        dt = 1.0 / cfg.rate_hz
+        self.n = int(round(self.task.duration_s * cfg.rate_hz))
+        self.t_grid = np.arange(self.n) * dt
+        self.table = ReferenceSampler(self.task, cfg.reference_derivatives, dt, cfg.smooth_wn_rad_s).sample(self.t_grid)
+        log_dir = Path(cfg.log_dir) if cfg.log_dir else None
+        self.log_dir = log_dir
+        self.ep = MavEndpoint(cfg.link, codec.STACK_SYSTEM, codec.STACK_COMPONENT, peer_system=codec.VEHICLE_SYSTEM,
+                              tlog=log_dir / "offboard.tlog" if log_dir else None)
+        self.announce = announce
+        nrot = self.vehicle.n_rotors
+        self.log = {k: np.full((self.n, m), np.nan) for k, m in (("p", 3), ("v", 3), ("q", 4), ("w", 3), ("u", nrot))}
+        self.filled = np.zeros(self.n, dtype=bool)
+        self.rejected_odometry = 0
+        self.cycles = 0
+        self._next_heartbeat = 0.0
+        self._pending: list[Any] = []
+
+    # --- helpers ----------------------------------------------------------------------------
+
+    def _poll(self, timeout_s: float) -> list[Any]:
+        if self._pending:
+            out, self._pending = self._pending, []
+            return out
+        return self.ep.poll(timeout_s)
+
+    def _heartbeat(self, now: float) -> None:
+        if now >= self._next_heartbeat:
+            self.ep.send(codec.stack_heartbeat())
+            self._next_heartbeat = now + 1.0
+
+    def _wait(self, what: str, timeout_s: float, accept, resend=None, code: int = EXIT_NO_VEHICLE) -> Any:
+        deadline = time.monotonic() + timeout_s
+        next_resend = 0.0
+        while True:
+            now = time.monotonic()
+            if now > deadline:
+                raise OffboardError(f"no {what} within {timeout_s:g} s on {self.ep.spec}", code)
+            self._heartbeat(now)
+            if resend is not None and now >= next_resend:
+                resend()
+                next_resend = now + 0.5
+            msgs = self._poll(min(0.1, max(0.0, deadline - now)))
+            for i, msg in enumerate(msgs):
+                got = accept(msg)
+                if got is not None:
+                    self._pending = msgs[i + 1 :] + self._pending  # keep what came after
+                    return got
+
+    def _command(self, msg: Any, name: str) -> None:
+        def accept(m: Any) -> bool | None:
+            if m.get_type() == "COMMAND_ACK" and m.command == msg.command:
+                if m.result != mavlink2.MAV_RESULT_ACCEPTED:
+                    raise OffboardError(f"the vehicle refused {name} (MAV_RESULT {m.result})", EXIT_REFUSED)
+                return True
+            return None
+
+        self._wait(f"COMMAND_ACK for {name}", self.cfg.command_timeout_s, accept, lambda: self.ep.send(msg), EXIT_REFUSED)
+
+    # --- flight -----------------------------------------------------------------------------
+
+    def connect(self) -> None:
+        self.ep.open()
+        self.announce(json.dumps({"event": "listening" if self.ep.spec.kind == "udpin" else "started",
+                                  "link": str(self.ep.spec), "local_port": self.ep.local_port}))
+        hint = (" If both ends listen (udp:/udpin:), start the vehicle with udpout:HOST:PORT."
+                if self.ep.spec.kind == "udpin" else " Is the vehicle listening on that port?")
+        try:
+            self._wait("HEARTBEAT from the vehicle (system 1)", self.cfg.heartbeat_timeout_s,
+                       lambda m: True if m.get_type() == "HEARTBEAT" else None)
+        except OffboardError as exc:
+            raise OffboardError(f"{exc}: is the vehicle running and sending to this port?{hint}", exc.exit_code) from None
+
+    def fly(self) -> RunResult:
+        """Connect, arm, enter OFFBOARD and fly the task; returns the logged time series."""
+        wall0 = time.perf_counter()
+        previous = signal.signal(signal.SIGTERM, self._sigterm)
+        try:
+            self.connect()
+            self._command(codec.arm_command(True), "arm")
+            self._command(codec.offboard_mode_command(), "OFFBOARD mode")
+            self._loop()
+            if self.cfg.land_at_end:
+                self.ep.send(codec.land_command())
+        except (KeyboardInterrupt, _Terminate):
+            self.announce(json.dumps({"event": "interrupted", "action": "disarm"}))
+            self._safe_send(codec.arm_command(False))
+            raise KeyboardInterrupt from None
+        finally:
+            signal.signal(signal.SIGTERM, previous)
+            result = self.result(time.perf_counter() - wall0)
+            self.write_logs(result)
+            self.ep.close()
+        return result
+
+    def _sigterm(self, *_: object) -> None:
+        raise _Terminate()
+
+    def _safe_send(self, msg: Any) -> None:
+        try:
+            self.ep.send(msg)
+        except Exception:  # noqa: BLE001 - best effort on the way out
+            pass
+
+    def _loop(self) -> None:
+        cfg = self.cfg
+        t0_us: int | None = None
+        last_us = -1
+        last_valid = time.monotonic()
+        state_ref = None
+        while True:
+            now = time.monotonic()
+            self._heartbeat(now)
+            stale = now - last_valid
+            if stale > cfg.odometry_timeout_s:
+                raise OffboardError(
+                    f"stale odometry: no valid ODOMETRY for {stale:.2f} s (limit {cfg.odometry_timeout_s} s); "
+                    "stopped commanding", EXIT_STALE)
+            for msg in self._poll(max(0.001, cfg.odometry_timeout_s - stale)):
+                if msg.get_type() != "ODOMETRY":
+                    continue
+                try:
+                    odo = codec.decode_odometry(msg)
+                except codec.CodecError:
+                    self.rejected_odometry += 1
+                    continue
+                last_valid = time.monotonic()
+                if odo.time_usec <= last_us:
+                    continue
+                last_us = odo.time_usec
+                if t0_us is None:
+                    t0_us = odo.time_usec
+                k = int(round((odo.time_usec - t0_us) * 1e-6 * cfg.rate_hz))
+                if k >= self.n:
+                    return
+                ref = reference_row(self.table, k)
+                if state_ref is None:
+                    self.controller.reset(self.t_grid[k], odo.state, ref)
+                    state_ref = True
+                u = self.controller.update(self.t_grid[k], odo.state, ref)
+                if not np.all(np.isfinite(u)):
+                    raise OffboardError(f"controller produced a non-finite command at t = {self.t_grid[k]:.3f} s; "
+                                        "stopped commanding", 1)
+                self.ep.send(codec.encode_actuators(u, self.vehicle.max_speed_hz, odo.time_usec, armed=True))
+                s = odo.state
+                self.log["p"][k], self.log["v"][k], self.log["q"][k], self.log["w"][k] = s.p_W, s.v_W, s.q_WB, s.w_B
+                self.log["u"][k] = u
+                self.filled[k] = True
+                self.cycles += 1
+
+    # --- results ----------------------------------------------------------------------------
+
+    def result(self, wall_s: float) -> RunResult:
+        m = self.filled
+        u_max = np.array([r.max_u_hz2 for r in self.vehicle.rotors])
+        lg = self.log
+        kpi = None
+        if m.sum() >= 2:
+            kpi = compute_kpis(self.t_grid[m], lg["p"][m], lg["q"][m], self.table["p"][m], self.table["q"][m],
+                               lg["u"][m], u_max)
+        return RunResult(self.run_cfg, self.t_grid[m], lg["p"][m], lg["v"][m], lg["q"][m], lg["w"][m],
+                         self.table["p"][m], self.table["q"][m], lg["u"][m], u_max, kpi, None, wall_s)
+
+    def write_logs(self, result: RunResult) -> None:
+        if self.log_dir is None:
+            return
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        result.write_csv(self.log_dir / "offboard.csv")
+        summary = {"cycles": self.cycles, "rejected_odometry": self.rejected_odometry, "link": self.ep.stats.as_dict(),
+                   "kpi": None if result.kpi is None else result.kpi.as_dict()}
+        (self.log_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+
+
+def eprint(*a: object) -> None:
+    print(*a, file=sys.stderr, flush=True)

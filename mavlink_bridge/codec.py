@@ -1,0 +1,173 @@
+"""Pure message coding: vehicle state <-> ODOMETRY, rotor command <-> HIL_ACTUATOR_CONTROLS.
+
+Frames on the wire are PX4's: world NED, body FRD, quaternion ``[w, x, y, z]`` body -> NED.
+Inside, the controller's frames: world ENU, body FLU (:mod:`dynamics.frames` does every
+conversion).  ODOMETRY velocities are accepted in ``MAV_FRAME_BODY_FRD`` or
+``MAV_FRAME_LOCAL_NED`` (PX4 sends the latter).  Rotor commands travel as
+``controls[i] = w_i / w_max`` in [0, 1] (PX4 SITL's convention), ``w = sqrt(u)`` in rev/s.
+Nothing here opens a socket; everything is testable with pymavlink's encoder and parser.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from pymavlink.dialects.v20 import common as mavlink2
+
+from dynamics.frames import (
+    enu_to_ned,
+    flu_to_frd,
+    frd_to_flu,
+    ned_to_enu,
+    q_enu_flu_to_ned_frd,
+    q_ned_frd_to_enu_flu,
+    quat_to_rot,
+)
+from dynamics.state import State
+
+Vec = NDArray[np.float64]
+
+VEHICLE_SYSTEM, VEHICLE_COMPONENT = 1, 1
+STACK_SYSTEM, STACK_COMPONENT = 1, mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER
+PX4_MAIN_MODE_OFFBOARD = 6
+PX4_CUSTOM_MODE_OFFBOARD = PX4_MAIN_MODE_OFFBOARD << 16
+HIL_FLAG_LOCKSTEP = 1
+NAN21 = [math.nan] * 21
+
+
+class CodecError(ValueError):
+    """A message that must not be used (non-finite values, wrong frame)."""
+
+
+@dataclass(frozen=True)
+class Odometry:
+    """A decoded ODOMETRY sample in the controller's frames."""
+
+    time_usec: int
+    state: State
+    reset_counter: int
+
+
+def encode_odometry(
+    state: State, time_usec: int, reset_counter: int = 0, velocity_frame: str = "body_frd"
+) -> mavlink2.MAVLink_odometry_message:
+    """ODOMETRY of ``state`` (controller frames) in LOCAL_NED / BODY_FRD or LOCAL_NED velocity."""
+    p_ned = enu_to_ned(state.p_W)
+    q_ned = q_enu_flu_to_ned_frd(state.q_WB)
+    if velocity_frame == "body_frd":
+        v = flu_to_frd(quat_to_rot(state.q_WB).T @ state.v_W)
+        child = mavlink2.MAV_FRAME_BODY_FRD
+    elif velocity_frame == "local_ned":
+        v = enu_to_ned(state.v_W)
+        child = mavlink2.MAV_FRAME_LOCAL_NED
+    else:
+        raise CodecError(f"velocity_frame must be body_frd or local_ned, got {velocity_frame!r}")
+    w = flu_to_frd(state.w_B)
+    return mavlink2.MAVLink_odometry_message(
+        int(time_usec), mavlink2.MAV_FRAME_LOCAL_NED, child,
+        float(p_ned[0]), float(p_ned[1]), float(p_ned[2]), [float(x) for x in q_ned],
+        float(v[0]), float(v[1]), float(v[2]), float(w[0]), float(w[1]), float(w[2]),
+        NAN21, NAN21, int(reset_counter) % 256, mavlink2.MAV_ESTIMATOR_TYPE_NAIVE, 100,
+    )
+
+
+def decode_odometry(msg: mavlink2.MAVLink_odometry_message) -> Odometry:
+    """ODOMETRY -> controller frames; non-finite values and unknown frames are refused."""
+    if msg.frame_id != mavlink2.MAV_FRAME_LOCAL_NED:
+        raise CodecError(f"ODOMETRY frame_id {msg.frame_id} is not MAV_FRAME_LOCAL_NED")
+    vals = [msg.x, msg.y, msg.z, *msg.q, msg.vx, msg.vy, msg.vz, msg.rollspeed, msg.pitchspeed, msg.yawspeed]
+    if not all(math.isfinite(v) for v in vals):
+        raise CodecError("ODOMETRY has non-finite values")
+    q_ned = np.array(msg.q, dtype=float)
+    n = float(np.linalg.norm(q_ned))
+    if abs(n - 1.0) > 1e-3:
+        raise CodecError(f"ODOMETRY quaternion norm {n:.4f} is not 1")
+    q_WB = q_ned_frd_to_enu_flu(q_ned / n)
+    q_WB = q_WB / float(np.linalg.norm(q_WB))
+    v = np.array([msg.vx, msg.vy, msg.vz], dtype=float)
+    if msg.child_frame_id == mavlink2.MAV_FRAME_BODY_FRD:
+        v_W = quat_to_rot(q_WB) @ frd_to_flu(v)
+    elif msg.child_frame_id == mavlink2.MAV_FRAME_LOCAL_NED:
+        v_W = ned_to_enu(v)
+    else:
+        raise CodecError(f"ODOMETRY child_frame_id {msg.child_frame_id} is neither BODY_FRD nor LOCAL_NED")
+    state = State(
+        ned_to_enu(np.array([msg.x, msg.y, msg.z], dtype=float)), v_W, q_WB,
+        frd_to_flu(np.array([msg.rollspeed, msg.pitchspeed, msg.yawspeed], dtype=float)),
+    )
+    return Odometry(int(msg.time_usec), state, int(msg.reset_counter))
+
+
+def encode_actuators(
+    u_hz2: Vec, max_speed_hz: Vec, time_usec: int, armed: bool = True, lockstep: bool = False
+) -> mavlink2.MAVLink_hil_actuator_controls_message:
+    """HIL_ACTUATOR_CONTROLS with ``controls[i] = w_i / w_max`` clipped to [0, 1]."""
+    u = np.asarray(u_hz2, dtype=float)
+    if not np.all(np.isfinite(u)):
+        raise CodecError("rotor command has non-finite values; not sent")
+    if u.size > 16:
+        raise CodecError(f"HIL_ACTUATOR_CONTROLS carries at most 16 actuators, got {u.size}")
+    w = np.sqrt(np.maximum(u, 0.0))
+    controls = np.zeros(16)
+    controls[: u.size] = np.clip(w / np.asarray(max_speed_hz, dtype=float), 0.0, 1.0)
+    mode = mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mavlink2.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
+    flags = HIL_FLAG_LOCKSTEP if lockstep else 0
+    return mavlink2.MAVLink_hil_actuator_controls_message(int(time_usec), controls.tolist(), mode, flags)
+
+
+def decode_actuators(msg: mavlink2.MAVLink_hil_actuator_controls_message, max_speed_hz: Vec) -> Vec:
+    """Rotor command ``u`` [Hz^2] of HIL_ACTUATOR_CONTROLS; non-finite values are refused."""
+    n = len(max_speed_hz)
+    c = np.array(msg.controls[:n], dtype=float)
+    if not np.all(np.isfinite(c)):
+        raise CodecError("HIL_ACTUATOR_CONTROLS has non-finite controls")
+    w = np.clip(c, 0.0, 1.0) * np.asarray(max_speed_hz, dtype=float)
+    return w * w
+
+
+def actuators_armed(msg: mavlink2.MAVLink_hil_actuator_controls_message) -> bool:
+    return bool(msg.mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
+
+
+def vehicle_heartbeat(armed: bool, custom_mode: int) -> mavlink2.MAVLink_heartbeat_message:
+    base = mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mavlink2.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
+    state = mavlink2.MAV_STATE_ACTIVE if armed else mavlink2.MAV_STATE_STANDBY
+    return mavlink2.MAVLink_heartbeat_message(
+        mavlink2.MAV_TYPE_HEXAROTOR, mavlink2.MAV_AUTOPILOT_PX4, base, custom_mode, state, 3
+    )
+
+
+def stack_heartbeat() -> mavlink2.MAVLink_heartbeat_message:
+    return mavlink2.MAVLink_heartbeat_message(
+        mavlink2.MAV_TYPE_ONBOARD_CONTROLLER, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, mavlink2.MAV_STATE_ACTIVE, 3
+    )
+
+
+def heartbeat_armed(msg: mavlink2.MAVLink_heartbeat_message) -> bool:
+    return bool(msg.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
+
+
+def command_long(command: int, *params: float) -> mavlink2.MAVLink_command_long_message:
+    p = [float(x) for x in params] + [0.0] * (7 - len(params))
+    return mavlink2.MAVLink_command_long_message(VEHICLE_SYSTEM, VEHICLE_COMPONENT, command, 0, *p)
+
+
+def arm_command(arm: bool) -> mavlink2.MAVLink_command_long_message:
+    return command_long(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1.0 if arm else 0.0)
+
+
+def offboard_mode_command() -> mavlink2.MAVLink_command_long_message:
+    return command_long(
+        mavlink2.MAV_CMD_DO_SET_MODE, float(mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(PX4_MAIN_MODE_OFFBOARD)
+    )
+
+
+def land_command() -> mavlink2.MAVLink_command_long_message:
+    return command_long(mavlink2.MAV_CMD_NAV_LAND)
+
+
+def command_ack(command: int, result: int) -> mavlink2.MAVLink_command_ack_message:
+    return mavlink2.MAVLink_command_ack_message(command, result, 0, 0, STACK_SYSTEM, STACK_COMPONENT)

@@ -1,0 +1,347 @@
+"""MAVLink 2 links: link strings, transports and a message endpoint.
+
+Link strings follow pymavlink's forms, parsed and validated before any socket opens:
+
+``udp:HOST:PORT`` / ``udpin:HOST:PORT``
+    Listen on HOST:PORT (port 0 picks a free port); replies go to the last peer heard from.
+``udpout:HOST:PORT``
+    Send to HOST:PORT first (the other end listens).
+``tcp:HOST:PORT``
+    Connect to a TCP server.
+``serial:DEVICE:BAUD``
+    A serial port, e.g. ``serial:/dev/serial0:921600`` on a Raspberry Pi (needs pyserial).
+
+The dialect is MAVLink 2 ``common``, chosen by importing ``pymavlink.dialects.v20.common``
+directly: nothing depends on the ``MAVLINK20`` environment variable.  Transports are our own
+thin sockets so that ports, timeouts and foreign traffic are under our control; pymavlink
+does the wire format (packing, CRC, parsing).
+"""
+
+from __future__ import annotations
+
+import errno
+import select
+import socket
+import struct
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, BinaryIO
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+LINK_FORMS = "udp:HOST:PORT, udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT or serial:DEVICE:BAUD"
+
+
+class LinkError(ValueError):
+    """A link string or connection problem; the message says what a valid one looks like."""
+
+
+@dataclass(frozen=True)
+class LinkSpec:
+    """A parsed link string."""
+
+    kind: str  # "udpin", "udpout", "tcp", "serial"
+    host: str = ""
+    port: int = 0
+    device: str = ""
+    baud: int = 0
+
+    def __str__(self) -> str:
+        if self.kind == "serial":
+            return f"serial:{self.device}:{self.baud}"
+        return f"{self.kind}:{self.host}:{self.port}"
+
+
+def parse_link(text: str) -> LinkSpec:
+    """Parse and validate a link string (no I/O)."""
+    if not isinstance(text, str) or ":" not in text:
+        raise LinkError(f"bad link string {text!r}: expected {LINK_FORMS}")
+    scheme, _, rest = text.partition(":")
+    scheme = scheme.lower()
+    if scheme == "serial":
+        device, _, baud = rest.rpartition(":")
+        if not device or not baud.isdigit() or int(baud) <= 0:
+            raise LinkError(f"bad link string {text!r}: expected serial:DEVICE:BAUD, e.g. serial:/dev/serial0:921600")
+        return LinkSpec("serial", device=device, baud=int(baud))
+    if scheme not in ("udp", "udpin", "udpout", "tcp"):
+        raise LinkError(f"bad link string {text!r}: unknown scheme {scheme!r}; expected {LINK_FORMS}")
+    host, _, port = rest.rpartition(":")
+    if not host or not port.isdigit():
+        raise LinkError(f"bad link string {text!r}: expected {scheme}:HOST:PORT, e.g. {scheme}:127.0.0.1:14550")
+    p = int(port)
+    listen = scheme in ("udp", "udpin")
+    if not (0 <= p <= 65535) or (p == 0 and not listen):
+        raise LinkError(f"bad link string {text!r}: port must be 1-65535 (0 only for a listening udp link)")
+    return LinkSpec("udpin" if listen else scheme, host=host, port=p)
+
+
+# --- transports -----------------------------------------------------------------------------
+
+
+class _Udp:
+    def __init__(self, spec: LinkSpec) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.peer: tuple[str, int] | None = None
+        try:
+            if spec.kind == "udpin":
+                self.sock.bind((spec.host, spec.port))
+            else:
+                self.sock.bind(("0.0.0.0" if spec.host not in ("127.0.0.1", "localhost") else spec.host, 0))
+                self.peer = (socket.gethostbyname(spec.host), spec.port)
+        except OSError as exc:
+            self.sock.close()
+            if exc.errno == errno.EADDRINUSE:
+                raise LinkError(f"{spec}: port {spec.port} is busy (another program listens there); "
+                                "choose another port or stop that program") from exc
+            raise LinkError(f"{spec}: cannot open the socket ({exc.strerror})") from exc
+        self.sock.setblocking(False)
+        self.listening = spec.kind == "udpin"
+
+    @property
+    def local_port(self) -> int:
+        return int(self.sock.getsockname()[1])
+
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
+    def send(self, data: bytes) -> bool:
+        if self.peer is None:
+            return False
+        try:
+            self.sock.sendto(data, self.peer)
+        except OSError:
+            return False  # e.g. ECONNREFUSED after an ICMP error: the peer is gone
+        return True
+
+    def recv(self) -> list[tuple[bytes, object]]:
+        out = []
+        while True:
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                return out
+            except OSError:
+                return out
+            out.append((data, addr))
+
+    def adopt_peer(self, addr: object) -> None:
+        """Reply to ``addr`` from now on (a listening socket learns its peer from valid traffic)."""
+        if self.listening and isinstance(addr, tuple):
+            self.peer = addr
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+class _Tcp:
+    def __init__(self, spec: LinkSpec) -> None:
+        try:
+            self.sock = socket.create_connection((spec.host, spec.port), timeout=5.0)
+        except OSError as exc:
+            raise LinkError(f"{spec}: cannot connect ({exc}); is a TCP server listening there?") from exc
+        self.sock.setblocking(False)
+        self.local_port = int(self.sock.getsockname()[1])
+
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
+    def send(self, data: bytes) -> bool:
+        try:
+            self.sock.sendall(data)
+        except OSError:
+            return False
+        return True
+
+    def recv(self) -> list[tuple[bytes, object]]:
+        try:
+            data = self.sock.recv(65535)
+        except (BlockingIOError, InterruptedError):
+            return []
+        except OSError:
+            return []
+        return [(data, None)] if data else []
+
+    def adopt_peer(self, addr: object) -> None:
+        pass
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+class _Serial:
+    def __init__(self, spec: LinkSpec) -> None:
+        try:
+            import serial  # pyserial
+        except ImportError as exc:
+            raise LinkError("serial links need pyserial: pip install pyserial") from exc
+        try:
+            self.port = serial.Serial(spec.device, spec.baud, timeout=0)
+        except (OSError, serial.SerialException) as exc:
+            raise LinkError(f"{spec}: cannot open the serial port ({exc})") from exc
+        self.local_port = 0
+
+    def fileno(self) -> int:
+        return int(self.port.fileno())
+
+    def send(self, data: bytes) -> bool:
+        self.port.write(data)
+        return True
+
+    def recv(self) -> list[tuple[bytes, object]]:
+        data = self.port.read(4096)
+        return [(data, None)] if data else []
+
+    def adopt_peer(self, addr: object) -> None:
+        pass
+
+    def close(self) -> None:
+        self.port.close()
+
+
+def open_transport(spec: LinkSpec) -> _Udp | _Tcp | _Serial:
+    if spec.kind in ("udpin", "udpout"):
+        return _Udp(spec)
+    if spec.kind == "tcp":
+        return _Tcp(spec)
+    return _Serial(spec)
+
+
+# --- endpoint -------------------------------------------------------------------------------
+
+
+class _Sink:
+    """File-like object pymavlink packs into; we send what it collected."""
+
+    def __init__(self) -> None:
+        self.buf = bytearray()
+
+    def write(self, data: bytes) -> None:
+        self.buf += data
+
+
+@dataclass
+class LinkStats:
+    """What an endpoint received, sent and dropped."""
+
+    received: int = 0
+    sent: int = 0
+    bad_data: int = 0
+    foreign: int = 0
+    by_type: dict[str, int] = field(default_factory=dict)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"received": self.received, "sent": self.sent, "bad_data": self.bad_data, "foreign": self.foreign}
+
+
+class MavEndpoint:
+    """A MAVLink 2 endpoint over one transport.
+
+    The constructor does no I/O; :meth:`open` binds or connects.  Messages from a system other
+    than ``peer_system`` are dropped and counted, as are bytes that do not parse.  With
+    ``tlog`` every message in and out is written with an 8-byte big-endian microsecond
+    timestamp, the format pymavlink's ``mavlogdump.py`` reads.
+    """
+
+    def __init__(
+        self, link: str | LinkSpec, system: int, component: int, peer_system: int = 1,
+        tlog: str | Path | None = None,
+    ) -> None:
+        self.spec = link if isinstance(link, LinkSpec) else parse_link(link)
+        self.system, self.component, self.peer_system = system, component, peer_system
+        self.tlog_path = Path(tlog) if tlog else None
+        self.stats = LinkStats()
+        self._transport: _Udp | _Tcp | _Serial | None = None
+        self._sink = _Sink()
+        self._mav = mavlink2.MAVLink(self._sink, srcSystem=system, srcComponent=component)
+        self._mav.robust_parsing = True
+        self._tlog: BinaryIO | None = None
+
+    # --- lifecycle ------------------------------------------------------------------------
+
+    def open(self) -> MavEndpoint:
+        self._transport = open_transport(self.spec)
+        if self.tlog_path is not None:
+            self.tlog_path.parent.mkdir(parents=True, exist_ok=True)
+            self._tlog = self.tlog_path.open("wb")
+        return self
+
+    def close(self) -> None:
+        if self._transport is not None:
+            self._transport.close()
+            self._transport = None
+        if self._tlog is not None:
+            self._tlog.close()
+            self._tlog = None
+
+    def __enter__(self) -> MavEndpoint:
+        return self.open()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @property
+    def local_port(self) -> int:
+        assert self._transport is not None, "open() first"
+        return int(self._transport.local_port)
+
+    @property
+    def has_peer(self) -> bool:
+        t = self._transport
+        return t is not None and (not isinstance(t, _Udp) or t.peer is not None)
+
+    # --- traffic --------------------------------------------------------------------------
+
+    def _log(self, data: bytes) -> None:
+        if self._tlog is not None:
+            self._tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + data)
+
+    def send(self, msg: Any) -> bool:
+        """Pack and send one message; False when there is no peer yet or the send failed."""
+        assert self._transport is not None, "open() first"
+        self._sink.buf.clear()
+        data = bytes(msg.pack(self._mav))
+        ok = self._transport.send(data)
+        if ok:
+            self.stats.sent += 1
+            self._log(data)
+        return ok
+
+    def wait_readable(self, timeout_s: float) -> bool:
+        assert self._transport is not None, "open() first"
+        r, _, _ = select.select([self._transport], [], [], max(0.0, timeout_s))
+        return bool(r)
+
+    def poll(self, timeout_s: float = 0.0) -> list[Any]:
+        """Messages from the peer system that arrived within ``timeout_s`` (0: no waiting)."""
+        assert self._transport is not None, "open() first"
+        if timeout_s > 0.0 and not self.wait_readable(timeout_s):
+            return []
+        out = []
+        for chunk, addr in self._transport.recv():
+            try:
+                msgs = self._mav.parse_buffer(chunk) or []
+            except Exception:  # pymavlink raises on some malformed frames even when robust
+                self.stats.bad_data += 1
+                continue
+            for msg in msgs:
+                if msg.get_type() == "BAD_DATA":
+                    self.stats.bad_data += 1
+                    continue
+                if msg.get_srcSystem() != self.peer_system:
+                    self.stats.foreign += 1
+                    continue
+                self.stats.received += 1
+                self._transport.adopt_peer(addr)
+                self._log(msg.get_msgbuf())
+                out.append(msg)
+            if not msgs and chunk:
+                self.stats.bad_data += 1
+        return out
+
+
+def free_udp_port(host: str = "127.0.0.1") -> int:
+    """An ephemeral port that was free a moment ago (tests only; prefer port 0 where possible)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
