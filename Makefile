@@ -16,8 +16,13 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/flightstack demo --out demo_out
 
+# Two passes: everything else on two workers, then the wall-clock flights alone (they must
+# not share the two cores with other work).  pytest's exit 5 ("no tests collected") fails.
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -n 2; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 1; fi; exit $$rc
+	@$(BIN)/python -m pytest -q -n 2 -m "not realtime"; rc=$$?; \
+	  if [ $$rc -eq 5 ]; then echo "make test: no tests were collected"; exit 1; fi; [ $$rc -eq 0 ] || exit $$rc
+	@$(BIN)/python -m pytest -q -m realtime; rc=$$?; \
+	  if [ $$rc -eq 5 ]; then echo "make test: no real-time tests were collected"; exit 1; fi; exit $$rc
 
 lint: $(STAMP)
 	$(BIN)/ruff check dynamics flightstack mavlink_bridge tests bench
@@ -25,6 +30,8 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python bench/bench_simulator.py
+	$(BIN)/python bench/bench_control.py
+	$(BIN)/python bench/bench_mavlink.py
 
 clean:
 	rm -rf $(VENV) demo_out .pytest_cache

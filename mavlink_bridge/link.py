@@ -3,7 +3,8 @@
 Link strings follow pymavlink's forms, parsed and validated before any socket opens:
 
 ``udp:HOST:PORT`` / ``udpin:HOST:PORT``
-    Listen on HOST:PORT (port 0 picks a free port); replies go to the last peer heard from.
+    Listen on HOST:PORT (port 0 picks a free port); replies go to the first address that sent
+    a valid message from the peer system.
 ``udpout:HOST:PORT``
     Send to HOST:PORT first (the other end listens).
 ``tcp:HOST:PORT``
@@ -96,7 +97,10 @@ class _Udp:
                                 "choose another port or stop that program") from exc
             raise LinkError(f"{spec}: cannot open the socket ({exc.strerror})") from exc
         self.sock.setblocking(False)
+        # Room for bursts (a flood of stray datagrams must not push out the peer's traffic).
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
         self.listening = spec.kind == "udpin"
+        self.datagrams = True
 
     @property
     def local_port(self) -> int:
@@ -126,8 +130,11 @@ class _Udp:
             out.append((data, addr))
 
     def adopt_peer(self, addr: object) -> None:
-        """Reply to ``addr`` from now on (a listening socket learns its peer from valid traffic)."""
-        if self.listening and isinstance(addr, tuple):
+        """A listening socket replies to the first address that sent valid peer traffic.
+
+        It keeps that peer: stray datagrams, even well-formed ones, cannot redirect replies.
+        """
+        if self.listening and self.peer is None and isinstance(addr, tuple):
             self.peer = addr
 
     def close(self) -> None:
@@ -142,6 +149,7 @@ class _Tcp:
             raise LinkError(f"{spec}: cannot connect ({exc}); is a TCP server listening there?") from exc
         self.sock.setblocking(False)
         self.local_port = int(self.sock.getsockname()[1])
+        self.datagrams = False
 
     def fileno(self) -> int:
         return self.sock.fileno()
@@ -180,6 +188,7 @@ class _Serial:
         except (OSError, serial.SerialException) as exc:
             raise LinkError(f"{spec}: cannot open the serial port ({exc})") from exc
         self.local_port = 0
+        self.datagrams = False
 
     def fileno(self) -> int:
         return int(self.port.fileno())
@@ -318,7 +327,12 @@ class MavEndpoint:
         if timeout_s > 0.0 and not self.wait_readable(timeout_s):
             return []
         out = []
+        datagrams = self._transport.datagrams
         for chunk, addr in self._transport.recv():
+            if datagrams:
+                # A datagram holds whole frames: never let a bad one swallow the next.
+                self._mav.buf = bytearray()
+                self._mav.buf_index = 0
             try:
                 msgs = self._mav.parse_buffer(chunk) or []
             except Exception:  # pymavlink raises on some malformed frames even when robust
