@@ -13,7 +13,9 @@ def example_robot_data_robots() -> Path:
     try:
         dist = importlib.metadata.distribution("example-robot-data")
     except importlib.metadata.PackageNotFoundError as exc:
-        raise UrdfError("example-robot-data is not installed (pip install example-robot-data)") from exc
+        raise UrdfError(
+            "example-robot-data is not installed (pip install example-robot-data)"
+        ) from exc
     path = Path(str(dist.locate_file("cmeel.prefix/share/example-robot-data/robots")))
     if not path.is_dir():
         raise UrdfError(f"example-robot-data is installed but {path} does not exist")

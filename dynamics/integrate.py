@@ -70,8 +70,7 @@ def rk4_step(
     c = dt * dt / 12.0
     b14 = _bracket(v1, v4)
     tangent = [
-        s * (x1 + 2.0 * (x2 + x3) + x4) + c * y
-        for x1, x2, x3, x4, y in zip(v1, v2, v3, v4, b14)
+        s * (x1 + 2.0 * (x2 + x3) + x4) + c * y for x1, x2, x3, x4, y in zip(v1, v2, v3, v4, b14)
     ]
     v_next = [x + s * (y1 + 2.0 * (y2 + y3) + y4) for x, y1, y2, y3, y4 in zip(v1, a1, a2, a3, a4)]
     return integrate(q, np.array(tangent)), np.array(v_next)

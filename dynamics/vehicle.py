@@ -18,12 +18,12 @@ from __future__ import annotations
 import dataclasses
 import math
 import re
-import tomllib
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import tomllib
 from numpy.typing import NDArray
 
 from dynamics.frames import rot_from_euler_zyx
@@ -333,7 +333,9 @@ def _side_params(path: Path | None) -> tuple[dict[str, object], dict[str, dict[s
         raise UrdfError(f"{path}: not valid TOML ({exc})") from exc
     unknown = set(data) - {"defaults", "rotor"}
     if unknown:
-        raise UrdfError(f"{path}: unknown tables {sorted(unknown)}; use [defaults] and [rotor.NAME]")
+        raise UrdfError(
+            f"{path}: unknown tables {sorted(unknown)}; use [defaults] and [rotor.NAME]"
+        )
     return dict(data.get("defaults", {})), dict(data.get("rotor", {}))
 
 
@@ -355,7 +357,9 @@ def _rotor(name: str, p: Vec, R: Vec, params: dict[str, object], where: str) -> 
 
     direction = str(params["turningDirection"]).strip().lower()
     if direction not in ("cw", "ccw"):
-        raise UrdfError(f"{where}: rotor {name!r} turningDirection must be cw or ccw, got {direction!r}")
+        raise UrdfError(
+            f"{where}: rotor {name!r} turningDirection must be cw or ccw, got {direction!r}"
+        )
     c_f = num("motorConstant") * TWO_PI**2
     c_tau = num("momentConstant") * c_f
     return Rotor(

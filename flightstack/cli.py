@@ -13,7 +13,9 @@ EXIT_USAGE = 2
 EXIT_FAILURE = 1
 
 Handler = Callable[[argparse.Namespace], int]
-_COMMANDS: dict[str, tuple[Callable[[argparse._SubParsersAction], argparse.ArgumentParser], Handler]] = {}
+_COMMANDS: dict[
+    str, tuple[Callable[[argparse._SubParsersAction], argparse.ArgumentParser], Handler]
+] = {}
 
 
 def command(name: str, build: Callable[[argparse._SubParsersAction], argparse.ArgumentParser]):
@@ -26,13 +28,26 @@ def command(name: str, build: Callable[[argparse._SubParsersAction], argparse.Ar
 
 def add_vehicle_args(p: argparse.ArgumentParser, positional: bool = False) -> None:
     if positional:
-        p.add_argument("urdf", nargs="?", type=Path, default=default_urdf_path(),
-                       help="vehicle URDF (default: urdf/hr01.urdf)")
+        p.add_argument(
+            "urdf",
+            nargs="?",
+            type=Path,
+            default=default_urdf_path(),
+            help="vehicle URDF (default: urdf/hr01.urdf)",
+        )
     else:
-        p.add_argument("--urdf", type=Path, default=default_urdf_path(),
-                       help="vehicle URDF (default: urdf/hr01.urdf)")
-    p.add_argument("--rotor-params", type=Path, default=None,
-                   help="TOML side file with motor-model coefficients for a URDF without them")
+        p.add_argument(
+            "--urdf",
+            type=Path,
+            default=default_urdf_path(),
+            help="vehicle URDF (default: urdf/hr01.urdf)",
+        )
+    p.add_argument(
+        "--rotor-params",
+        type=Path,
+        default=None,
+        help="TOML side file with motor-model coefficients for a URDF without them",
+    )
 
 
 # --- inspect --------------------------------------------------------------------------------
@@ -88,4 +103,3 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"flightstack {args._name}: interrupted", file=sys.stderr)
         return 130
-

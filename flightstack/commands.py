@@ -6,10 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
-
 from dynamics.vehicle import load_vehicle
 from flightstack.cli import add_vehicle_args, command
-
 
 # --- sim ------------------------------------------------------------------------------------
 
@@ -19,25 +17,49 @@ def add_flight_args(p: argparse.ArgumentParser) -> None:
     from flightstack.control import CONTROLLERS
 
     p.add_argument("--controller", choices=CONTROLLERS, default="hc")
-    p.add_argument("--task", default="nt01", help="nt01, nt02, nt03, hover or a waypoint .csv/.toml file")
-    p.add_argument("--gains", default=None, help="numerical, physics or a gains TOML file "
-                   "(default: physics for nt03, numerical otherwise)")
-    p.add_argument("--reference-derivatives", choices=("exact", "numeric", "smooth"), default="exact")
-    p.add_argument("--smooth-wn-rad-s", type=float, default=10.0, help="prefilter frequency of 'smooth'")
-    p.add_argument("--nt02-attitude", choices=("x0", "text"), default="x0",
-                   help="NT02 roll/pitch: x0 = roll 7 deg (thesis x0), text = pitch 7 deg (thesis prose)")
-    p.add_argument("--w-d-dot", choices=("filtered", "analytic", "zero"), default="filtered",
-                   help="HC: how the derivative of w_d is obtained")
-    p.add_argument("--fc-schedule", action="store_true", help="FC: recompute the LQR gain at T(delta_r)")
+    p.add_argument(
+        "--task", default="nt01", help="nt01, nt02, nt03, hover or a waypoint .csv/.toml file"
+    )
+    p.add_argument(
+        "--gains",
+        default=None,
+        help="numerical, physics or a gains TOML file "
+        "(default: physics for nt03, numerical otherwise)",
+    )
+    p.add_argument(
+        "--reference-derivatives", choices=("exact", "numeric", "smooth"), default="exact"
+    )
+    p.add_argument(
+        "--smooth-wn-rad-s", type=float, default=10.0, help="prefilter frequency of 'smooth'"
+    )
+    p.add_argument(
+        "--nt02-attitude",
+        choices=("x0", "text"),
+        default="x0",
+        help="NT02 roll/pitch: x0 = roll 7 deg (thesis x0), text = pitch 7 deg (thesis prose)",
+    )
+    p.add_argument(
+        "--w-d-dot",
+        choices=("filtered", "analytic", "zero"),
+        default="filtered",
+        help="HC: how the derivative of w_d is obtained",
+    )
+    p.add_argument(
+        "--fc-schedule", action="store_true", help="FC: recompute the LQR gain at T(delta_r)"
+    )
     p.add_argument("--duration-s", type=float, default=None, help="override the task duration")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
 
 
 def _build_sim(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
-    p = sub.add_parser("sim", help="fly a controller on a task in process (the numerical validation)")
+    p = sub.add_parser(
+        "sim", help="fly a controller on a task in process (the numerical validation)"
+    )
     add_vehicle_args(p)
     add_flight_args(p)
-    p.add_argument("--noise", action="store_true", help="Gaussian measurement noise (thesis Table 4.12)")
+    p.add_argument(
+        "--noise", action="store_true", help="Gaussian measurement noise (thesis Table 4.12)"
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--mass-scale", type=float, default=1.0, help="plant mass / model mass")
     p.add_argument("--inertia-scale", type=float, default=1.0, help="plant inertia / model inertia")
@@ -45,7 +67,9 @@ def _build_sim(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--torque-nm", type=float, default=0.0, help="body torque [b, b, b] N m")
     p.add_argument("--saturate", action="store_true", help="clamp rotor speeds to [0, w_max]")
     p.add_argument("--motor-lag", action="store_true", help="first-order motor lag from the URDF")
-    p.add_argument("--ground", action="store_true", default=None, help="ground contact (on for nt03)")
+    p.add_argument(
+        "--ground", action="store_true", default=None, help="ground contact (on for nt03)"
+    )
     p.add_argument("--control-hz", type=float, default=1000.0)
     p.add_argument("--physics-hz", type=float, default=None, help="default: the control rate")
     p.add_argument("--integrator", choices=("rk4", "semi_implicit"), default="rk4")
@@ -83,18 +107,35 @@ def _sim(args: argparse.Namespace) -> int:
     from flightstack.tasks import make_task
 
     cfg = RunConfig(
-        controller=args.controller, task=args.task, gains=args.gains or default_gains(args.task),
-        noise=args.noise, seed=args.seed, mass_scale=args.mass_scale, inertia_scale=args.inertia_scale,
-        force_n=args.force_n, torque_nm=args.torque_nm, saturate=args.saturate, motor_lag=args.motor_lag,
-        reference_derivatives=args.reference_derivatives, smooth_wn_rad_s=args.smooth_wn_rad_s,
-        control_hz=args.control_hz, physics_hz=args.physics_hz or args.control_hz,
-        duration_s=args.duration_s, from_s=args.from_s, integrator=args.integrator,
-        nt02_attitude=args.nt02_attitude, w_d_dot=args.w_d_dot, fc_schedule=args.fc_schedule,
-        ground=args.ground, urdf=str(args.urdf),
+        controller=args.controller,
+        task=args.task,
+        gains=args.gains or default_gains(args.task),
+        noise=args.noise,
+        seed=args.seed,
+        mass_scale=args.mass_scale,
+        inertia_scale=args.inertia_scale,
+        force_n=args.force_n,
+        torque_nm=args.torque_nm,
+        saturate=args.saturate,
+        motor_lag=args.motor_lag,
+        reference_derivatives=args.reference_derivatives,
+        smooth_wn_rad_s=args.smooth_wn_rad_s,
+        control_hz=args.control_hz,
+        physics_hz=args.physics_hz or args.control_hz,
+        duration_s=args.duration_s,
+        from_s=args.from_s,
+        integrator=args.integrator,
+        nt02_attitude=args.nt02_attitude,
+        w_d_dot=args.w_d_dot,
+        fc_schedule=args.fc_schedule,
+        ground=args.ground,
+        urdf=str(args.urdf),
     )
     total = make_task(args.task, args.duration_s, args.nt02_attitude).duration_s
     vehicle = load_vehicle(args.urdf, args.rotor_params)
-    with tqdm(total=round(total, 3), unit="sim-s", disable=None, file=sys.stderr, leave=False) as bar:
+    with tqdm(
+        total=round(total, 3), unit="sim-s", disable=None, file=sys.stderr, leave=False
+    ) as bar:
         last = [0.0]
 
         def progress(t: float) -> None:
@@ -107,13 +148,17 @@ def _sim(args: argparse.Namespace) -> int:
     if args.plot:
         from flightstack.plots import tracking_figure
 
-        tracking_figure([(cfg.controller, result)], args.plot, title=f"{cfg.controller} on {cfg.task}")
+        tracking_figure(
+            [(cfg.controller, result)], args.plot, title=f"{cfg.controller} on {cfg.task}"
+        )
     if args.json:
         print(result_json(result))
     elif result.kpi is not None:
         print(format_kpi_table([(cfg.label(), result.kpi)]))
-        print(f"simulated {result.sim_s:.2f} s in {result.wall_s:.2f} s wall "
-              f"({result.sim_s / max(result.wall_s, 1e-9):.1f}x real time)")
+        print(
+            f"simulated {result.sim_s:.2f} s in {result.wall_s:.2f} s wall "
+            f"({result.sim_s / max(result.wall_s, 1e-9):.1f}x real time)"
+        )
     if result.diverged:
         print(f"flightstack sim: diverged: {result.diverged}", file=sys.stderr)
         return 1
@@ -132,22 +177,34 @@ def _triple(text: str) -> tuple[float, float, float]:
 
 
 def _build_vehicle(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
-    p = sub.add_parser("vehicle", help="run the simulated vehicle (physics + MAVLink, like PX4 SITL)")
+    p = sub.add_parser(
+        "vehicle", help="run the simulated vehicle (physics + MAVLink, like PX4 SITL)"
+    )
     p.add_argument("--link", default="udpout:127.0.0.1:14550", help="MAVLink link string")
     add_vehicle_args(p)
     p.add_argument("--rate-hz", type=float, default=100.0, help="odometry/control rate")
     p.add_argument("--physics-hz", type=float, default=1000.0)
     p.add_argument("--lockstep", action="store_true", help="advance time only on received commands")
-    p.add_argument("--start-m", type=_triple, default=(2.0, 0.0, 0.0), help="start position X,Y,Z (ENU)")
+    p.add_argument(
+        "--start-m", type=_triple, default=(2.0, 0.0, 0.0), help="start position X,Y,Z (ENU)"
+    )
     p.add_argument("--start-yaw-deg", type=float, default=0.0)
     p.add_argument("--latency-ms", type=float, default=0.0, help="odometry latency")
-    p.add_argument("--loss", type=float, default=0.0, help="odometry loss probability (real-time only)")
+    p.add_argument(
+        "--loss", type=float, default=0.0, help="odometry loss probability (real-time only)"
+    )
     p.add_argument("--noise", action="store_true", help="odometry noise (thesis Table 4.12)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--command-timeout-s", type=float, default=0.5, help="failsafe after this command gap")
+    p.add_argument(
+        "--command-timeout-s", type=float, default=0.5, help="failsafe after this command gap"
+    )
     p.add_argument("--velocity-frame", choices=("body_frd", "local_ned"), default="body_frd")
-    p.add_argument("--max-sim-s", type=float, default=None, help="stop after this much vehicle time")
-    p.add_argument("--exit-when-landed", action="store_true", help="exit once disarmed after a landing")
+    p.add_argument(
+        "--max-sim-s", type=float, default=None, help="stop after this much vehicle time"
+    )
+    p.add_argument(
+        "--exit-when-landed", action="store_true", help="exit once disarmed after a landing"
+    )
     p.add_argument("--tlog", default=None, help="write the vehicle's MAVLink traffic")
     return p
 
@@ -160,11 +217,22 @@ def _vehicle(args: argparse.Namespace) -> int:
     parse_link(args.link)
     try:
         cfg = VehicleConfig(
-            link=args.link, urdf=str(args.urdf), rate_hz=args.rate_hz, physics_hz=args.physics_hz,
-            lockstep=args.lockstep, start_m=args.start_m, start_yaw_deg=args.start_yaw_deg,
-            latency_ms=args.latency_ms, loss=args.loss, noise=args.noise, seed=args.seed,
-            command_timeout_s=args.command_timeout_s, velocity_frame=args.velocity_frame,
-            max_sim_s=args.max_sim_s, exit_when_landed=args.exit_when_landed, tlog=args.tlog,
+            link=args.link,
+            urdf=str(args.urdf),
+            rate_hz=args.rate_hz,
+            physics_hz=args.physics_hz,
+            lockstep=args.lockstep,
+            start_m=args.start_m,
+            start_yaw_deg=args.start_yaw_deg,
+            latency_ms=args.latency_ms,
+            loss=args.loss,
+            noise=args.noise,
+            seed=args.seed,
+            command_timeout_s=args.command_timeout_s,
+            velocity_frame=args.velocity_frame,
+            max_sim_s=args.max_sim_s,
+            exit_when_landed=args.exit_when_landed,
+            tlog=args.tlog,
         )
     except ValueError as exc:
         print(f"flightstack vehicle: error: {exc}", file=sys.stderr)
@@ -177,13 +245,24 @@ def _vehicle(args: argparse.Namespace) -> int:
 
 def _build_offboard(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = sub.add_parser("offboard", help="fly a controller on a task against a MAVLink vehicle")
-    p.add_argument("--link", default="udp:127.0.0.1:14550", help="MAVLink link string (udp: listens)")
+    p.add_argument(
+        "--link", default="udp:127.0.0.1:14550", help="MAVLink link string (udp: listens)"
+    )
     add_vehicle_args(p)
     add_flight_args(p)
-    p.add_argument("--rate-hz", type=float, default=100.0, help="control rate (the vehicle's odometry rate)")
-    p.add_argument("--log", type=Path, default=None, help="folder for offboard.tlog, offboard.csv, summary.json")
+    p.add_argument(
+        "--rate-hz", type=float, default=100.0, help="control rate (the vehicle's odometry rate)"
+    )
+    p.add_argument(
+        "--log",
+        type=Path,
+        default=None,
+        help="folder for offboard.tlog, offboard.csv, summary.json",
+    )
     p.add_argument("--heartbeat-timeout-s", type=float, default=10.0)
-    p.add_argument("--odometry-timeout-s", type=float, default=0.2, help="stop when odometry is older")
+    p.add_argument(
+        "--odometry-timeout-s", type=float, default=0.2, help="stop when odometry is older"
+    )
     p.add_argument("--no-land", action="store_true", help="do not command a landing at the end")
     p.set_defaults(task="nt03")
     return p
@@ -197,15 +276,28 @@ def _offboard(args: argparse.Namespace) -> int:
 
     parse_link(args.link)
     cfg = OffboardConfig(
-        link=args.link, controller=args.controller, task=args.task, gains=args.gains or default_gains(args.task),
-        rate_hz=args.rate_hz, reference_derivatives=args.reference_derivatives,
-        smooth_wn_rad_s=args.smooth_wn_rad_s, nt02_attitude=args.nt02_attitude, w_d_dot=args.w_d_dot,
-        fc_schedule=args.fc_schedule, duration_s=args.duration_s, log_dir=str(args.log) if args.log else None,
-        heartbeat_timeout_s=args.heartbeat_timeout_s, odometry_timeout_s=args.odometry_timeout_s,
-        land_at_end=not args.no_land, urdf=str(args.urdf),
+        link=args.link,
+        controller=args.controller,
+        task=args.task,
+        gains=args.gains or default_gains(args.task),
+        rate_hz=args.rate_hz,
+        reference_derivatives=args.reference_derivatives,
+        smooth_wn_rad_s=args.smooth_wn_rad_s,
+        nt02_attitude=args.nt02_attitude,
+        w_d_dot=args.w_d_dot,
+        fc_schedule=args.fc_schedule,
+        duration_s=args.duration_s,
+        log_dir=str(args.log) if args.log else None,
+        heartbeat_timeout_s=args.heartbeat_timeout_s,
+        odometry_timeout_s=args.odometry_timeout_s,
+        land_at_end=not args.no_land,
+        urdf=str(args.urdf),
     )
-    session = OffboardSession(cfg, load_vehicle(args.urdf, args.rotor_params),
-                              announce=lambda line: print(line, file=sys.stderr, flush=True))
+    session = OffboardSession(
+        cfg,
+        load_vehicle(args.urdf, args.rotor_params),
+        announce=lambda line: print(line, file=sys.stderr, flush=True),
+    )
     try:
         result = session.fly()
     except OffboardError as exc:
@@ -214,8 +306,11 @@ def _offboard(args: argparse.Namespace) -> int:
     except LinkError as exc:
         print(f"flightstack offboard: error: {exc}", file=sys.stderr)
         return 2
-    extra = {"cycles": session.cycles, "rejected_odometry": session.rejected_odometry,
-             "link": session.ep.stats.as_dict()}
+    extra = {
+        "cycles": session.cycles,
+        "rejected_odometry": session.rejected_odometry,
+        "link": session.ep.stats.as_dict(),
+    }
     if args.json:
         print(result_json(result, extra))
     elif result.kpi is not None:
@@ -228,8 +323,12 @@ def _offboard(args: argparse.Namespace) -> int:
 
 
 def _build_demo(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
-    p = sub.add_parser("demo", help="vehicle + offboard as two processes over UDP: fly NT03, print KPIs, plot")
-    p.add_argument("--out", type=Path, default=Path("demo_out"), help="folder for logs and the figure")
+    p = sub.add_parser(
+        "demo", help="vehicle + offboard as two processes over UDP: fly NT03, print KPIs, plot"
+    )
+    p.add_argument(
+        "--out", type=Path, default=Path("demo_out"), help="folder for logs and the figure"
+    )
     p.add_argument("--controller", default="hc")
     p.add_argument("--duration-s", type=float, default=None)
     p.add_argument("--rate-hz", type=float, default=100.0)

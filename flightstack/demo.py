@@ -39,8 +39,12 @@ def read_run_csv(path: Path) -> SimpleNamespace:
 
 
 def _start(args: list[str]) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "flightstack", *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(
+        [sys.executable, "-m", "flightstack", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
 
 
 def _port_from(proc: subprocess.Popen, timeout_s: float = 30.0) -> int:
@@ -59,16 +63,50 @@ def _port_from(proc: subprocess.Popen, timeout_s: float = 30.0) -> int:
     raise RuntimeError("the offboard process did not report its port")
 
 
-def run_demo(out: Path, controller: str = "hc", duration_s: float | None = None, rate_hz: float = 100.0) -> int:
+def run_demo(
+    out: Path, controller: str = "hc", duration_s: float | None = None, rate_hz: float = 100.0
+) -> int:
     out.mkdir(parents=True, exist_ok=True)
     extra = [] if duration_s is None else ["--duration-s", str(duration_s)]
-    print(f"demo: starting the offboard stack ({controller}, NT03, physics gains) on udp:127.0.0.1:0 ...")
-    off = _start(["offboard", "--link", "udp:127.0.0.1:0", "--controller", controller, "--task", "nt03",
-                  "--gains", "physics", "--rate-hz", str(rate_hz), "--log", str(out), "--json", *extra])
+    print(
+        f"demo: starting the offboard stack ({controller}, NT03, physics gains) on udp:127.0.0.1:0 ..."
+    )
+    off = _start(
+        [
+            "offboard",
+            "--link",
+            "udp:127.0.0.1:0",
+            "--controller",
+            controller,
+            "--task",
+            "nt03",
+            "--gains",
+            "physics",
+            "--rate-hz",
+            str(rate_hz),
+            "--log",
+            str(out),
+            "--json",
+            *extra,
+        ]
+    )
     port = _port_from(off)
-    print(f"demo: offboard listens on 127.0.0.1:{port}; starting the simulated vehicle (lockstep) ...")
-    veh = _start(["vehicle", "--link", f"udpout:127.0.0.1:{port}", "--lockstep", "--rate-hz", str(rate_hz),
-                  "--exit-when-landed", "--tlog", str(out / "vehicle.tlog")])
+    print(
+        f"demo: offboard listens on 127.0.0.1:{port}; starting the simulated vehicle (lockstep) ..."
+    )
+    veh = _start(
+        [
+            "vehicle",
+            "--link",
+            f"udpout:127.0.0.1:{port}",
+            "--lockstep",
+            "--rate-hz",
+            str(rate_hz),
+            "--exit-when-landed",
+            "--tlog",
+            str(out / "vehicle.tlog"),
+        ]
+    )
     t0 = time.perf_counter()
     try:
         stdout, stderr = off.communicate(timeout=600)
@@ -92,15 +130,26 @@ def run_demo(out: Path, controller: str = "hc", duration_s: float | None = None,
     print(format_kpi_table([(f"{controller}/nt03 MAVLink", kpis)]))
     events = [json.loads(x) for x in veh_out.splitlines() if x.startswith("{")]
     touchdown = [e for e in events if e.get("event") == "touchdown"]
-    print(f"demo: {result['cycles']} control cycles over MAVLink in {wall:.1f} s wall; "
-          f"link {result['link']}")
+    print(
+        f"demo: {result['cycles']} control cycles over MAVLink in {wall:.1f} s wall; "
+        f"link {result['link']}"
+    )
     if touchdown:
         print(f"demo: landed at {touchdown[-1]['speed_m_s']:.2f} m/s and disarmed")
     from flightstack.plots import tracking_figure
 
     run = read_run_csv(out / "offboard.csv")
     split = 20.0
-    f1 = tracking_figure([(controller, run)], out / "nt03_takeoff.png", "NT03 take-off and entry (0-20 s)", (0, split))
-    f2 = tracking_figure([(controller, run)], out / "nt03_circle.png", "NT03 circle (20 s on)", (split, 1e9))
-    print(f"demo: figures {f1} and {f2}; logs in {out}/ (offboard.tlog, vehicle.tlog, offboard.csv)")
+    f1 = tracking_figure(
+        [(controller, run)],
+        out / "nt03_takeoff.png",
+        "NT03 take-off and entry (0-20 s)",
+        (0, split),
+    )
+    f2 = tracking_figure(
+        [(controller, run)], out / "nt03_circle.png", "NT03 circle (20 s on)", (split, 1e9)
+    )
+    print(
+        f"demo: figures {f1} and {f2}; logs in {out}/ (offboard.tlog, vehicle.tlog, offboard.csv)"
+    )
     return 0

@@ -7,8 +7,13 @@ from typing import Any
 
 import numpy as np
 
-from dynamics.allocation import Allocation, actuation_report, force_matrix, moment_matrix
-from dynamics.allocation import u_to_speed_hz
+from dynamics.allocation import (
+    Allocation,
+    actuation_report,
+    force_matrix,
+    moment_matrix,
+    u_to_speed_hz,
+)
 from dynamics.rigid_body import STANDARD_GRAVITY_M_S2
 from dynamics.vehicle import VehicleModel
 
@@ -57,7 +62,9 @@ def format_inspection(info: dict[str, Any]) -> str:
     for r in info["rotors"]:
         pos = " ".join(f"{x:+.3f}" for x in r["position_m"])
         ax = " ".join(f"{x:+.3f}" for x in r["axis"])
-        lines.append(f"  {r['name']:<16}{pos:<28}{ax:<28}{r['turning_direction']:<6}{r['max_speed_hz']:.1f}")
+        lines.append(
+            f"  {r['name']:<16}{pos:<28}{ax:<28}{r['turning_direction']:<6}{r['max_speed_hz']:.1f}"
+        )
     lines.append(
         f"  rank F = {info['rank_F']}, rank M = {info['rank_M']}, rank [F; M] = {info['rank_A']}, "
         f"rank(M F_bar) = {info['rank_M_Fbar']}, cond([F; M]) = {info['cond_A']:.3f}"

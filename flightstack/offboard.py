@@ -42,7 +42,7 @@ class OffboardError(RuntimeError):
         self.exit_code = exit_code
 
 
-class _Terminate(Exception):
+class _TerminateError(Exception):
     pass
 
 
@@ -70,10 +70,17 @@ class OffboardConfig:
 
     def run_config(self) -> RunConfig:
         return RunConfig(
-            controller=self.controller, task=self.task, gains=self.gains,
-            reference_derivatives=self.reference_derivatives, smooth_wn_rad_s=self.smooth_wn_rad_s,
-            control_hz=self.rate_hz, physics_hz=self.rate_hz, duration_s=self.duration_s,
-            nt02_attitude=self.nt02_attitude, w_d_dot=self.w_d_dot, fc_schedule=self.fc_schedule,
+            controller=self.controller,
+            task=self.task,
+            gains=self.gains,
+            reference_derivatives=self.reference_derivatives,
+            smooth_wn_rad_s=self.smooth_wn_rad_s,
+            control_hz=self.rate_hz,
+            physics_hz=self.rate_hz,
+            duration_s=self.duration_s,
+            nt02_attitude=self.nt02_attitude,
+            w_d_dot=self.w_d_dot,
+            fc_schedule=self.fc_schedule,
             urdf=self.urdf,
         )
 
@@ -81,7 +88,9 @@ class OffboardConfig:
 class OffboardSession:
     """One offboard flight.  The constructor does no I/O; :meth:`fly` does."""
 
-    def __init__(self, cfg: OffboardConfig, vehicle: VehicleModel | None = None, announce=print) -> None:
+    def __init__(
+        self, cfg: OffboardConfig, vehicle: VehicleModel | None = None, announce=print
+    ) -> None:
         self.cfg = cfg
         self.vehicle = vehicle or load_vehicle(cfg.urdf or default_urdf_path())
         self.run_cfg = cfg.run_config()
@@ -90,14 +99,24 @@ class OffboardSession:
         dt = 1.0 / cfg.rate_hz
         self.n = int(round(self.task.duration_s * cfg.rate_hz))
         self.t_grid = np.arange(self.n) * dt
-        self.table = ReferenceSampler(self.task, cfg.reference_derivatives, dt, cfg.smooth_wn_rad_s).sample(self.t_grid)
+        self.table = ReferenceSampler(
+            self.task, cfg.reference_derivatives, dt, cfg.smooth_wn_rad_s
+        ).sample(self.t_grid)
         log_dir = Path(cfg.log_dir) if cfg.log_dir else None
         self.log_dir = log_dir
-        self.ep = MavEndpoint(cfg.link, codec.STACK_SYSTEM, codec.STACK_COMPONENT, peer_system=codec.VEHICLE_SYSTEM,
-                              tlog=log_dir / "offboard.tlog" if log_dir else None)
+        self.ep = MavEndpoint(
+            cfg.link,
+            codec.STACK_SYSTEM,
+            codec.STACK_COMPONENT,
+            peer_system=codec.VEHICLE_SYSTEM,
+            tlog=log_dir / "offboard.tlog" if log_dir else None,
+        )
         self.announce = announce
         nrot = self.vehicle.n_rotors
-        self.log = {k: np.full((self.n, m), np.nan) for k, m in (("p", 3), ("v", 3), ("q", 4), ("w", 3), ("u", nrot))}
+        self.log = {
+            k: np.full((self.n, m), np.nan)
+            for k, m in (("p", 3), ("v", 3), ("q", 4), ("w", 3), ("u", nrot))
+        }
         self.filled = np.zeros(self.n, dtype=bool)
         self.rejected_odometry = 0
         self.cycles = 0
@@ -117,7 +136,9 @@ class OffboardSession:
             self.ep.send(codec.stack_heartbeat())
             self._next_heartbeat = now + 1.0
 
-    def _wait(self, what: str, timeout_s: float, accept, resend=None, code: int = EXIT_NO_VEHICLE) -> Any:
+    def _wait(
+        self, what: str, timeout_s: float, accept, resend=None, code: int = EXIT_NO_VEHICLE
+    ) -> Any:
         deadline = time.monotonic() + timeout_s
         next_resend = 0.0
         while True:
@@ -139,25 +160,48 @@ class OffboardSession:
         def accept(m: Any) -> bool | None:
             if m.get_type() == "COMMAND_ACK" and m.command == msg.command:
                 if m.result != mavlink2.MAV_RESULT_ACCEPTED:
-                    raise OffboardError(f"the vehicle refused {name} (MAV_RESULT {m.result})", EXIT_REFUSED)
+                    raise OffboardError(
+                        f"the vehicle refused {name} (MAV_RESULT {m.result})", EXIT_REFUSED
+                    )
                 return True
             return None
 
-        self._wait(f"COMMAND_ACK for {name}", self.cfg.command_timeout_s, accept, lambda: self.ep.send(msg), EXIT_REFUSED)
+        self._wait(
+            f"COMMAND_ACK for {name}",
+            self.cfg.command_timeout_s,
+            accept,
+            lambda: self.ep.send(msg),
+            EXIT_REFUSED,
+        )
 
     # --- flight -----------------------------------------------------------------------------
 
     def connect(self) -> None:
         self.ep.open()
-        self.announce(json.dumps({"event": "listening" if self.ep.spec.kind == "udpin" else "started",
-                                  "link": str(self.ep.spec), "local_port": self.ep.local_port}))
-        hint = (" If both ends listen (udp:/udpin:), start the vehicle with udpout:HOST:PORT."
-                if self.ep.spec.kind == "udpin" else " Is the vehicle listening on that port?")
+        self.announce(
+            json.dumps(
+                {
+                    "event": "listening" if self.ep.spec.kind == "udpin" else "started",
+                    "link": str(self.ep.spec),
+                    "local_port": self.ep.local_port,
+                }
+            )
+        )
+        hint = (
+            " If both ends listen (udp:/udpin:), start the vehicle with udpout:HOST:PORT."
+            if self.ep.spec.kind == "udpin"
+            else " Is the vehicle listening on that port?"
+        )
         try:
-            self._wait("HEARTBEAT from the vehicle (system 1)", self.cfg.heartbeat_timeout_s,
-                       lambda m: True if m.get_type() == "HEARTBEAT" else None)
+            self._wait(
+                "HEARTBEAT from the vehicle (system 1)",
+                self.cfg.heartbeat_timeout_s,
+                lambda m: True if m.get_type() == "HEARTBEAT" else None,
+            )
         except OffboardError as exc:
-            raise OffboardError(f"{exc}: is the vehicle running and sending to this port?{hint}", exc.exit_code) from None
+            raise OffboardError(
+                f"{exc}: is the vehicle running and sending to this port?{hint}", exc.exit_code
+            ) from None
 
     def fly(self) -> RunResult:
         """Connect, arm, enter OFFBOARD and fly the task; returns the logged time series."""
@@ -170,7 +214,7 @@ class OffboardSession:
             self._loop()
             if self.cfg.land_at_end:
                 self.ep.send(codec.land_command())
-        except (KeyboardInterrupt, _Terminate):
+        except (KeyboardInterrupt, _TerminateError):
             self.announce(json.dumps({"event": "interrupted", "action": "disarm"}))
             self._safe_send(codec.arm_command(False))
             raise KeyboardInterrupt from None
@@ -182,7 +226,7 @@ class OffboardSession:
         return result
 
     def _sigterm(self, *_: object) -> None:
-        raise _Terminate()
+        raise _TerminateError()
 
     def _safe_send(self, msg: Any) -> None:
         try:
@@ -203,7 +247,9 @@ class OffboardSession:
             if stale > cfg.odometry_timeout_s:
                 raise OffboardError(
                     f"stale odometry: no valid ODOMETRY for {stale:.2f} s (limit {cfg.odometry_timeout_s} s); "
-                    "stopped commanding", EXIT_STALE)
+                    "stopped commanding",
+                    EXIT_STALE,
+                )
             for msg in self._poll(max(0.001, cfg.odometry_timeout_s - stale)):
                 if msg.get_type() != "ODOMETRY":
                     continue
@@ -227,11 +273,21 @@ class OffboardSession:
                     state_ref = True
                 u = self.controller.update(self.t_grid[k], odo.state, ref)
                 if not np.all(np.isfinite(u)):
-                    raise OffboardError(f"controller produced a non-finite command at t = {self.t_grid[k]:.3f} s; "
-                                        "stopped commanding", 1)
-                self.ep.send(codec.encode_actuators(u, self.vehicle.max_speed_hz, odo.time_usec, armed=True))
+                    raise OffboardError(
+                        f"controller produced a non-finite command at t = {self.t_grid[k]:.3f} s; "
+                        "stopped commanding",
+                        1,
+                    )
+                self.ep.send(
+                    codec.encode_actuators(u, self.vehicle.max_speed_hz, odo.time_usec, armed=True)
+                )
                 s = odo.state
-                self.log["p"][k], self.log["v"][k], self.log["q"][k], self.log["w"][k] = s.p_W, s.v_W, s.q_WB, s.w_B
+                self.log["p"][k], self.log["v"][k], self.log["q"][k], self.log["w"][k] = (
+                    s.p_W,
+                    s.v_W,
+                    s.q_WB,
+                    s.w_B,
+                )
                 self.log["u"][k] = u
                 self.filled[k] = True
                 self.cycles += 1
@@ -244,18 +300,42 @@ class OffboardSession:
         lg = self.log
         kpi = None
         if m.sum() >= 2:
-            kpi = compute_kpis(self.t_grid[m], lg["p"][m], lg["q"][m], self.table["p"][m], self.table["q"][m],
-                               lg["u"][m], u_max)
-        return RunResult(self.run_cfg, self.t_grid[m], lg["p"][m], lg["v"][m], lg["q"][m], lg["w"][m],
-                         self.table["p"][m], self.table["q"][m], lg["u"][m], u_max, kpi, None, wall_s)
+            kpi = compute_kpis(
+                self.t_grid[m],
+                lg["p"][m],
+                lg["q"][m],
+                self.table["p"][m],
+                self.table["q"][m],
+                lg["u"][m],
+                u_max,
+            )
+        return RunResult(
+            self.run_cfg,
+            self.t_grid[m],
+            lg["p"][m],
+            lg["v"][m],
+            lg["q"][m],
+            lg["w"][m],
+            self.table["p"][m],
+            self.table["q"][m],
+            lg["u"][m],
+            u_max,
+            kpi,
+            None,
+            wall_s,
+        )
 
     def write_logs(self, result: RunResult) -> None:
         if self.log_dir is None:
             return
         self.log_dir.mkdir(parents=True, exist_ok=True)
         result.write_csv(self.log_dir / "offboard.csv")
-        summary = {"cycles": self.cycles, "rejected_odometry": self.rejected_odometry, "link": self.ep.stats.as_dict(),
-                   "kpi": None if result.kpi is None else result.kpi.as_dict()}
+        summary = {
+            "cycles": self.cycles,
+            "rejected_odometry": self.rejected_odometry,
+            "link": self.ep.stats.as_dict(),
+            "kpi": None if result.kpi is None else result.kpi.as_dict(),
+        }
         (self.log_dir / "summary.json").write_text(json.dumps(summary, indent=2))
 
 

@@ -23,8 +23,12 @@ def _euler_deg(q: np.ndarray) -> np.ndarray:
     return np.degrees(np.unwrap(np.radians(e), axis=0))
 
 
-def tracking_figure(runs: Sequence[tuple[str, object]], path: str | Path, title: str = "",
-                    window_s: tuple[float, float] | None = None) -> Path:
+def tracking_figure(
+    runs: Sequence[tuple[str, object]],
+    path: str | Path,
+    title: str = "",
+    window_s: tuple[float, float] | None = None,
+) -> Path:
     """Position/attitude against reference and the error norms, for one or more runs.
 
     ``runs`` holds (label, result) pairs where a result has ``t_s, p_W, q_WB, p_r, q_r``.
@@ -33,7 +37,11 @@ def tracking_figure(runs: Sequence[tuple[str, object]], path: str | Path, title:
     ref_drawn = False
     for label, r in runs:
         t = r.t_s  # type: ignore[attr-defined]
-        sel = np.ones_like(t, dtype=bool) if window_s is None else (t >= window_s[0]) & (t <= window_s[1])
+        sel = (
+            np.ones_like(t, dtype=bool)
+            if window_s is None
+            else (t >= window_s[0]) & (t <= window_s[1])
+        )
         t = t[sel]
         p, pr = r.p_W[sel], r.p_r[sel]  # type: ignore[attr-defined]
         e, er = _euler_deg(r.q_WB[sel]), _euler_deg(r.q_r[sel])  # type: ignore[attr-defined]
@@ -46,7 +54,9 @@ def tracking_figure(runs: Sequence[tuple[str, object]], path: str | Path, title:
             axes[i, 0].set_ylabel(_POS[i])
             axes[i, 1].set_ylabel(_ATT[i])
         ref_drawn = True
-        axes[3, 0].semilogy(t, np.maximum(np.linalg.norm(p - pr, axis=1), 1e-9), lw=1.0, label=label)
+        axes[3, 0].semilogy(
+            t, np.maximum(np.linalg.norm(p - pr, axis=1), 1e-9), lw=1.0, label=label
+        )
         ea = np.degrees(attitude_error_rad(r.q_WB[sel], r.q_r[sel]))  # type: ignore[attr-defined]
         axes[3, 1].semilogy(t, np.maximum(ea, 1e-9), lw=1.0, label=label)
     axes[3, 0].set_ylabel("|e_p| [m]")

@@ -79,7 +79,9 @@ class RunConfig:
             raise RunError(
                 f"physics_hz ({self.physics_hz}) must be an integer multiple of control_hz ({self.control_hz})"
             )
-        if self.duration_s is not None and not (self.duration_s > 0 and math.isfinite(self.duration_s)):
+        if self.duration_s is not None and not (
+            self.duration_s > 0 and math.isfinite(self.duration_s)
+        ):
             raise RunError(f"duration_s must be positive, got {self.duration_s!r}")
         if not self.divergence_bound_m > 0:
             raise RunError("divergence_bound_m must be positive")
@@ -125,8 +127,12 @@ class RunResult:
             names += [f"{prefix}_{lab}" for lab in labels]
             cols[prefix] = arr
         names += [f"u{i + 1}_hz2" for i in range(self.u_hz2.shape[1])]
-        data = np.hstack([cols["t_s"], *(cols[k] for k in ("p", "v", "q", "w", "p_ref", "q_ref")), self.u_hz2])
-        np.savetxt(path, data, delimiter=",", header="t_s," + ",".join(names), comments="", fmt="%.9g")
+        data = np.hstack(
+            [cols["t_s"], *(cols[k] for k in ("p", "v", "q", "w", "p_ref", "q_ref")), self.u_hz2]
+        )
+        np.savetxt(
+            path, data, delimiter=",", header="t_s," + ",".join(names), comments="", fmt="%.9g"
+        )
 
 
 def build_plant(cfg: RunConfig, vehicle: VehicleModel, task: Task) -> Simulator:
@@ -169,8 +175,16 @@ def run_closed_loop(
     controller = build_controller(cfg, vehicle)
     noise = MeasurementNoise(NoiseConfig(), np.random.default_rng(cfg.seed)) if cfg.noise else None
     sub = int(round(cfg.physics_hz / cfg.control_hz))
-    sim.reset(task.initial_state, u_hz2=None if task.ground_start else sim.allocation.hover_u(vehicle.mass_kg, sim.config.g_m_s2))
-    log = {k: np.zeros((n, m)) for k, m in (("p", 3), ("v", 3), ("q", 4), ("w", 3), ("u", vehicle.n_rotors))}
+    sim.reset(
+        task.initial_state,
+        u_hz2=None
+        if task.ground_start
+        else sim.allocation.hover_u(vehicle.mass_kg, sim.config.g_m_s2),
+    )
+    log = {
+        k: np.zeros((n, m))
+        for k, m in (("p", 3), ("v", 3), ("q", 4), ("w", 3), ("u", vehicle.n_rotors))
+    }
     diverged: str | None = None
     wall0 = time.perf_counter()
     state = sim.state
@@ -178,7 +192,12 @@ def run_closed_loop(
     k = 0
     for k in range(n):
         state = sim.state
-        log["p"][k], log["v"][k], log["q"][k], log["w"][k] = state.p_W, state.v_W, state.q_WB, state.w_B
+        log["p"][k], log["v"][k], log["q"][k], log["w"][k] = (
+            state.p_W,
+            state.v_W,
+            state.q_WB,
+            state.w_B,
+        )
         meas = noise.apply(state) if noise else state
         u = controller.update(t_grid[k], meas, reference_row(table, k))
         log["u"][k] = u
@@ -194,10 +213,30 @@ def run_closed_loop(
     u_max = np.array([r.max_u_hz2 for r in vehicle.rotors])
     kpi = None
     if t_grid[m - 1] >= cfg.from_s:
-        kpi = compute_kpis(t_grid[:m], log["p"][:m], log["q"][:m], table["p"][:m], table["q"][:m], log["u"][:m], u_max, cfg.from_s)
+        kpi = compute_kpis(
+            t_grid[:m],
+            log["p"][:m],
+            log["q"][:m],
+            table["p"][:m],
+            table["q"][:m],
+            log["u"][:m],
+            u_max,
+            cfg.from_s,
+        )
     return RunResult(
-        cfg, t_grid[:m], log["p"][:m], log["v"][:m], log["q"][:m], log["w"][:m],
-        table["p"][:m], table["q"][:m], log["u"][:m], u_max, kpi, diverged, wall,
+        cfg,
+        t_grid[:m],
+        log["p"][:m],
+        log["v"][:m],
+        log["q"][:m],
+        log["w"][:m],
+        table["p"][:m],
+        table["q"][:m],
+        log["u"][:m],
+        u_max,
+        kpi,
+        diverged,
+        wall,
     )
 
 
@@ -209,7 +248,9 @@ def _divergence(state: State, u: Vec, p_r: Vec, bound_m: float, t: float) -> str
     e = state.p_W - p_r
     err = math.sqrt(float(e @ e))
     if err > bound_m:
-        return f"position error {err:.2f} m exceeds the divergence bound {bound_m} m at t = {t:.3f} s"
+        return (
+            f"position error {err:.2f} m exceeds the divergence bound {bound_m} m at t = {t:.3f} s"
+        )
     return None
 
 

@@ -20,11 +20,11 @@ from __future__ import annotations
 
 import csv
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import tomllib
 from numpy.typing import NDArray
 from scipy.interpolate import BPoly
 
@@ -157,7 +157,12 @@ class Septic:
 
 
 def _state(p: Vec, v: Vec, rpy_deg: Vec) -> State:
-    return State(np.asarray(p, float), np.asarray(v, float), quat_from_euler_zyx(np.asarray(rpy_deg) * DEG), np.zeros(3))
+    return State(
+        np.asarray(p, float),
+        np.asarray(v, float),
+        quat_from_euler_zyx(np.asarray(rpy_deg) * DEG),
+        np.zeros(3),
+    )
 
 
 # --- the thesis tasks --------------------------------------------------------------------
@@ -175,12 +180,18 @@ def nt01(duration_s: float = 60.0, rate_rad_s: float = CIRCLE_RATE_RAD_S) -> Tas
     steps = Steps(tuple(steps_t[i] for i in order), tuple(jumps[i] for i in order))
     v0 = CIRCLE_RADIUS_M * rate_rad_s
     return Task(
-        "nt01", duration_s, pos, Constant(np.array([-7 * DEG, 0.0, 90 * DEG])), steps,
+        "nt01",
+        duration_s,
+        pos,
+        Constant(np.array([-7 * DEG, 0.0, 90 * DEG])),
+        steps,
         _state([2, 0, 1], [0, v0, 0], [-7, 0, 90]),
     )
 
 
-def nt02(duration_s: float = 60.0, attitude: str = "x0", rate_rad_s: float = CIRCLE_RATE_RAD_S) -> Task:
+def nt02(
+    duration_s: float = 60.0, attitude: str = "x0", rate_rad_s: float = CIRCLE_RATE_RAD_S
+) -> Task:
     """Circle at z = 1, yaw ramp at the circle rate.
 
     ``attitude="x0"``: roll 7 deg, pitch 0 (the thesis' initial state, default);
@@ -192,10 +203,14 @@ def nt02(duration_s: float = 60.0, attitude: str = "x0", rate_rad_s: float = CIR
     pos = Circle(np.array([0.0, 0.0, 1.0]), CIRCLE_RADIUS_M, rate_rad_s)
     euler = Ramp(np.array([rp[0] * DEG, rp[1] * DEG, 0.0]), np.array([0.0, 0.0, rate_rad_s]))
     v0 = CIRCLE_RADIUS_M * rate_rad_s
-    return Task("nt02", duration_s, pos, euler, Steps(), _state([2, 0, 1], [0, v0, 0], [rp[0], rp[1], 0]))
+    return Task(
+        "nt02", duration_s, pos, euler, Steps(), _state([2, 0, 1], [0, v0, 0], [rp[0], rp[1], 0])
+    )
 
 
-def nt03(duration_s: float = 60.0, rate_rad_s: float = CIRCLE_RATE_RAD_S, altitude_m: float = 2.0) -> Task:
+def nt03(
+    duration_s: float = 60.0, rate_rad_s: float = CIRCLE_RATE_RAD_S, altitude_m: float = 2.0
+) -> Task:
     """Physics-based task: take-off, roll, a C^3 entry manoeuvre, then 40 s on the circle."""
     z = altitude_m
     circle = Circle(np.array([0.0, 0.0, z]), CIRCLE_RADIUS_M, rate_rad_s, t0_s=20.0)
@@ -211,16 +226,27 @@ def nt03(duration_s: float = 60.0, rate_rad_s: float = CIRCLE_RATE_RAD_S, altitu
         ((-7 * DEG, 0.0, 0.0), (7 * DEG, 3.5 * DEG, 0.0), (7 * DEG, 3.5 * DEG, 0.0)),
     )
     return Task(
-        "nt03", duration_s, pos, Constant(zero), steps, _state(start, zero, zero),
-        ground_start=True, phase_split_s=(20.0,),
+        "nt03",
+        duration_s,
+        pos,
+        Constant(zero),
+        steps,
+        _state(start, zero, zero),
+        ground_start=True,
+        phase_split_s=(20.0,),
     )
 
 
 def hover(duration_s: float = 10.0, position_m: Vec | None = None, yaw_deg: float = 0.0) -> Task:
     p = np.array([0.0, 0.0, 1.0]) if position_m is None else np.asarray(position_m, float)
     return Task(
-        "hover", duration_s, Constant(p), Constant(np.array([0.0, 0.0, yaw_deg * DEG])), Steps(),
-        _state(p, np.zeros(3), [0, 0, yaw_deg]), ground_start=bool(p[2] <= 0.0),
+        "hover",
+        duration_s,
+        Constant(p),
+        Constant(np.array([0.0, 0.0, yaw_deg * DEG])),
+        Steps(),
+        _state(p, np.zeros(3), [0, 0, yaw_deg]),
+        ground_start=bool(p[2] <= 0.0),
     )
 
 
@@ -244,8 +270,13 @@ def waypoints(path: str | Path) -> Task:
     euler = Septic(list(t), [[euler_pts[k], euler_vel[k], zero, zero] for k in range(len(t))])
     p0 = pts[0]
     return Task(
-        Path(path).stem, float(t[-1]), _Clamped(pos, t[0], t[-1]), _Clamped(euler, t[0], t[-1]),
-        Steps(), _state(p0, zero, [0, 0, yaw[0] / DEG]), ground_start=bool(p0[2] <= 0.0),
+        Path(path).stem,
+        float(t[-1]),
+        _Clamped(pos, t[0], t[-1]),
+        _Clamped(euler, t[0], t[-1]),
+        Steps(),
+        _state(p0, zero, [0, 0, yaw[0] / DEG]),
+        ground_start=bool(p0[2] <= 0.0),
     )
 
 
@@ -285,7 +316,9 @@ def _read_waypoints(path: Path) -> tuple[Vec, Vec, Vec]:
         pts = np.array([[float(r[k]) for k in ("x_m", "y_m", "z_m")] for r in rows])  # type: ignore[arg-type]
         yaw = np.array([float(r.get("yaw_deg", 0.0) or 0.0) * DEG for r in rows])  # type: ignore[arg-type]
     except (KeyError, ValueError, TypeError) as exc:
-        raise TaskError(f"{path}: each waypoint needs numeric t_s, x_m, y_m, z_m (optional yaw_deg): {exc}") from exc
+        raise TaskError(
+            f"{path}: each waypoint needs numeric t_s, x_m, y_m, z_m (optional yaw_deg): {exc}"
+        ) from exc
     if not (np.all(np.isfinite(t)) and np.all(np.isfinite(pts)) and np.all(np.isfinite(yaw))):
         raise TaskError(f"{path}: waypoint values must be finite")
     if np.any(np.diff(t) <= 0):
@@ -293,7 +326,9 @@ def _read_waypoints(path: Path) -> tuple[Vec, Vec, Vec]:
     return t, pts, yaw
 
 
-def make_task(name_or_path: str, duration_s: float | None = None, nt02_attitude: str = "x0") -> Task:
+def make_task(
+    name_or_path: str, duration_s: float | None = None, nt02_attitude: str = "x0"
+) -> Task:
     """``nt01``, ``nt02``, ``nt03``, ``hover`` or a waypoint file path."""
     kw = {} if duration_s is None else {"duration_s": duration_s}
     if name_or_path == "nt01":
@@ -307,10 +342,19 @@ def make_task(name_or_path: str, duration_s: float | None = None, nt02_attitude:
     if Path(name_or_path).suffix.lower() in (".csv", ".toml"):
         task = waypoints(name_or_path)
         if duration_s is not None:
-            task = Task(task.name, duration_s, task.position, task.euler_smooth, task.steps,
-                        task.initial_state, task.ground_start)
+            task = Task(
+                task.name,
+                duration_s,
+                task.position,
+                task.euler_smooth,
+                task.steps,
+                task.initial_state,
+                task.ground_start,
+            )
         return task
-    raise TaskError(f"unknown task {name_or_path!r}; choose one of {TASKS} or a .csv/.toml waypoint file")
+    raise TaskError(
+        f"unknown task {name_or_path!r}; choose one of {TASKS} or a .csv/.toml waypoint file"
+    )
 
 
 # --- attitude references ------------------------------------------------------------------
@@ -321,7 +365,9 @@ def euler_rates_to_body(delta: Vec, d_delta: Vec, dd_delta: Vec) -> tuple[Vec, V
     ph, th = delta[:, 0], delta[:, 1]
     dph, dth, dps = d_delta[:, 0], d_delta[:, 1], d_delta[:, 2]
     sph, cph, sth, cth = np.sin(ph), np.cos(ph), np.sin(th), np.cos(th)
-    w = np.column_stack([dph - sth * dps, cph * dth + cth * sph * dps, -sph * dth + cth * cph * dps])
+    w = np.column_stack(
+        [dph - sth * dps, cph * dth + cth * sph * dps, -sph * dth + cth * cph * dps]
+    )
     a, b, c = dd_delta[:, 0], dd_delta[:, 1], dd_delta[:, 2]
     w_dot = np.column_stack(
         [
@@ -396,7 +442,9 @@ class ReferenceSampler:
 
     def __post_init__(self) -> None:
         if self.policy not in REFERENCE_POLICIES:
-            raise TaskError(f"reference_derivatives must be one of {REFERENCE_POLICIES}, got {self.policy!r}")
+            raise TaskError(
+                f"reference_derivatives must be one of {REFERENCE_POLICIES}, got {self.policy!r}"
+            )
         if not (self.smooth_wn_rad_s > 0 and math.isfinite(self.smooth_wn_rad_s)):
             raise TaskError(f"smooth_wn_rad_s must be positive, got {self.smooth_wn_rad_s!r}")
 
@@ -427,6 +475,12 @@ class ReferenceSampler:
 def reference_row(table: dict[str, Vec], k: int) -> Reference:
     """Row ``k`` of a sampled table as a :class:`Reference`."""
     return Reference(
-        table["p"][k], table["v"][k], table["a"][k], table["j"][k], table["q"][k], table["w"][k],
-        table["w_dot"][k], table["s"][k],
+        table["p"][k],
+        table["v"][k],
+        table["a"][k],
+        table["j"][k],
+        table["q"][k],
+        table["w"][k],
+        table["w_dot"][k],
+        table["s"][k],
     )

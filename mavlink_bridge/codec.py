@@ -67,10 +67,24 @@ def encode_odometry(
         raise CodecError(f"velocity_frame must be body_frd or local_ned, got {velocity_frame!r}")
     w = flu_to_frd(state.w_B)
     return mavlink2.MAVLink_odometry_message(
-        int(time_usec), mavlink2.MAV_FRAME_LOCAL_NED, child,
-        float(p_ned[0]), float(p_ned[1]), float(p_ned[2]), [float(x) for x in q_ned],
-        float(v[0]), float(v[1]), float(v[2]), float(w[0]), float(w[1]), float(w[2]),
-        NAN21, NAN21, int(reset_counter) % 256, mavlink2.MAV_ESTIMATOR_TYPE_NAIVE, 100,
+        int(time_usec),
+        mavlink2.MAV_FRAME_LOCAL_NED,
+        child,
+        float(p_ned[0]),
+        float(p_ned[1]),
+        float(p_ned[2]),
+        [float(x) for x in q_ned],
+        float(v[0]),
+        float(v[1]),
+        float(v[2]),
+        float(w[0]),
+        float(w[1]),
+        float(w[2]),
+        NAN21,
+        NAN21,
+        int(reset_counter) % 256,
+        mavlink2.MAV_ESTIMATOR_TYPE_NAIVE,
+        100,
     )
 
 
@@ -78,7 +92,18 @@ def decode_odometry(msg: mavlink2.MAVLink_odometry_message) -> Odometry:
     """ODOMETRY -> controller frames; non-finite values and unknown frames are refused."""
     if msg.frame_id != mavlink2.MAV_FRAME_LOCAL_NED:
         raise CodecError(f"ODOMETRY frame_id {msg.frame_id} is not MAV_FRAME_LOCAL_NED")
-    vals = [msg.x, msg.y, msg.z, *msg.q, msg.vx, msg.vy, msg.vz, msg.rollspeed, msg.pitchspeed, msg.yawspeed]
+    vals = [
+        msg.x,
+        msg.y,
+        msg.z,
+        *msg.q,
+        msg.vx,
+        msg.vy,
+        msg.vz,
+        msg.rollspeed,
+        msg.pitchspeed,
+        msg.yawspeed,
+    ]
     if not all(math.isfinite(v) for v in vals):
         raise CodecError("ODOMETRY has non-finite values")
     q_ned = np.array(msg.q, dtype=float)
@@ -93,9 +118,13 @@ def decode_odometry(msg: mavlink2.MAVLink_odometry_message) -> Odometry:
     elif msg.child_frame_id == mavlink2.MAV_FRAME_LOCAL_NED:
         v_W = ned_to_enu(v)
     else:
-        raise CodecError(f"ODOMETRY child_frame_id {msg.child_frame_id} is neither BODY_FRD nor LOCAL_NED")
+        raise CodecError(
+            f"ODOMETRY child_frame_id {msg.child_frame_id} is neither BODY_FRD nor LOCAL_NED"
+        )
     state = State(
-        ned_to_enu(np.array([msg.x, msg.y, msg.z], dtype=float)), v_W, q_WB,
+        ned_to_enu(np.array([msg.x, msg.y, msg.z], dtype=float)),
+        v_W,
+        q_WB,
         frd_to_flu(np.array([msg.rollspeed, msg.pitchspeed, msg.yawspeed], dtype=float)),
     )
     return Odometry(int(msg.time_usec), state, int(msg.reset_counter))
@@ -113,9 +142,13 @@ def encode_actuators(
     w = np.sqrt(np.maximum(u, 0.0))
     controls = np.zeros(16)
     controls[: u.size] = np.clip(w / np.asarray(max_speed_hz, dtype=float), 0.0, 1.0)
-    mode = mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mavlink2.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
+    mode = mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (
+        mavlink2.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0
+    )
     flags = HIL_FLAG_LOCKSTEP if lockstep else 0
-    return mavlink2.MAVLink_hil_actuator_controls_message(int(time_usec), controls.tolist(), mode, flags)
+    return mavlink2.MAVLink_hil_actuator_controls_message(
+        int(time_usec), controls.tolist(), mode, flags
+    )
 
 
 def decode_actuators(msg: mavlink2.MAVLink_hil_actuator_controls_message, max_speed_hz: Vec) -> Vec:
@@ -133,7 +166,9 @@ def actuators_armed(msg: mavlink2.MAVLink_hil_actuator_controls_message) -> bool
 
 
 def vehicle_heartbeat(armed: bool, custom_mode: int) -> mavlink2.MAVLink_heartbeat_message:
-    base = mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mavlink2.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
+    base = mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (
+        mavlink2.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0
+    )
     state = mavlink2.MAV_STATE_ACTIVE if armed else mavlink2.MAV_STATE_STANDBY
     return mavlink2.MAVLink_heartbeat_message(
         mavlink2.MAV_TYPE_HEXAROTOR, mavlink2.MAV_AUTOPILOT_PX4, base, custom_mode, state, 3
@@ -142,7 +177,12 @@ def vehicle_heartbeat(armed: bool, custom_mode: int) -> mavlink2.MAVLink_heartbe
 
 def stack_heartbeat() -> mavlink2.MAVLink_heartbeat_message:
     return mavlink2.MAVLink_heartbeat_message(
-        mavlink2.MAV_TYPE_ONBOARD_CONTROLLER, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, mavlink2.MAV_STATE_ACTIVE, 3
+        mavlink2.MAV_TYPE_ONBOARD_CONTROLLER,
+        mavlink2.MAV_AUTOPILOT_INVALID,
+        0,
+        0,
+        mavlink2.MAV_STATE_ACTIVE,
+        3,
     )
 
 
@@ -161,7 +201,9 @@ def arm_command(arm: bool) -> mavlink2.MAVLink_command_long_message:
 
 def offboard_mode_command() -> mavlink2.MAVLink_command_long_message:
     return command_long(
-        mavlink2.MAV_CMD_DO_SET_MODE, float(mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(PX4_MAIN_MODE_OFFBOARD)
+        mavlink2.MAV_CMD_DO_SET_MODE,
+        float(mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED),
+        float(PX4_MAIN_MODE_OFFBOARD),
     )
 
 
@@ -170,4 +212,6 @@ def land_command() -> mavlink2.MAVLink_command_long_message:
 
 
 def command_ack(command: int, result: int) -> mavlink2.MAVLink_command_ack_message:
-    return mavlink2.MAVLink_command_ack_message(command, result, 0, 0, STACK_SYSTEM, STACK_COMPONENT)
+    return mavlink2.MAVLink_command_ack_message(
+        command, result, 0, 0, STACK_SYSTEM, STACK_COMPONENT
+    )

@@ -63,17 +63,25 @@ def parse_link(text: str) -> LinkSpec:
     if scheme == "serial":
         device, _, baud = rest.rpartition(":")
         if not device or not baud.isdigit() or int(baud) <= 0:
-            raise LinkError(f"bad link string {text!r}: expected serial:DEVICE:BAUD, e.g. serial:/dev/serial0:921600")
+            raise LinkError(
+                f"bad link string {text!r}: expected serial:DEVICE:BAUD, e.g. serial:/dev/serial0:921600"
+            )
         return LinkSpec("serial", device=device, baud=int(baud))
     if scheme not in ("udp", "udpin", "udpout", "tcp"):
-        raise LinkError(f"bad link string {text!r}: unknown scheme {scheme!r}; expected {LINK_FORMS}")
+        raise LinkError(
+            f"bad link string {text!r}: unknown scheme {scheme!r}; expected {LINK_FORMS}"
+        )
     host, _, port = rest.rpartition(":")
     if not host or not port.isdigit():
-        raise LinkError(f"bad link string {text!r}: expected {scheme}:HOST:PORT, e.g. {scheme}:127.0.0.1:14550")
+        raise LinkError(
+            f"bad link string {text!r}: expected {scheme}:HOST:PORT, e.g. {scheme}:127.0.0.1:14550"
+        )
     p = int(port)
     listen = scheme in ("udp", "udpin")
     if not (0 <= p <= 65535) or (p == 0 and not listen):
-        raise LinkError(f"bad link string {text!r}: port must be 1-65535 (0 only for a listening udp link)")
+        raise LinkError(
+            f"bad link string {text!r}: port must be 1-65535 (0 only for a listening udp link)"
+        )
     return LinkSpec("udpin" if listen else scheme, host=host, port=p)
 
 
@@ -88,13 +96,17 @@ class _Udp:
             if spec.kind == "udpin":
                 self.sock.bind((spec.host, spec.port))
             else:
-                self.sock.bind(("0.0.0.0" if spec.host not in ("127.0.0.1", "localhost") else spec.host, 0))
+                self.sock.bind(
+                    ("0.0.0.0" if spec.host not in ("127.0.0.1", "localhost") else spec.host, 0)
+                )
                 self.peer = (socket.gethostbyname(spec.host), spec.port)
         except OSError as exc:
             self.sock.close()
             if exc.errno == errno.EADDRINUSE:
-                raise LinkError(f"{spec}: port {spec.port} is busy (another program listens there); "
-                                "choose another port or stop that program") from exc
+                raise LinkError(
+                    f"{spec}: port {spec.port} is busy (another program listens there); "
+                    "choose another port or stop that program"
+                ) from exc
             raise LinkError(f"{spec}: cannot open the socket ({exc.strerror})") from exc
         self.sock.setblocking(False)
         # Room for bursts (a flood of stray datagrams must not push out the peer's traffic).
@@ -146,7 +158,9 @@ class _Tcp:
         try:
             self.sock = socket.create_connection((spec.host, spec.port), timeout=5.0)
         except OSError as exc:
-            raise LinkError(f"{spec}: cannot connect ({exc}); is a TCP server listening there?") from exc
+            raise LinkError(
+                f"{spec}: cannot connect ({exc}); is a TCP server listening there?"
+            ) from exc
         self.sock.setblocking(False)
         self.local_port = int(self.sock.getsockname()[1])
         self.datagrams = False
@@ -240,7 +254,12 @@ class LinkStats:
     by_type: dict[str, int] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
-        return {"received": self.received, "sent": self.sent, "bad_data": self.bad_data, "foreign": self.foreign}
+        return {
+            "received": self.received,
+            "sent": self.sent,
+            "bad_data": self.bad_data,
+            "foreign": self.foreign,
+        }
 
 
 class MavEndpoint:
@@ -253,7 +272,11 @@ class MavEndpoint:
     """
 
     def __init__(
-        self, link: str | LinkSpec, system: int, component: int, peer_system: int = 1,
+        self,
+        link: str | LinkSpec,
+        system: int,
+        component: int,
+        peer_system: int = 1,
         tlog: str | Path | None = None,
     ) -> None:
         self.spec = link if isinstance(link, LinkSpec) else parse_link(link)

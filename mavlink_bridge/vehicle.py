@@ -63,18 +63,24 @@ class VehicleConfig:
             raise ValueError(f"rate_hz must be in [1, 1000], got {self.rate_hz}")
         ratio = self.physics_hz / self.rate_hz
         if abs(ratio - round(ratio)) > 1e-9:
-            raise ValueError(f"physics_hz ({self.physics_hz}) must be a multiple of rate_hz ({self.rate_hz})")
+            raise ValueError(
+                f"physics_hz ({self.physics_hz}) must be a multiple of rate_hz ({self.rate_hz})"
+            )
         if not (0.0 <= self.loss < 1.0):
             raise ValueError(f"loss must be a probability in [0, 1), got {self.loss}")
         if self.latency_ms < 0:
             raise ValueError(f"latency_ms must be >= 0, got {self.latency_ms}")
         if self.lockstep and self.loss > 0:
-            raise ValueError("--loss needs real-time mode: in lockstep a lost ODOMETRY stalls vehicle time")
+            raise ValueError(
+                "--loss needs real-time mode: in lockstep a lost ODOMETRY stalls vehicle time"
+            )
         if self.command_timeout_s <= 0:
             raise ValueError("command_timeout_s must be positive")
 
 
-def descent_command(state: State, alloc: Allocation, mass_kg: float, J: np.ndarray, g: float) -> np.ndarray:
+def descent_command(
+    state: State, alloc: Allocation, mass_kg: float, J: np.ndarray, g: float
+) -> np.ndarray:
     """Rotor command of the safe descent: level, yaw held, 0.5 m/s down, no drift."""
     v_des = np.array([0.0, 0.0, -DESCENT_SPEED_M_S])
     f_W = mass_kg * (np.array([0.0, 0.0, g]) + 2.0 * (v_des - state.v_W))
@@ -93,14 +99,22 @@ class SimulatedVehicle:
     def __init__(self, config: VehicleConfig, vehicle: VehicleModel | None = None) -> None:
         self.cfg = config
         self.vehicle = vehicle or load_vehicle(config.urdf or default_urdf_path())
-        sim_cfg = SimulatorConfig(dt_s=1.0 / config.physics_hz, motors=MotorConfig(lag=True, saturate=True), ground=True)
+        sim_cfg = SimulatorConfig(
+            dt_s=1.0 / config.physics_hz, motors=MotorConfig(lag=True, saturate=True), ground=True
+        )
         self.sim = Simulator(self.vehicle, sim_cfg)
         self.sub = int(round(config.physics_hz / config.rate_hz))
-        start = State.at_rest(np.array(config.start_m, dtype=float),
-                              quat_from_euler_zyx(np.array([0.0, 0.0, math.radians(config.start_yaw_deg)])))
+        start = State.at_rest(
+            np.array(config.start_m, dtype=float),
+            quat_from_euler_zyx(np.array([0.0, 0.0, math.radians(config.start_yaw_deg)])),
+        )
         self.sim.reset(start)
         self.rng = np.random.default_rng(config.seed)
-        self.noise = MeasurementNoise(NoiseConfig(), np.random.default_rng(config.seed + 1)) if config.noise else None
+        self.noise = (
+            MeasurementNoise(NoiseConfig(), np.random.default_rng(config.seed + 1))
+            if config.noise
+            else None
+        )
         self.J = np.array(self.vehicle.inertia_kg_m2)
         self.armed = False
         self.custom_mode = 0
@@ -109,12 +123,24 @@ class SimulatedVehicle:
         self.last_command_wall: float | None = None
         self.got_command = False
         self.commanding = False
-        self.stats: dict[str, Any] = {"missed_cycles": 0, "rejected_commands": 0, "odometry_sent": 0,
-                                      "odometry_lost": 0, "commands": 0}
+        self.stats: dict[str, Any] = {
+            "missed_cycles": 0,
+            "rejected_commands": 0,
+            "odometry_sent": 0,
+            "odometry_lost": 0,
+            "commands": 0,
+        }
         self._outbox: deque[tuple[float, Any]] = deque()
+        self._odometry_sent_at: float | None = None
+        self.round_trip_s: list[float] = []
         self._stop = False
-        self.ep = MavEndpoint(config.link, codec.VEHICLE_SYSTEM, codec.VEHICLE_COMPONENT,
-                              peer_system=codec.STACK_SYSTEM, tlog=config.tlog)
+        self.ep = MavEndpoint(
+            config.link,
+            codec.VEHICLE_SYSTEM,
+            codec.VEHICLE_COMPONENT,
+            peer_system=codec.STACK_SYSTEM,
+            tlog=config.tlog,
+        )
 
     # --- events ---------------------------------------------------------------------------
 
@@ -138,6 +164,9 @@ class SimulatedVehicle:
                 self.stats["rejected_commands"] += 1
                 return False
             self.stats["commands"] += 1
+            if self._odometry_sent_at is not None:
+                self.round_trip_s.append(now - self._odometry_sent_at)
+                self._odometry_sent_at = None
             self.last_command_wall = now
             self.got_command = True
             if self.armed and not self.descending and codec.actuators_armed(msg):
@@ -194,8 +223,13 @@ class SimulatedVehicle:
             self._disarm("landed")
         for _ in range(self.sub):
             if self.descending:
-                u = descent_command(self.sim.state, self.sim.allocation, self.vehicle.mass_kg, self.J,
-                                    self.sim.config.g_m_s2)
+                u = descent_command(
+                    self.sim.state,
+                    self.sim.allocation,
+                    self.vehicle.mass_kg,
+                    self.J,
+                    self.sim.config.g_m_s2,
+                )
             else:
                 u = self.u_cmd if self.armed else np.zeros(self.vehicle.n_rotors)
             was_flying = not self.sim.on_ground
@@ -210,7 +244,9 @@ class SimulatedVehicle:
         state = self.sim.state
         if self.noise is not None:
             state = self.noise.apply(state)
-        msg = codec.encode_odometry(state, int(round(self.sim.t_s * 1e6)), 0, self.cfg.velocity_frame)
+        msg = codec.encode_odometry(
+            state, int(round(self.sim.t_s * 1e6)), 0, self.cfg.velocity_frame
+        )
         if self.cfg.loss > 0 and self.rng.random() < self.cfg.loss:
             self.stats["odometry_lost"] += 1
             return
@@ -222,6 +258,7 @@ class SimulatedVehicle:
             _, msg = self._outbox.popleft()
             if self.ep.send(msg):
                 self.stats["odometry_sent"] += 1
+                self._odometry_sent_at = time.monotonic()
 
     # --- main loop ------------------------------------------------------------------------
 
@@ -232,15 +269,36 @@ class SimulatedVehicle:
         except LinkError as exc:
             print(f"flightstack vehicle: error: {exc}", file=sys.stderr)
             return 2
-        self.event("started", link=str(self.ep.spec), local_port=self.ep.local_port,
-                   lockstep=self.cfg.lockstep, rate_hz=self.cfg.rate_hz)
+        self.event(
+            "started",
+            link=str(self.ep.spec),
+            local_port=self.ep.local_port,
+            lockstep=self.cfg.lockstep,
+            rate_hz=self.cfg.rate_hz,
+        )
         try:
             self._loop()
         except KeyboardInterrupt:
             pass
         finally:
-            self.event("exit", t_s=self.sim.t_s, stats=self.stats, link=self.ep.stats.as_dict(),
-                       armed=self.armed, z_m=float(self.sim.state.p_W[2]))
+            rt = (
+                np.array(self.round_trip_s[5:]) * 1e3
+                if len(self.round_trip_s) > 10
+                else np.zeros(1)
+            )
+            self.stats["round_trip_ms"] = {
+                "median": float(np.median(rt)),
+                "p99": float(np.percentile(rt, 99)),
+                "n": int(rt.size),
+            }
+            self.event(
+                "exit",
+                t_s=self.sim.t_s,
+                stats=self.stats,
+                link=self.ep.stats.as_dict(),
+                armed=self.armed,
+                z_m=float(self.sim.state.p_W[2]),
+            )
             self.ep.close()
         return 0
 
@@ -287,7 +345,12 @@ class SimulatedVehicle:
         self._send_odometry(now)
 
     def _check_command_timeout(self, now: float) -> None:
-        if self.armed and self.offboard and not self.descending and self.last_command_wall is not None:
+        if (
+            self.armed
+            and self.offboard
+            and not self.descending
+            and self.last_command_wall is not None
+        ):
             if now - self.last_command_wall > self.cfg.command_timeout_s:
                 self._start_descent(f"no actuator command for {self.cfg.command_timeout_s} s")
 

@@ -81,8 +81,13 @@ class FlatnessController:
         delta_r = euler_zyx_from_quat(ref.q_WB)
         e_delta = delta - delta_r
         e_delta[2] = math.remainder(e_delta[2], 2.0 * math.pi)
-        err = np.concatenate([state.p_W - ref.p_W, state.v_W - ref.v_W, e_delta, state.w_B - ref.w_B])
-        mu = np.concatenate([self.m * (ref.a_W + self.g * E3), self.J @ ref.w_dot_B]) - self._gain(delta_r) @ err
+        err = np.concatenate(
+            [state.p_W - ref.p_W, state.v_W - ref.v_W, e_delta, state.w_B - ref.w_B]
+        )
+        mu = (
+            np.concatenate([self.m * (ref.a_W + self.g * E3), self.J @ ref.w_dot_B])
+            - self._gain(delta_r) @ err
+        )
         R = quat_to_rot(state.q_WB)
         w = state.w_B
         return self.alloc.wrench_to_u(R.T @ mu[:3], mu[3:] + cross(w, self.J @ w))

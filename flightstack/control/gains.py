@@ -17,10 +17,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+import tomllib
 
 from flightstack.control.base import ControllerError
 
@@ -132,7 +133,9 @@ PRESETS: dict[str, GainSet] = {
     "physics": GainSet(
         hc=HCGains(k_pp=20, k_pd=3, k_ap=20, k_ad=1.5, k_delta=2, k_q=1, k_pi=1),
         fc=FCGains(
-            q_diag=tuple(10 * x for x in (100, 100, 100, 0.1, 0.1, 0.1, 800, 800, 800, 0.1, 0.1, 0.1)),
+            q_diag=tuple(
+                10 * x for x in (100, 100, 100, 0.1, 0.1, 0.1, 800, 800, 800, 0.1, 0.1, 0.1)
+            ),
             r_diag=(10.0,) * 6,
         ),
     ),
@@ -143,7 +146,9 @@ def _section(cls: type, table: dict[str, Any], base: Any, where: str) -> Any:
     known = {f.name for f in dataclasses.fields(cls)}
     unknown = set(table) - known
     if unknown:
-        raise ControllerError(f"{where}: unknown keys {sorted(unknown)}; known keys are {sorted(known)}")
+        raise ControllerError(
+            f"{where}: unknown keys {sorted(unknown)}; known keys are {sorted(known)}"
+        )
     values = {k: tuple(v) if isinstance(v, list) else v for k, v in table.items()}
     return dataclasses.replace(base, **values)
 
@@ -154,7 +159,9 @@ def load_gains(spec: str | Path) -> GainSet:
         return PRESETS[spec]
     path = Path(spec)
     if not path.is_file():
-        raise ControllerError(f"gains {str(spec)!r} is neither a preset {sorted(PRESETS)} nor a file")
+        raise ControllerError(
+            f"gains {str(spec)!r} is neither a preset {sorted(PRESETS)} nor a file"
+        )
     try:
         data = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as exc:
@@ -181,7 +188,11 @@ def gains_to_toml(gains: GainSet) -> str:
         section = getattr(gains, name)
         for f in dataclasses.fields(section):
             v = getattr(section, f.name)
-            text = "[" + ", ".join(repr(float(x)) for x in v) + "]" if isinstance(v, tuple) else repr(float(v))
+            text = (
+                "[" + ", ".join(repr(float(x)) for x in v) + "]"
+                if isinstance(v, tuple)
+                else repr(float(v))
+            )
             lines.append(f"{f.name} = {text}")
         lines.append("")
     return "\n".join(lines)

@@ -29,7 +29,11 @@ class GeometricController:
     """Geometric controller with integral terms on position and attitude."""
 
     def __init__(
-        self, vehicle: VehicleModel, gains: GCGains, dt_s: float, g_m_s2: float = STANDARD_GRAVITY_M_S2
+        self,
+        vehicle: VehicleModel,
+        gains: GCGains,
+        dt_s: float,
+        g_m_s2: float = STANDARD_GRAVITY_M_S2,
     ) -> None:
         self.name = "gc"
         self.dt_s = dt_s
@@ -38,7 +42,10 @@ class GeometricController:
         self.J = np.array(vehicle.inertia_kg_m2)
         self.g = g_m_s2
         self.alloc = Allocation(vehicle)
-        self._k = {name: np.array(getattr(gains, name)) for name in ("k_p1", "k_p2", "k_p3", "k_r1", "k_r2", "k_r3")}
+        self._k = {
+            name: np.array(getattr(gains, name))
+            for name in ("k_p1", "k_p2", "k_p3", "k_r1", "k_r2", "k_r3")
+        }
         self.int_e_p = np.zeros(3)
         self.int_e_a = np.zeros(3)
 
@@ -57,7 +64,9 @@ class GeometricController:
         v_p = ref.a_W - k["k_p1"] * e_p - k["k_p2"] * e_v - k["k_p3"] * self.int_e_p
         v_R = ref.w_dot_B - k["k_r1"] * e_a - k["k_r2"] * e_w - k["k_r3"] * self.int_e_a
         w = state.w_B
-        u = self.alloc.wrench_to_u(self.m * (R.T @ (v_p + self.g * E3)), self.J @ v_R + cross(w, self.J @ w))
+        u = self.alloc.wrench_to_u(
+            self.m * (R.T @ (v_p + self.g * E3)), self.J @ v_R + cross(w, self.J @ w)
+        )
         self.int_e_p = self.int_e_p + self.dt_s * e_p
         self.int_e_a = self.int_e_a + self.dt_s * e_a
         return u

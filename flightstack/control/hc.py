@@ -193,10 +193,7 @@ class HierarchicalController:
     def _f_r(self, e_p: Vec, e_v: Vec, ref: Reference) -> Vec:
         g_ = self.gains
         return (
-            self.m * (self.g * E3 + ref.a_W)
-            - g_.k_pp * e_p
-            - g_.k_pd * e_v
-            - self._k_pi * self.xi
+            self.m * (self.g * E3 + ref.a_W) - g_.k_pp * e_p - g_.k_pd * e_v - self._k_pi * self.xi
         )
 
     def _advance(self, f_c_dot: float, w_d: Vec, e_p: Vec) -> None:
@@ -204,7 +201,12 @@ class HierarchicalController:
         f_c = self.f_c + dt * f_c_dot
         if f_c < self.f_c_floor_n:
             if self.floor_hits == 0:
-                log.warning("%s: f_c floor %.3g N active (f_c would be %.3g N)", self.name, self.f_c_floor_n, f_c)
+                log.warning(
+                    "%s: f_c floor %.3g N active (f_c would be %.3g N)",
+                    self.name,
+                    self.f_c_floor_n,
+                    f_c,
+                )
             self.floor_hits += 1
             f_c = self.f_c_floor_n
         self.f_c = f_c
@@ -238,7 +240,9 @@ class HierarchicalController:
             alpha = 1.0 - math.exp(-self.dt_s / self.options.w_d_dot_tau_s)
             self._w_d_filt = self._w_d_filt + alpha * (w_d - self._w_d_filt)
             return rate
-        return self._analytic_w_d_dot(w_d, state, ref, d_s, d_s_dot, nu, f_c_dot, f_delta, e_v, R_d, q_dr)
+        return self._analytic_w_d_dot(
+            w_d, state, ref, d_s, d_s_dot, nu, f_c_dot, f_delta, e_v, R_d, q_dr
+        )
 
     def _analytic_w_d_dot(
         self,

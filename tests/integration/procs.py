@@ -16,8 +16,13 @@ class Proc:
 
     def __init__(self, *args: str) -> None:
         self.args = args
-        self.popen = subprocess.Popen([sys.executable, "-m", "flightstack", *args], stdout=subprocess.PIPE,
-                                      stderr=subprocess.PIPE, text=True, bufsize=1)
+        self.popen = subprocess.Popen(
+            [sys.executable, "-m", "flightstack", *args],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            bufsize=1,
+        )
         self.out: list[str] = []
         self.err: list[str] = []
         self.events: queue.Queue[dict[str, Any]] = queue.Queue()
@@ -47,7 +52,9 @@ class Proc:
             self.seen.append(e)
             if e.get("event") == name:
                 return e
-        raise AssertionError(f"no {name!r} event from {self.args[0]} in {timeout_s} s; stderr: {''.join(self.err)[-2000:]}")
+        raise AssertionError(
+            f"no {name!r} event from {self.args[0]} in {timeout_s} s; stderr: {''.join(self.err)[-2000:]}"
+        )
 
     def wait(self, timeout_s: float = 120.0) -> int:
         rc = self.popen.wait(timeout=timeout_s)
@@ -58,7 +65,9 @@ class Proc:
         for line in reversed(self.out):
             if line.startswith("{") and '"controller"' in line:
                 return json.loads(line)
-        raise AssertionError(f"no JSON result; stdout: {''.join(self.out)[-2000:]} stderr: {''.join(self.err)[-2000:]}")
+        raise AssertionError(
+            f"no JSON result; stdout: {''.join(self.out)[-2000:]} stderr: {''.join(self.err)[-2000:]}"
+        )
 
     def kill(self) -> None:
         if self.popen.poll() is None:
@@ -66,7 +75,9 @@ class Proc:
             self.popen.wait(timeout=10)
 
 
-def fly(tmp_path, offboard_args: list[str], vehicle_args: list[str], name: str = "run") -> tuple[Proc, Proc]:
+def fly(
+    tmp_path, offboard_args: list[str], vehicle_args: list[str], name: str = "run"
+) -> tuple[Proc, Proc]:
     """Offboard listening on an ephemeral port, then the vehicle sending to it."""
     log = tmp_path / name
     off = Proc("offboard", "--link", "udp:127.0.0.1:0", "--log", str(log), "--json", *offboard_args)

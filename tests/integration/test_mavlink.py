@@ -15,13 +15,24 @@ from pymavlink.dialects.v20 import common as mavlink2
 from flightstack.runner import RunConfig, run_closed_loop
 from tests.integration.procs import Proc, fly
 
-PHYSICS_NT03 = dict(controller="hc", task="nt03", gains="physics", control_hz=100.0, physics_hz=1000.0,
-                    saturate=True, motor_lag=True)
+PHYSICS_NT03 = dict(
+    controller="hc",
+    task="nt03",
+    gains="physics",
+    control_hz=100.0,
+    physics_hz=1000.0,
+    saturate=True,
+    motor_lag=True,
+)
 
 
 def _flight(tmp_path, name, extra_vehicle=(), extra_off=()):
-    off, veh = fly(tmp_path, ["--controller", "hc", "--task", "nt03", "--rate-hz", "100", *extra_off],
-                   ["--lockstep", "--rate-hz", "100", "--exit-when-landed", *extra_vehicle], name)
+    off, veh = fly(
+        tmp_path,
+        ["--controller", "hc", "--task", "nt03", "--rate-hz", "100", *extra_off],
+        ["--lockstep", "--rate-hz", "100", "--exit-when-landed", *extra_vehicle],
+        name,
+    )
     try:
         assert off.wait(180) == 0, "".join(off.err)
         veh.wait(60)
@@ -42,23 +53,44 @@ def test_lockstep_nt03_takes_off_tracks_matches_in_process_and_repeats(tmp_path)
     ref = run_closed_loop(RunConfig(**PHYSICS_NT03))
     for key in ("u_norm_hz", "omega_norm_rad_s", "ep_norm_m", "ea_deg", "msi"):
         ours, theirs = result["kpi"][key], getattr(ref.kpi, key)
-        assert abs(ours - theirs) <= 0.10 * abs(theirs), f"{key}: MAVLink {ours} vs in-process {theirs}"
+        assert abs(ours - theirs) <= 0.10 * abs(theirs), (
+            f"{key}: MAVLink {ours} vs in-process {theirs}"
+        )
     landed = veh.wait_event("touchdown", 1)
     assert landed["speed_m_s"] < 1.0
     veh.wait_event("disarmed", 1)
     off2, _ = _flight(tmp_path, "b")
     assert (tmp_path / "b" / "offboard.csv").read_text() == csv_a  # lockstep is deterministic
     # the tlog is readable by pymavlink's mavlogdump.py
-    dump = subprocess.run([sys.executable, "-m", "pymavlink.tools.mavlogdump", "--types", "ODOMETRY,HIL_ACTUATOR_CONTROLS",
-                           str(tmp_path / "a" / "offboard.tlog")], capture_output=True, text=True, timeout=120)
-    assert dump.returncode == 0 and dump.stdout.count("ODOMETRY") > 5000 and "HIL_ACTUATOR_CONTROLS" in dump.stdout
+    dump = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pymavlink.tools.mavlogdump",
+            "--types",
+            "ODOMETRY,HIL_ACTUATOR_CONTROLS",
+            str(tmp_path / "a" / "offboard.tlog"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert (
+        dump.returncode == 0
+        and dump.stdout.count("ODOMETRY") > 5000
+        and "HIL_ACTUATOR_CONTROLS" in dump.stdout
+    )
 
 
 @pytest.mark.realtime
 @pytest.mark.parametrize("rate_hz", [100, 250])
 def test_real_time_nt03_misses_no_control_cycle(tmp_path, rate_hz):
-    off, veh = fly(tmp_path, ["--task", "nt03", "--rate-hz", str(rate_hz)],
-                   ["--rate-hz", str(rate_hz), "--exit-when-landed"], f"rt{rate_hz}")
+    off, veh = fly(
+        tmp_path,
+        ["--task", "nt03", "--rate-hz", str(rate_hz)],
+        ["--rate-hz", str(rate_hz), "--exit-when-landed"],
+        f"rt{rate_hz}",
+    )
     try:
         assert off.wait(120) == 0, "".join(off.err)
         veh.wait(30)
@@ -121,15 +153,20 @@ def _foreign_and_garbage(n: int, rng: np.random.Generator) -> list[bytes]:
         if i % 2:
             out.append(rng.bytes(int(rng.integers(1, 280))))
         else:
-            msg = mavlink2.MAVLink_heartbeat_message(2, 12, 0, 0, 0, 3) if i % 4 else \
-                mavlink2.MAVLink_hil_actuator_controls_message(0, [1.0] * 16, 129, 0)
+            msg = (
+                mavlink2.MAVLink_heartbeat_message(2, 12, 0, 0, 0, 3)
+                if i % 4
+                else mavlink2.MAVLink_hil_actuator_controls_message(0, [1.0] * 16, 129, 0)
+            )
             out.append(bytes(msg.pack(mav)))
     return out
 
 
 @pytest.mark.realtime
 def test_random_datagrams_and_foreign_systems_do_not_disturb_the_flight(tmp_path):
-    off, veh = fly(tmp_path, ["--task", "nt03", "--duration-s", "12"], ["--exit-when-landed"], "fuzz")
+    off, veh = fly(
+        tmp_path, ["--task", "nt03", "--duration-s", "12"], ["--exit-when-landed"], "fuzz"
+    )
     try:
         off_port = off.wait_event("listening")["local_port"]
         veh_port = veh.wait_event("started")["local_port"]
@@ -144,8 +181,26 @@ def test_random_datagrams_and_foreign_systems_do_not_disturb_the_flight(tmp_path
                 time.sleep(0.01)
         # a non-finite ODOMETRY from the vehicle's own system id, sent to the stack
         sink = _Sink()
-        bad = mavlink2.MAVLink_odometry_message(10**9, 1, 12, float("nan"), 0, 0, [1, 0, 0, 0], 0, 0, 0, 0, 0, 0,
-                                                [float("nan")] * 21, [float("nan")] * 21, 0, 0, 0)
+        bad = mavlink2.MAVLink_odometry_message(
+            10**9,
+            1,
+            12,
+            float("nan"),
+            0,
+            0,
+            [1, 0, 0, 0],
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            [float("nan")] * 21,
+            [float("nan")] * 21,
+            0,
+            0,
+            0,
+        )
         bad_bytes = bytes(bad.pack(mavlink2.MAVLink(sink, srcSystem=1, srcComponent=1)))
         for _ in range(5):
             s.sendto(bad_bytes, ("127.0.0.1", off_port))

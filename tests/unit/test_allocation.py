@@ -27,7 +27,9 @@ def test_ranks_and_conditioning_of_both_spin_pairings(hr01):
     r = actuation_report(hr01)
     assert (r.rank_F, r.rank_M, r.rank_A, r.rank_M_Fbar) == (3, 3, 6, 3)
     assert r.cond_A == pytest.approx(5.00, abs=0.01)
-    assert actuation_report(hr01.with_turning_directions_flipped()).cond_A == pytest.approx(7.20, abs=0.01)
+    assert actuation_report(hr01.with_turning_directions_flipped()).cond_A == pytest.approx(
+        7.20, abs=0.01
+    )
 
 
 def test_generalized_pseudo_inverse_identities(alloc):
@@ -61,7 +63,9 @@ def test_wrench_round_trip_and_independent_matrix(alloc, hr01):
     cols = []
     for r in hr01.rotors:
         z = r.R_BP @ np.array([0.0, 0.0, 1.0])
-        cols.append(np.r_[0.0015 * z, 0.0015 * np.cross(r.position_m, z) + r.torque_coeff_nm_per_hz2 * z])
+        cols.append(
+            np.r_[0.0015 * z, 0.0015 * np.cross(r.position_m, z) + r.torque_coeff_nm_per_hz2 * z]
+        )
     np.testing.assert_allclose(alloc.A, np.array(cols).T, rtol=1e-6, atol=1e-12)
     w = np.array([1.0, -2.0, 30.0, 0.1, 0.2, -0.3])
     f, t = alloc.u_to_wrench(alloc.wrench_to_u(w[:3], w[3:]))

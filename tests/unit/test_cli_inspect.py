@@ -12,15 +12,29 @@ from tests.helpers import multirotor_urdf, write
 
 
 def run(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "flightstack", *args], capture_output=True, text=True, timeout=120)
+    return subprocess.run(
+        [sys.executable, "-m", "flightstack", *args], capture_output=True, text=True, timeout=120
+    )
 
 
 def test_inspect_json_of_hr01():
     out = run("inspect", "--json")
     assert out.returncode == 0, out.stderr
     info = json.loads(out.stdout)
-    expected = {"mass_kg", "inertia_kg_m2", "rotors", "F", "M", "rank_F", "rank_M", "rank_A",
-                "rank_M_Fbar", "cond_A", "hover_u_hz2", "hover_omega_hz"}
+    expected = {
+        "mass_kg",
+        "inertia_kg_m2",
+        "rotors",
+        "F",
+        "M",
+        "rank_F",
+        "rank_M",
+        "rank_A",
+        "rank_M_Fbar",
+        "cond_A",
+        "hover_u_hz2",
+        "hover_omega_hz",
+    }
     assert expected <= set(info)
     assert info["mass_kg"] == 3.5 and info["rank_A"] == 6 and info["rank_M_Fbar"] == 3
     assert info["cond_A"] == pytest.approx(5.00, abs=0.01)

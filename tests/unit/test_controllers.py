@@ -9,7 +9,7 @@ from dynamics.allocation import Allocation
 from dynamics.frames import quat_from_euler_zyx, quat_to_rot
 from dynamics.state import State
 from flightstack.control import CONTROLLERS, ControllerError, make_controller
-from flightstack.control.gains import PRESETS, HCGains, GainSet
+from flightstack.control.gains import PRESETS, GainSet, HCGains
 from flightstack.reference import Reference
 from flightstack.tasks import ReferenceSampler, make_task, reference_row
 

@@ -66,7 +66,9 @@ def test_storage_order_and_scipy_cross_check(q):
 def test_euler_zyx_round_trip_and_scipy(phi, theta, psi):
     rpy = np.array([phi, theta, psi])
     R = fr.rot_from_euler_zyx(rpy)
-    np.testing.assert_allclose(R, Rotation.from_euler("ZYX", [psi, theta, phi]).as_matrix(), atol=1e-12)
+    np.testing.assert_allclose(
+        R, Rotation.from_euler("ZYX", [psi, theta, phi]).as_matrix(), atol=1e-12
+    )
     np.testing.assert_allclose(fr.euler_zyx_from_rot(R), rpy, atol=1e-7)
     np.testing.assert_allclose(fr.quat_to_rot(fr.quat_from_euler_zyx(rpy)), R, atol=1e-12)
 
@@ -105,5 +107,7 @@ def test_mirroring_the_body_frame_swaps_motor_handedness(hr01):
         assert int(np.sign(spin_frd[2])) == fr.spin_sign_flu_to_frd(sign_z_flu)
         # the reaction torque is the same physical vector in both frames
         tau_flu = r.torque_coeff_nm_per_hz2 * r.axis
-        np.testing.assert_allclose(fr.flu_to_frd(tau_flu), r.torque_coeff_nm_per_hz2 * fr.flu_to_frd(r.axis))
+        np.testing.assert_allclose(
+            fr.flu_to_frd(tau_flu), r.torque_coeff_nm_per_hz2 * fr.flu_to_frd(r.axis)
+        )
         assert np.dot(tau_flu, spin_flu) < 0  # drag opposes spin

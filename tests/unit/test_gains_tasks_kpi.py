@@ -19,9 +19,25 @@ from flightstack.tasks import ReferenceSampler, TaskError, make_task, nt03, wayp
 
 def test_presets_hold_the_thesis_tables():
     hc = PRESETS["numerical"].hc
-    assert (hc.k_pp, hc.k_pd, hc.k_ap, hc.k_ad, hc.k_delta, hc.k_q, hc.k_pi) == (264, 25, 25, 10, 6.5, 200, 200)
+    assert (hc.k_pp, hc.k_pd, hc.k_ap, hc.k_ad, hc.k_delta, hc.k_q, hc.k_pi) == (
+        264,
+        25,
+        25,
+        10,
+        6.5,
+        200,
+        200,
+    )
     phys = PRESETS["physics"].hc
-    assert (phys.k_pp, phys.k_pd, phys.k_ap, phys.k_ad, phys.k_delta, phys.k_q, phys.k_pi) == (20, 3, 20, 1.5, 2, 1, 1)
+    assert (phys.k_pp, phys.k_pd, phys.k_ap, phys.k_ad, phys.k_delta, phys.k_q, phys.k_pi) == (
+        20,
+        3,
+        20,
+        1.5,
+        2,
+        1,
+        1,
+    )
     assert PRESETS["numerical"].fc.q_diag[6] == pytest.approx(1e5)
     assert PRESETS["physics"].fc.q_diag[6] == pytest.approx(8000)
     assert PRESETS["numerical"].gc.k_r1 == (1500, 1500, 1500)
@@ -61,7 +77,10 @@ def test_nt03_is_c3_at_every_join_and_meets_the_circle():
     task = nt03()
     for tj in (5.0, 10.0, 20.0):
         for nu in range(4):
-            left, right = task.position(np.array([tj - 1e-9]), nu), task.position(np.array([tj + 1e-9]), nu)
+            left, right = (
+                task.position(np.array([tj - 1e-9]), nu),
+                task.position(np.array([tj + 1e-9]), nu),
+            )
             np.testing.assert_allclose(left, right, atol=1e-6)
     np.testing.assert_allclose(task.position(np.array([20.0]), 0)[0], [2, 0, 2], atol=1e-12)
     np.testing.assert_allclose(task.position(np.array([20.0]), 1)[0], [0, 0.62832, 0], atol=1e-12)
@@ -75,11 +94,17 @@ def test_waypoint_file_is_smoothed_to_c3(tmp_path):
     task = waypoints(csv)
     for tj in (4.0,):
         for nu in range(4):
-            np.testing.assert_allclose(task.position(np.array([tj - 1e-9]), nu), task.position(np.array([tj + 1e-9]), nu), atol=1e-6)
+            np.testing.assert_allclose(
+                task.position(np.array([tj - 1e-9]), nu),
+                task.position(np.array([tj + 1e-9]), nu),
+                atol=1e-6,
+            )
     np.testing.assert_allclose(task.position(np.array([8.0]), 0)[0], [1, 1, 1])
     np.testing.assert_allclose(task.position(np.array([0.0, 8.0]), 1), 0.0, atol=1e-12)
     toml = tmp_path / "wp.toml"
-    toml.write_text("[[waypoint]]\nt_s = 0\nx_m = 0\ny_m = 0\nz_m = 1\n[[waypoint]]\nt_s = 2\nx_m = 1\ny_m = 0\nz_m = 1\n")
+    toml.write_text(
+        "[[waypoint]]\nt_s = 0\nx_m = 0\ny_m = 0\nz_m = 1\n[[waypoint]]\nt_s = 2\nx_m = 1\ny_m = 0\nz_m = 1\n"
+    )
     assert waypoints(toml).duration_s == 2.0
     bad = tmp_path / "bad.csv"
     bad.write_text("t_s,x_m,y_m,z_m\n0,0,0,1\n0,1,0,1\n")
@@ -92,9 +117,13 @@ def test_waypoint_file_is_smoothed_to_c3(tmp_path):
 def test_body_rates_of_the_yaw_ramp_and_their_derivative():
     s = ReferenceSampler(make_task("nt02"), "exact").sample(np.linspace(0, 60, 50))
     Om, phi = 0.31416, math.radians(7)
-    np.testing.assert_allclose(s["w"], np.tile([0, math.sin(phi) * Om, math.cos(phi) * Om], (50, 1)), atol=1e-12)
+    np.testing.assert_allclose(
+        s["w"], np.tile([0, math.sin(phi) * Om, math.cos(phi) * Om], (50, 1)), atol=1e-12
+    )
     np.testing.assert_allclose(s["w_dot"], 0.0, atol=1e-12)
-    text = ReferenceSampler(make_task("nt02", nt02_attitude="text"), "exact").sample(np.array([0.0]))
+    text = ReferenceSampler(make_task("nt02", nt02_attitude="text"), "exact").sample(
+        np.array([0.0])
+    )
     np.testing.assert_allclose(text["q"][0], quat_from_euler_zyx(np.radians([0, 7, 0])), atol=1e-12)
 
 
@@ -154,10 +183,25 @@ def test_attitude_kpis_handle_double_cover_and_yaw_wrap():
     q_r = quat_from_euler_zyx(np.radians([0, 0, 179.0]))
     q = -quat_from_euler_zyx(np.radians([0, 0, -179.0]))  # 2 deg away, other hemisphere
     n = 4
-    k = compute_kpis(np.arange(n) * 1.0, np.zeros((n, 3)), np.tile(q, (n, 1)), np.zeros((n, 3)),
-                     np.tile(q_r, (n, 1)), np.ones((n, 6)), np.ones(6))
+    k = compute_kpis(
+        np.arange(n) * 1.0,
+        np.zeros((n, 3)),
+        np.tile(q, (n, 1)),
+        np.zeros((n, 3)),
+        np.tile(q_r, (n, 1)),
+        np.ones((n, 6)),
+        np.ones(6),
+    )
     assert k.ea_deg == pytest.approx(2.0, abs=1e-9)
     assert k.rmse.yaw_deg == pytest.approx(2.0, abs=1e-9)
     with pytest.raises(ValueError, match="from_s"):
-        compute_kpis(np.arange(n) * 1.0, np.zeros((n, 3)), np.tile(q, (n, 1)), np.zeros((n, 3)),
-                     np.tile(q_r, (n, 1)), np.ones((n, 6)), np.ones(6), from_s=10.0)
+        compute_kpis(
+            np.arange(n) * 1.0,
+            np.zeros((n, 3)),
+            np.tile(q, (n, 1)),
+            np.zeros((n, 3)),
+            np.tile(q_r, (n, 1)),
+            np.ones((n, 6)),
+            np.ones(6),
+            from_s=10.0,
+        )

@@ -37,8 +37,11 @@ def wire(msg, system=1, component=1):
 
 
 unit = st.floats(-1, 1)
-quat = st.lists(unit, min_size=4, max_size=4).filter(lambda q: np.linalg.norm(q) > 0.2).map(
-    lambda q: np.array(q) / np.linalg.norm(q))
+quat = (
+    st.lists(unit, min_size=4, max_size=4)
+    .filter(lambda q: np.linalg.norm(q) > 0.2)
+    .map(lambda q: np.array(q) / np.linalg.norm(q))
+)
 vec = st.lists(st.floats(-50, 50), min_size=3, max_size=3).map(np.array)
 
 
@@ -63,7 +66,9 @@ def test_odometry_on_the_wire_is_ned_frd():
     assert (m.x, m.y, m.z) == (2.0, 1.0, -3.0)
     assert (m.vx, m.vy, m.vz) == (0.0, 0.0, -1.0)
     assert m.yawspeed == -0.5 and m.frame_id == mavlink2.MAV_FRAME_LOCAL_NED
-    yaw_ned = math.atan2(2 * (m.q[0] * m.q[3] + m.q[1] * m.q[2]), 1 - 2 * (m.q[2] ** 2 + m.q[3] ** 2))
+    yaw_ned = math.atan2(
+        2 * (m.q[0] * m.q[3] + m.q[1] * m.q[2]), 1 - 2 * (m.q[2] ** 2 + m.q[3] ** 2)
+    )
     assert yaw_ned == pytest.approx(0.0, abs=1e-6)  # facing north is NED yaw 0
     assert all(math.isnan(x) for x in m.pose_covariance)
 
@@ -104,7 +109,10 @@ def test_heartbeats_and_commands():
     assert hb.type == mavlink2.MAV_TYPE_HEXAROTOR and hb.autopilot == mavlink2.MAV_AUTOPILOT_PX4
     assert codec.heartbeat_armed(hb) and hb.custom_mode >> 16 == 6
     sb = wire(codec.stack_heartbeat(), 1, 191)
-    assert sb.type == mavlink2.MAV_TYPE_ONBOARD_CONTROLLER and sb.autopilot == mavlink2.MAV_AUTOPILOT_INVALID
+    assert (
+        sb.type == mavlink2.MAV_TYPE_ONBOARD_CONTROLLER
+        and sb.autopilot == mavlink2.MAV_AUTOPILOT_INVALID
+    )
     assert sb.get_srcComponent() == mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER
     arm = wire(codec.arm_command(True), 1, 191)
     assert arm.command == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM and arm.param1 == 1.0
@@ -114,8 +122,13 @@ def test_heartbeats_and_commands():
 
 @pytest.mark.parametrize(
     ("text", "kind"),
-    [("udp:127.0.0.1:14550", "udpin"), ("udpin:0.0.0.0:0", "udpin"), ("udpout:127.0.0.1:14550", "udpout"),
-     ("tcp:localhost:5760", "tcp"), ("serial:/dev/serial0:921600", "serial")],
+    [
+        ("udp:127.0.0.1:14550", "udpin"),
+        ("udpin:0.0.0.0:0", "udpin"),
+        ("udpout:127.0.0.1:14550", "udpout"),
+        ("tcp:localhost:5760", "tcp"),
+        ("serial:/dev/serial0:921600", "serial"),
+    ],
 )
 def test_link_strings_parse(text, kind):
     assert parse_link(text).kind == kind
@@ -123,9 +136,14 @@ def test_link_strings_parse(text, kind):
 
 @pytest.mark.parametrize(
     ("text", "hint"),
-    [("14550", "expected udp:HOST:PORT"), ("udp:127.0.0.1", "udp:HOST:PORT"), ("ftp:host:1", "unknown scheme"),
-     ("udpout:127.0.0.1:0", "port must be"), ("udp:127.0.0.1:70000", "port must be"),
-     ("serial:/dev/ttyS0", "serial:DEVICE:BAUD")],
+    [
+        ("14550", "expected udp:HOST:PORT"),
+        ("udp:127.0.0.1", "udp:HOST:PORT"),
+        ("ftp:host:1", "unknown scheme"),
+        ("udpout:127.0.0.1:0", "port must be"),
+        ("udp:127.0.0.1:70000", "port must be"),
+        ("serial:/dev/ttyS0", "serial:DEVICE:BAUD"),
+    ],
 )
 def test_bad_link_strings_say_what_is_valid(text, hint):
     with pytest.raises(LinkError, match=hint):

@@ -31,7 +31,9 @@ def test_aba_matches_newton_euler_for_random_states(hr01):
         v = rng.normal(size=6) * 3
         wrench = rng.normal(size=6) * 20
         a = rb.acceleration(q, v, wrench)
-        ref = newton_euler(hr01.mass_kg, J, q[3:], v[:3], v[3:], wrench[:3], wrench[3:], np.array([0, 0, -9.81]))
+        ref = newton_euler(
+            hr01.mass_kg, J, q[3:], v[:3], v[3:], wrench[:3], wrench[3:], np.array([0, 0, -9.81])
+        )
         np.testing.assert_allclose(a, ref, atol=1e-10)
 
 
@@ -61,11 +63,20 @@ def test_hover_is_an_equilibrium(hr01, integrator):
 def test_free_fall_matches_the_closed_form(hr01):
     sim = Simulator(hr01)
     v0 = np.array([1.0, 0.5, 2.0])
-    sim.reset(State(np.zeros(3), v0, np.array([0.9, 0.1, -0.3, 0.2]) / np.linalg.norm([0.9, 0.1, -0.3, 0.2]), np.zeros(3)))
+    sim.reset(
+        State(
+            np.zeros(3),
+            v0,
+            np.array([0.9, 0.1, -0.3, 0.2]) / np.linalg.norm([0.9, 0.1, -0.3, 0.2]),
+            np.zeros(3),
+        )
+    )
     for _ in range(2000):
         sim.step(np.zeros(6))
     t = sim.t_s
-    np.testing.assert_allclose(sim.state.p_W, v0 * t + 0.5 * np.array([0, 0, -9.81]) * t**2, atol=1e-10)
+    np.testing.assert_allclose(
+        sim.state.p_W, v0 * t + 0.5 * np.array([0, 0, -9.81]) * t**2, atol=1e-10
+    )
     np.testing.assert_allclose(sim.state.v_W, v0 + np.array([0, 0, -9.81]) * t, atol=1e-10)
 
 
@@ -94,7 +105,9 @@ def _naive_tangent_rk4(q, v, dt, accel, integrate):
     a3 = accel(integrate(q, h * v2), v3)
     v4 = v + dt * a3
     a4 = accel(integrate(q, dt * v3), v4)
-    return integrate(q, dt / 6 * (v + 2 * v2 + 2 * v3 + v4)), v + dt / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
+    return integrate(q, dt / 6 * (v + 2 * v2 + 2 * v3 + v4)), v + dt / 6 * (
+        a1 + 2 * a2 + 2 * a3 + a4
+    )
 
 
 def test_torque_free_tumbling_keeps_energy_and_angular_momentum(hr01):
@@ -111,15 +124,16 @@ def test_torque_free_tumbling_keeps_energy_and_angular_momentum(hr01):
 
 
 def test_rk4_is_fourth_order(hr01):
-    """Halving dt cuts the momentum error of a short tumble by ~16 (order 4)."""
+    """Halving dt cuts the state error of a fast tumble under gravity by ~16 (order 4)."""
     rb = RigidBody(hr01, g_m_s2=9.81)
-    J = np.array(hr01.inertia_kg_m2)
 
     def final(dt):
         q = pin.neutral(rb.model)
         v = np.array([0.5, -0.2, 0.1, 3.0, -4.0, 2.5])
         for _ in range(int(round(0.4 / dt))):
-            q, v = integ.rk4_step(q, v, dt, lambda a, b: rb.acceleration(a, b, np.zeros(6)), rb.integrate)
+            q, v = integ.rk4_step(
+                q, v, dt, lambda a, b: rb.acceleration(a, b, np.zeros(6)), rb.integrate
+            )
         return q, v
 
     q_ref, v_ref = final(1e-3 / 8)

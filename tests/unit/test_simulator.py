@@ -26,7 +26,11 @@ def test_motor_lag_follows_the_first_order_response(hr01):
     # spinning down uses the (slower) down time constant
     for _ in range(25):
         m.step(np.zeros(6))
-    w_after = w_cmd * (1 - math.exp(-0.025 / tau_up)) * math.exp(-0.025 / hr01.rotors[0].time_constant_down_s)
+    w_after = (
+        w_cmd
+        * (1 - math.exp(-0.025 / tau_up))
+        * math.exp(-0.025 / hr01.rotors[0].time_constant_down_s)
+    )
     np.testing.assert_allclose(m.speed_hz, w_after, rtol=1e-9)
 
 
@@ -76,7 +80,9 @@ def test_world_force_disturbance_accelerates_the_hovering_vehicle(hr01):
 
 
 def test_body_torque_disturbance_spins_the_vehicle_up(hr01):
-    sim = Simulator(hr01, SimulatorConfig(g_m_s2=0.0, disturbance=ConstantWrench.thesis(torque_nm=0.75)))
+    sim = Simulator(
+        hr01, SimulatorConfig(g_m_s2=0.0, disturbance=ConstantWrench.thesis(torque_nm=0.75))
+    )
     sim.reset(State.at_rest([0.0, 0.0, 1.0]))
     for _ in range(10):
         sim.step(np.zeros(6))
@@ -126,7 +132,9 @@ def test_noise_is_seeded_reproducible_and_has_the_table_variances():
     var = np.var(np.array(samples), axis=0)
     # 4000 samples: the variance estimate is within ~5 % (1 sigma 2.2 %) of the truth
     np.testing.assert_allclose(var, cfg.p_var_m2, rtol=0.1)
-    off = MeasurementNoise(NoiseConfig((0, 0, 0), (0, 0, 0), (0, 0, 0), (0, 0, 0)), np.random.default_rng(0))
+    off = MeasurementNoise(
+        NoiseConfig((0, 0, 0), (0, 0, 0), (0, 0, 0), (0, 0, 0)), np.random.default_rng(0)
+    )
     np.testing.assert_allclose(off.apply(s).p_W, s.p_W)
     with pytest.raises(ValueError, match="p_var_m2"):
         NoiseConfig(p_var_m2=(-1.0, 0.0, 0.0))

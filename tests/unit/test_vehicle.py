@@ -20,7 +20,9 @@ def test_hr01_values_come_from_the_urdf(hr01):
     assert [r.name for r in hr01.rotors] == [f"rotor_{i}" for i in range(1, 7)]
     for i, r in enumerate(hr01.rotors, start=1):
         g = math.radians(60 * (i - 1))
-        np.testing.assert_allclose(r.position_m, [0.358 * math.cos(g), 0.358 * math.sin(g), 0], atol=1e-12)
+        np.testing.assert_allclose(
+            r.position_m, [0.358 * math.cos(g), 0.358 * math.sin(g), 0], atol=1e-12
+        )
         # R_Pi = Rz(g) Ry(beta) Rx(alpha_i), alpha_i = (-1)^i 25 deg, beta = 10 deg
         a, b = math.radians((-1) ** i * 25), math.radians(10)
         Rz = pin.utils.rotate("z", g)
@@ -96,13 +98,25 @@ def test_hextilt_with_arm_has_no_rotor_links(erd_robots):
     [
         (lambda s: s.replace("</robot>", ""), "not well-formed XML"),
         (lambda s: s.replace("<robot", "<robit").replace("</robot>", "</robit>"), "needs <robot>"),
-        (lambda s: s[: s.index("<inertial>")] + s[s.index("</inertial>") + 11 :], "missing inertial"),
+        (
+            lambda s: s[: s.index("<inertial>")] + s[s.index("</inertial>") + 11 :],
+            "missing inertial",
+        ),
         (lambda s: s.replace('<mass value="3.5"/>', '<mass value="nan"/>'), "non-finite"),
         (lambda s: s.replace('<mass value="3.5"/>', '<mass value="0"/>'), "missing inertial"),
-        (lambda s: s.replace("<motorConstant>3.7995444e-05", "<motorConstant>-1", 1), "motorConstant must be a positive"),
-        (lambda s: s.replace("<maxRotVelocity>678.584", "<maxRotVelocity>inf", 1), "maxRotVelocity must be a positive finite"),
+        (
+            lambda s: s.replace("<motorConstant>3.7995444e-05", "<motorConstant>-1", 1),
+            "motorConstant must be a positive",
+        ),
+        (
+            lambda s: s.replace("<maxRotVelocity>678.584", "<maxRotVelocity>inf", 1),
+            "maxRotVelocity must be a positive finite",
+        ),
         (lambda s: s.replace("<turningDirection>cw", "<turningDirection>left", 1), "cw or ccw"),
-        (lambda s: s.replace("<linkName>rotor_3</linkName>", "<linkName>x</linkName>"), "'rotor_3' has no motor parameters"),
+        (
+            lambda s: s.replace("<linkName>rotor_3</linkName>", "<linkName>x</linkName>"),
+            "'rotor_3' has no motor parameters",
+        ),
         (lambda s: s.replace('rpy="', 'rpy="1 ', 1), "expected 3 numbers"),
         (lambda s: s.replace('ixx="0.155"', 'ixx="-1"'), "not positive definite"),
     ],
