@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dynamics.allocation import Allocation
-from dynamics.frames import cross, norm3, quat_conj, quat_mul, quat_to_rot
+from dynamics.frames import cross, quat_to_rot
 from dynamics.rigid_body import STANDARD_GRAVITY_M_S2
 from dynamics.state import State
 from dynamics.vehicle import VehicleModel
@@ -72,20 +72,69 @@ class HCOptions:
             raise ControllerError(f"w_d_dot_tau_s must be positive, got {self.w_d_dot_tau_s!r}")
 
 
-def _exp_quat(w: Vec, dt: float) -> Vec:
-    """Quaternion of the rotation ``w dt`` (body increment)."""
-    angle = norm3(w) * dt
+def _rot(q: tuple[float, ...] | list[float]) -> tuple[float, ...]:
+    """Row-major rotation matrix (9 floats) of a unit ``[w, x, y, z]`` quaternion."""
+    w, x, y, z = q
+    xx, yy, zz, xy, xz, yz, wx, wy, wz = (
+        x * x,
+        y * y,
+        z * z,
+        x * y,
+        x * z,
+        y * z,
+        w * x,
+        w * y,
+        w * z,
+    )
+    return (
+        1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy),
+        2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx),
+        2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy),
+    )  # fmt: skip
+
+
+def _mv(R: tuple[float, ...], x: float, y: float, z: float) -> tuple[float, float, float]:
+    return (
+        R[0] * x + R[1] * y + R[2] * z,
+        R[3] * x + R[4] * y + R[5] * z,
+        R[6] * x + R[7] * y + R[8] * z,
+    )
+
+
+def _mtv(R: tuple[float, ...], x: float, y: float, z: float) -> tuple[float, float, float]:
+    return (
+        R[0] * x + R[3] * y + R[6] * z,
+        R[1] * x + R[4] * y + R[7] * z,
+        R[2] * x + R[5] * y + R[8] * z,
+    )
+
+
+def _qmul(
+    p: tuple[float, ...] | list[float], q: tuple[float, ...] | list[float]
+) -> tuple[float, ...]:
+    pw, px, py, pz = p
+    qw, qx, qy, qz = q
+    return (
+        pw * qw - px * qx - py * qy - pz * qz,
+        pw * qx + px * qw + py * qz - pz * qy,
+        pw * qy - px * qz + py * qw + pz * qx,
+        pw * qz + px * qy - py * qx + pz * qw,
+    )
+
+
+def _shortest(q: tuple[float, ...]) -> tuple[float, ...]:
+    """The same rotation with a non-negative scalar part (erratum 5)."""
+    return (-q[0], -q[1], -q[2], -q[3]) if q[0] < 0.0 else q
+
+
+def _exp_quat(w: tuple[float, float, float], dt: float) -> tuple[float, float, float, float]:
+    """Quaternion of the body rotation ``w dt``."""
+    wx, wy, wz = w
+    angle = math.sqrt(wx * wx + wy * wy + wz * wz) * dt
     if angle < 1e-12:
-        return np.array([1.0, 0.5 * w[0] * dt, 0.5 * w[1] * dt, 0.5 * w[2] * dt])
-    axis = w * (dt / angle)
-    s = math.sin(0.5 * angle)
-    return np.array([math.cos(0.5 * angle), s * axis[0], s * axis[1], s * axis[2]])
-
-
-def _shortest_error(q_a: Vec, q_b: Vec) -> Vec:
-    """``q_a^-1 * q_b`` with a non-negative scalar part (erratum 5)."""
-    e = quat_mul(quat_conj(q_a), q_b)
-    return -e if e[0] < 0.0 else e
+        return (1.0, 0.5 * wx * dt, 0.5 * wy * dt, 0.5 * wz * dt)
+    s = math.sin(0.5 * angle) * dt / angle
+    return (math.cos(0.5 * angle), s * wx, s * wy, s * wz)
 
 
 class HierarchicalController:
@@ -127,10 +176,15 @@ class HierarchicalController:
         self.f_c_floor_n = 0.1 * m * g_m_s2 if floor is None else floor
         self.floor_hits = 0
         self.f_c = m * g_m_s2
-        self.q_d = np.array([1.0, 0.0, 0.0, 0.0])
-        self.xi = np.zeros(3)
-        self._w_d_filt = np.zeros(3)
-        self._w_d_prev: Vec | None = None
+        self._qd: tuple[float, ...] = (1.0, 0.0, 0.0, 0.0)
+        self._xi: tuple[float, ...] = (0.0, 0.0, 0.0)
+        self._w_d_filt: tuple[float, ...] | None = None
+        self._w_d_prev: Vec | None = None  # used by the NumPy reference implementation in the tests
+        self._alpha = 1.0 - math.exp(-dt_s / self.options.w_d_dot_tau_s)
+        self._J = tuple(float(x) for x in self.J.reshape(-1))
+        self._B = np.hstack(
+            [self.alloc.M_K_pinv, self.alloc.A_pinv[:, :3]]
+        )  # u = B [tau_r; d* f_c]
         self.last: dict[str, Vec | float] = {}
 
     # --- protocol ---------------------------------------------------------------------------
@@ -142,53 +196,116 @@ class HierarchicalController:
         f_r = self._f_r(state.p_W - ref.p_W, state.v_W - ref.v_W, ref)
         self.f_c = max(float(np.linalg.norm(f_r)), self.f_c_floor_n)
         self._w_d_prev = None
+        self._w_d_filt = None
         self.floor_hits = 0
 
     def update(self, t_s: float, state: State, ref: Reference) -> Vec:
-        g_ = self.gains
-        m = self.m
-        e_p = state.p_W - ref.p_W
-        e_v = state.v_W - ref.v_W
-        R_r = quat_to_rot(ref.q_WB)
-        d = R_r.T @ (m * (self.g * E3 + ref.a_W))
-        nd = norm3(d)
-        d_s = d / nd
+        # Scalar arithmetic on Python floats: on 3-vectors it is several times faster than
+        # NumPy calls (~1 us each).  tests/reference/hc_numpy.py holds the same law in vector
+        # form and a test checks that both give the same command.
+        g_, m, g = self.gains, self.m, self.g
+        px, py, pz = state.p_W.tolist()
+        vx, vy, vz = state.v_W.tolist()
+        wx, wy, wz = state.w_B.tolist()
+        q = state.q_WB.tolist()
+        rpx, rpy, rpz = ref.p_W.tolist()
+        rvx, rvy, rvz = ref.v_W.tolist()
+        ax, ay, az = ref.a_W.tolist()
+        jx, jy, jz = ref.j_W.tolist()
+        qr = ref.q_WB.tolist()
+        epx, epy, epz = px - rpx, py - rpy, pz - rpz
+        evx, evy, evz = vx - rvx, vy - rvy, vz - rvz
+        Rr = _rot(qr)
+        fax, fay, faz = m * ax, m * ay, m * (g + az)
+        dx, dy, dz = _mtv(Rr, fax, fay, faz)  # d = R(q_r)^T m (g e3 + a_r)
+        nd = math.sqrt(dx * dx + dy * dy + dz * dz)
+        sx, sy, sz = dx / nd, dy / nd, dz / nd
         if self.use_d_dot:
-            d_dot = -cross(ref.w_B, d) + R_r.T @ (m * ref.j_W)
-            d_s_dot = (d_dot - d_s * float(d_s @ d_dot)) / nd
+            wrx, wry, wrz = ref.w_B.tolist()
+            mjx, mjy, mjz = _mtv(Rr, m * jx, m * jy, m * jz)
+            ddx = -(wry * dz - wrz * dy) + mjx
+            ddy = -(wrz * dx - wrx * dz) + mjy
+            ddz = -(wrx * dy - wry * dx) + mjz
+            c = sx * ddx + sy * ddy + sz * ddz
+            tx, ty, tz = (ddx - sx * c) / nd, (ddy - sy * c) / nd, (ddz - sz * c) / nd
         else:
-            d_s_dot = np.zeros(3)
-        f_r = self._f_r(e_p, e_v, ref)
-        R_d = quat_to_rot(self.q_d)
-        Rd_ds = R_d @ d_s
+            tx = ty = tz = 0.0
+        xix, xiy, xiz = self._xi
+        kpp, kpd, kpi = g_.k_pp, g_.k_pd, self._k_pi
+        frx = fax - kpp * epx - kpd * evx - kpi * xix
+        fry = fay - kpp * epy - kpd * evy - kpi * xiy
+        frz = faz - kpp * epz - kpd * evz - kpi * xiz
+        qd = self._qd
+        Rd = _rot(qd)
+        bx, by, bz = _mv(Rd, sx, sy, sz)  # R(q_d) d*
         f_c = self.f_c
-        f_delta = Rd_ds * f_c - f_r
-        nu = (
-            self._c_ep * e_p
-            + self._c_ev * e_v
-            + self._c_xi * self.xi
-            - self._c_fd * f_delta
-            + m * ref.j_W
-            - (R_d @ d_s_dot) * f_c
-        )
-        f_c_dot = float(Rd_ds @ nu)
-        q_dr = _shortest_error(ref.q_WB, self.q_d)  # q'_Delta = q_r^-1 q_d
-        RdT_nu = R_d.T @ nu
-        w_d = cross(d_s, RdT_nu) / f_c - g_.k_q * d_s * float(d_s @ q_dr[1:])
-        q_e = _shortest_error(self.q_d, state.q_WB)  # q_Delta = q_d^-1 q
+        fdx, fdy, fdz = bx * f_c - frx, by * f_c - fry, bz * f_c - frz
+        hx, hy, hz = _mv(Rd, tx, ty, tz)  # R(q_d) d*_dot
+        c_ep, c_ev, c_xi, c_fd = self._c_ep, self._c_ev, self._c_xi, self._c_fd
+        nux = c_ep * epx + c_ev * evx + c_xi * xix - c_fd * fdx + m * jx - hx * f_c
+        nuy = c_ep * epy + c_ev * evy + c_xi * xiy - c_fd * fdy + m * jy - hy * f_c
+        nuz = c_ep * epz + c_ev * evz + c_xi * xiz - c_fd * fdz + m * jz - hz * f_c
+        f_c_dot = bx * nux + by * nuy + bz * nuz
+        e1 = _shortest(_qmul((qr[0], -qr[1], -qr[2], -qr[3]), qd))  # q'_Delta = q_r^-1 q_d
+        nbx, nby, nbz = _mtv(Rd, nux, nuy, nuz)  # R(q_d)^T nu
+        k = g_.k_q * (sx * e1[1] + sy * e1[2] + sz * e1[3])
+        wdx = (sy * nbz - sz * nby) / f_c - k * sx
+        wdy = (sz * nbx - sx * nbz) / f_c - k * sy
+        wdz = (sx * nby - sy * nbx) / f_c - k * sz
+        e2 = _shortest(_qmul((qd[0], -qd[1], -qd[2], -qd[3]), q))  # q_Delta = q_d^-1 q
         if self.options.omega_delta == "rotated":
-            w_delta = state.w_B - quat_to_rot(q_e).T @ w_d
+            rx, ry, rz = _mtv(_rot(e2), wdx, wdy, wdz)
         else:
-            w_delta = state.w_B - w_d
-        w_d_dot = self._w_d_dot(w_d, state, ref, d_s, d_s_dot, nu, f_c_dot, f_delta, e_v, R_d, q_dr)
-        w = state.w_B
-        tau_r = -g_.k_ap * q_e[1:] - g_.k_ad * w_delta + cross(w, self.J @ w) + self.J @ w_d_dot
-        u = self.alloc.M_K_pinv @ tau_r + self.alloc.u_bar(d_s) * f_c
-        self.last = {"f_c": f_c, "f_delta": f_delta, "w_d": w_d, "q_d": self.q_d, "tau_r": tau_r}
-        self._advance(f_c_dot, w_d, e_p)
+            rx, ry, rz = wdx, wdy, wdz
+        wex, wey, wez = wx - rx, wy - ry, wz - rz
+        w_d = (wdx, wdy, wdz)
+        if self.options.w_d_dot == "analytic":
+            ddot = self._analytic_w_d_dot(
+                np.array(w_d),
+                state,
+                ref,
+                np.array([sx, sy, sz]),
+                np.array([tx, ty, tz]),
+                np.array([nux, nuy, nuz]),
+                f_c_dot,
+                np.array([fdx, fdy, fdz]),
+                np.array([evx, evy, evz]),
+                np.array(Rd).reshape(3, 3),
+                np.array(e1),
+            ).tolist()
+        else:
+            ddot = self._w_d_dot(w_d)
+        J = self._J
+        jwx, jwy, jwz = _mv(J, wx, wy, wz)
+        jdx, jdy, jdz = _mv(J, ddot[0], ddot[1], ddot[2])
+        kap, kad = g_.k_ap, g_.k_ad
+        taux = -kap * e2[1] - kad * wex + (wy * jwz - wz * jwy) + jdx
+        tauy = -kap * e2[2] - kad * wey + (wz * jwx - wx * jwz) + jdy
+        tauz = -kap * e2[3] - kad * wez + (wx * jwy - wy * jwx) + jdz
+        u = self._B @ np.array([taux, tauy, tauz, sx * f_c, sy * f_c, sz * f_c])
+        self.last = {"f_c": f_c, "f_delta": (fdx, fdy, fdz), "w_d": w_d}
+        self._advance(f_c_dot, w_d, epx, epy, epz)
         return u
 
     # --- pieces -----------------------------------------------------------------------------
+
+    @property
+    def q_d(self) -> Vec:
+        """Desired attitude (controller state), ``[w, x, y, z]``."""
+        return np.array(self._qd)
+
+    @q_d.setter
+    def q_d(self, value: Vec) -> None:
+        self._qd = tuple(float(x) for x in value)
+
+    @property
+    def xi(self) -> Vec:
+        """Integral of the position error [m s]."""
+        return np.array(self._xi)
+
+    @xi.setter
+    def xi(self, value: Vec) -> None:
+        self._xi = tuple(float(x) for x in value)
 
     def _f_r(self, e_p: Vec, e_v: Vec, ref: Reference) -> Vec:
         g_ = self.gains
@@ -196,7 +313,9 @@ class HierarchicalController:
             self.m * (self.g * E3 + ref.a_W) - g_.k_pp * e_p - g_.k_pd * e_v - self._k_pi * self.xi
         )
 
-    def _advance(self, f_c_dot: float, w_d: Vec, e_p: Vec) -> None:
+    def _advance(
+        self, f_c_dot: float, w_d: tuple[float, float, float], ex: float, ey: float, ez: float
+    ) -> None:
         dt = self.dt_s
         f_c = self.f_c + dt * f_c_dot
         if f_c < self.f_c_floor_n:
@@ -210,39 +329,27 @@ class HierarchicalController:
             self.floor_hits += 1
             f_c = self.f_c_floor_n
         self.f_c = f_c
-        q = quat_mul(self.q_d, _exp_quat(w_d, dt))
-        self.q_d = q / norm3(q)
+        q = _qmul(self._qd, _exp_quat(w_d, dt))
+        n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+        self._qd = (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
         if self.use_integral:
-            self.xi = self.xi + dt * e_p
+            x, y, z = self._xi
+            self._xi = (x + dt * ex, y + dt * ey, z + dt * ez)
 
-    def _w_d_dot(
-        self,
-        w_d: Vec,
-        state: State,
-        ref: Reference,
-        d_s: Vec,
-        d_s_dot: Vec,
-        nu: Vec,
-        f_c_dot: float,
-        f_delta: Vec,
-        e_v: Vec,
-        R_d: Vec,
-        q_dr: Vec,
-    ) -> Vec:
-        policy = self.options.w_d_dot
-        if policy == "zero":
-            return np.zeros(3)
-        if policy == "filtered":
-            if self._w_d_prev is None:
-                self._w_d_filt = w_d.copy()
-            self._w_d_prev = w_d
-            rate = (w_d - self._w_d_filt) / self.options.w_d_dot_tau_s
-            alpha = 1.0 - math.exp(-self.dt_s / self.options.w_d_dot_tau_s)
-            self._w_d_filt = self._w_d_filt + alpha * (w_d - self._w_d_filt)
-            return rate
-        return self._analytic_w_d_dot(
-            w_d, state, ref, d_s, d_s_dot, nu, f_c_dot, f_delta, e_v, R_d, q_dr
+    def _w_d_dot(self, w_d: tuple[float, float, float]) -> tuple[float, float, float]:
+        if self.options.w_d_dot == "zero":
+            return (0.0, 0.0, 0.0)
+        # filtered: first-order dirty derivative (w_d - lowpass(w_d)) / tau
+        tau = self.options.w_d_dot_tau_s
+        f = self._w_d_filt if self._w_d_filt is not None else w_d
+        rate = ((w_d[0] - f[0]) / tau, (w_d[1] - f[1]) / tau, (w_d[2] - f[2]) / tau)
+        a = self._alpha
+        self._w_d_filt = (
+            f[0] + a * (w_d[0] - f[0]),
+            f[1] + a * (w_d[1] - f[1]),
+            f[2] + a * (w_d[2] - f[2]),
         )
+        return rate
 
     def _analytic_w_d_dot(
         self,
