@@ -14,7 +14,7 @@ pseudo-inverse ``M_K^+ = K M^T (M K M^T)^-1`` with ``K = F_bar F_bar^T`` (so tha
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import scipy.linalg
@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 if TYPE_CHECKING:
     from dynamics.vehicle import VehicleModel
 
-Vec = NDArray[np.float64]
+Vec = NDArray[Any]  # float arrays; shapes are given in the docstrings
 
 RANK_TOL = 1e-9
 

@@ -14,11 +14,12 @@ conversion below is an involution; the round-trip tests rely on it.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-Vec = NDArray[np.float64]
+Vec = NDArray[Any]  # float arrays; shapes are given in the docstrings
 
 _SQRT1_2 = math.sqrt(0.5)
 

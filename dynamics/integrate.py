@@ -13,11 +13,12 @@ thousands of times faster (a test measures both).
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-Vec = NDArray[np.float64]
+Vec = NDArray[Any]  # float arrays; shapes are given in the docstrings
 
 AccelerationFn = Callable[[Vec, Vec], Vec]
 IntegrateFn = Callable[[Vec, Vec], Vec]

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -17,7 +18,7 @@ from numpy.typing import NDArray
 from dynamics.allocation import u_to_speed_hz
 from dynamics.vehicle import VehicleModel
 
-Vec = NDArray[np.float64]
+Vec = NDArray[Any]  # float arrays; shapes are given in the docstrings
 
 
 @dataclass(frozen=True)

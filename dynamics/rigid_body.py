@@ -10,13 +10,15 @@ third of the call cost.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
 from dynamics.vehicle import VehicleModel
 
-Vec = NDArray[np.float64]
+Vec = NDArray[Any]  # float arrays; shapes are given in the docstrings
 
 STANDARD_GRAVITY_M_S2 = 9.81
 """The thesis' g (Table 4.1)."""

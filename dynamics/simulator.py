@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -24,7 +25,7 @@ from dynamics.rigid_body import STANDARD_GRAVITY_M_S2, RigidBody
 from dynamics.state import State
 from dynamics.vehicle import VehicleModel
 
-Vec = NDArray[np.float64]
+Vec = NDArray[Any]  # float arrays; shapes are given in the docstrings
 
 
 @dataclass(frozen=True)

@@ -21,6 +21,7 @@ import re
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import tomllib
@@ -28,7 +29,7 @@ from numpy.typing import NDArray
 
 from dynamics.frames import rot_from_euler_zyx
 
-Vec = NDArray[np.float64]
+Vec = NDArray[Any]  # float arrays; shapes are given in the docstrings
 
 ROTOR_LINK_PATTERN = re.compile(r"(?:^|[_/])rotor_(\d+)$")
 """Rotor links are found by name: the link name ends in ``rotor_<n>``."""

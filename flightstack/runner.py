@@ -8,12 +8,12 @@ the control instants.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -29,7 +29,7 @@ from flightstack.control.gains import load_gains
 from flightstack.kpi import Kpis, compute_kpis
 from flightstack.tasks import REFERENCE_POLICIES, ReferenceSampler, Task, make_task, reference_row
 
-Vec = NDArray[np.float64]
+Vec = NDArray[Any]  # float arrays; shapes are given in the docstrings
 
 
 class RunError(ValueError):
@@ -252,7 +252,3 @@ def _divergence(state: State, u: Vec, p_r: Vec, bound_m: float, t: float) -> str
             f"position error {err:.2f} m exceeds the divergence bound {bound_m} m at t = {t:.3f} s"
         )
     return None
-
-
-def with_overrides(cfg: RunConfig, **changes: object) -> RunConfig:
-    return dataclasses.replace(cfg, **changes)

@@ -22,17 +22,18 @@ import csv
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import tomllib
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 from scipy.interpolate import BPoly
 
 from dynamics.frames import quat_conj, quat_from_euler_zyx, quat_mul
 from dynamics.state import State
 from flightstack.reference import Reference
 
-Vec = NDArray[np.float64]
+Vec = NDArray[Any]  # float arrays; shapes are given in the docstrings
 DEG = math.pi / 180.0
 REFERENCE_POLICIES = ("exact", "numeric", "smooth")
 TASKS = ("nt01", "nt02", "nt03", "hover")
@@ -156,7 +157,7 @@ class Septic:
         return np.column_stack([p(t, nu) for p in self._polys])
 
 
-def _state(p: Vec, v: Vec, rpy_deg: Vec) -> State:
+def _state(p: ArrayLike, v: ArrayLike, rpy_deg: ArrayLike) -> State:
     return State(
         np.asarray(p, float),
         np.asarray(v, float),
@@ -330,7 +331,7 @@ def make_task(
     name_or_path: str, duration_s: float | None = None, nt02_attitude: str = "x0"
 ) -> Task:
     """``nt01``, ``nt02``, ``nt03``, ``hover`` or a waypoint file path."""
-    kw = {} if duration_s is None else {"duration_s": duration_s}
+    kw: dict[str, Any] = {} if duration_s is None else {"duration_s": duration_s}
     if name_or_path == "nt01":
         return nt01(**kw)
     if name_or_path == "nt02":

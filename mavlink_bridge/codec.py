@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -28,7 +29,7 @@ from dynamics.frames import (
 )
 from dynamics.state import State
 
-Vec = NDArray[np.float64]
+Vec = NDArray[Any]  # float arrays; shapes are given in the docstrings
 
 VEHICLE_SYSTEM, VEHICLE_COMPONENT = 1, 1
 STACK_SYSTEM, STACK_COMPONENT = 1, mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER

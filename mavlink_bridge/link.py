@@ -131,7 +131,7 @@ class _Udp:
         return True
 
     def recv(self) -> list[tuple[bytes, object]]:
-        out = []
+        out: list[tuple[bytes, object]] = []
         while True:
             try:
                 data, addr = self.sock.recvfrom(65535)

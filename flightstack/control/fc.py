@@ -11,6 +11,7 @@ by ``scipy.linalg.solve_continuous_are``; option ``schedule=True`` recomputes it
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import scipy.linalg
@@ -24,7 +25,7 @@ from dynamics.vehicle import VehicleModel
 from flightstack.control.gains import FCGains
 from flightstack.reference import Reference
 
-Vec = NDArray[np.float64]
+Vec = NDArray[Any]  # float arrays; shapes are given in the docstrings
 E3 = np.array([0.0, 0.0, 1.0])
 
 

@@ -10,6 +10,8 @@ inverse per step).
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -21,7 +23,7 @@ from dynamics.vehicle import VehicleModel
 from flightstack.control.gains import GCGains
 from flightstack.reference import Reference
 
-Vec = NDArray[np.float64]
+Vec = NDArray[Any]  # float arrays; shapes are given in the docstrings
 E3 = np.array([0.0, 0.0, 1.0])
 
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -29,7 +30,7 @@ from flightstack.control.base import ControllerError, check_option
 from flightstack.control.gains import HCGains
 from flightstack.reference import Reference
 
-Vec = NDArray[np.float64]
+Vec = NDArray[Any]  # float arrays; shapes are given in the docstrings
 log = logging.getLogger(__name__)
 
 HC_VARIANTS = ("hc-original", "hc-revised", "hc")
@@ -185,7 +186,7 @@ class HierarchicalController:
         self._B = np.hstack(
             [self.alloc.M_K_pinv, self.alloc.A_pinv[:, :3]]
         )  # u = B [tau_r; d* f_c]
-        self.last: dict[str, Vec | float] = {}
+        self.last: dict[str, object] = {}
 
     # --- protocol ---------------------------------------------------------------------------
 
