@@ -79,6 +79,21 @@ def _build_sim(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     return p
 
 
+def flight_kwargs(args: argparse.Namespace) -> dict:
+    """The options of :func:`add_flight_args` as keyword arguments of RunConfig/OffboardConfig."""
+    return {
+        "controller": args.controller,
+        "task": args.task,
+        "gains": args.gains or default_gains(args.task),
+        "reference_derivatives": args.reference_derivatives,
+        "smooth_wn_rad_s": args.smooth_wn_rad_s,
+        "nt02_attitude": args.nt02_attitude,
+        "w_d_dot": args.w_d_dot,
+        "fc_schedule": args.fc_schedule,
+        "duration_s": args.duration_s,
+    }
+
+
 def result_json(result, extra: dict | None = None) -> str:
     import json
 
@@ -107,9 +122,7 @@ def _sim(args: argparse.Namespace) -> int:
     from flightstack.tasks import make_task
 
     cfg = RunConfig(
-        controller=args.controller,
-        task=args.task,
-        gains=args.gains or default_gains(args.task),
+        **flight_kwargs(args),
         noise=args.noise,
         seed=args.seed,
         mass_scale=args.mass_scale,
@@ -118,16 +131,10 @@ def _sim(args: argparse.Namespace) -> int:
         torque_nm=args.torque_nm,
         saturate=args.saturate,
         motor_lag=args.motor_lag,
-        reference_derivatives=args.reference_derivatives,
-        smooth_wn_rad_s=args.smooth_wn_rad_s,
         control_hz=args.control_hz,
         physics_hz=args.physics_hz or args.control_hz,
-        duration_s=args.duration_s,
         from_s=args.from_s,
         integrator=args.integrator,
-        nt02_attitude=args.nt02_attitude,
-        w_d_dot=args.w_d_dot,
-        fc_schedule=args.fc_schedule,
         ground=args.ground,
         urdf=str(args.urdf),
     )
@@ -277,16 +284,8 @@ def _offboard(args: argparse.Namespace) -> int:
     parse_link(args.link)
     cfg = OffboardConfig(
         link=args.link,
-        controller=args.controller,
-        task=args.task,
-        gains=args.gains or default_gains(args.task),
+        **flight_kwargs(args),
         rate_hz=args.rate_hz,
-        reference_derivatives=args.reference_derivatives,
-        smooth_wn_rad_s=args.smooth_wn_rad_s,
-        nt02_attitude=args.nt02_attitude,
-        w_d_dot=args.w_d_dot,
-        fc_schedule=args.fc_schedule,
-        duration_s=args.duration_s,
         log_dir=str(args.log) if args.log else None,
         heartbeat_timeout_s=args.heartbeat_timeout_s,
         odometry_timeout_s=args.odometry_timeout_s,
@@ -340,3 +339,93 @@ def _demo(args: argparse.Namespace) -> int:
     from flightstack.demo import run_demo
 
     return run_demo(args.out, args.controller, args.duration_s, args.rate_hz)
+
+
+# --- experiments and tune ------------------------------------------------------------------
+
+
+def _build_experiments(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    p = sub.add_parser(
+        "experiments", help="rerun the thesis' validation campaign and write a report"
+    )
+    p.add_argument("campaign", choices=("thesis",))
+    p.add_argument("--out", type=Path, default=Path("runs/thesis"), help="report folder")
+    p.add_argument(
+        "--quick", action="store_true", help="short durations (CI); numbers not comparable"
+    )
+    p.add_argument(
+        "--seeds", type=int, default=1, help="seeds per noisy run (mean ± std in the report)"
+    )
+    p.add_argument("--workers", type=int, default=2, help="local processes (1: serial)")
+    p.add_argument(
+        "--scheduler", default=None, help="Dask scheduler address, e.g. tcp://10.0.0.5:8786"
+    )
+    p.add_argument(
+        "--policies", default="exact,numeric,smooth", help="reference-derivative policies"
+    )
+    return p
+
+
+@command("experiments", _build_experiments)
+def _experiments(args: argparse.Namespace) -> int:
+    import time
+
+    from flightstack.campaign import execute
+    from flightstack.experiments import plan
+    from flightstack.report import write_report
+
+    policies = tuple(p.strip() for p in args.policies.split(",") if p.strip())
+    runs, index = plan(args.quick, args.seeds, policies)
+    where = f"Dask at {args.scheduler}" if args.scheduler else f"{args.workers} local worker(s)"
+    print(f"experiments: {len(runs)} runs on {where}", file=sys.stderr)
+    t0 = time.perf_counter()
+    results = execute(runs, args.workers, args.scheduler)
+    report = write_report(
+        args.out, results, runs, index, args.quick, args.seeds, policies, time.perf_counter() - t0
+    )
+    failed = sum(1 for r in results.values() if r.get("error"))
+    print(
+        f"experiments: wrote {report} ({len(results)}/{len(runs)} runs, {failed} failed) "
+        f"in {time.perf_counter() - t0:.0f} s"
+    )
+    return 0 if len(results) == len(runs) else 130
+
+
+def _build_tune(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    p = sub.add_parser("tune", help="scale a controller's gains to match another's control effort")
+    p.add_argument("--match-effort", action="store_true", required=True)
+    p.add_argument("--reference", default="hc")
+    p.add_argument("--controller", choices=("fc", "gc"), required=True)
+    p.add_argument("--task", default="nt01")
+    p.add_argument("--gains", default="numerical", help="starting gains (preset or TOML)")
+    p.add_argument("--duration-s", type=float, default=None)
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="gains TOML to write (default: <controller>_matched.toml)",
+    )
+    return p
+
+
+@command("tune", _build_tune)
+def _tune(args: argparse.Namespace) -> int:
+    from flightstack.control.gains import gains_to_toml
+    from flightstack.tune import match_effort
+
+    try:
+        res = match_effort(args.controller, args.reference, args.task, args.gains, args.duration_s)
+    except RuntimeError as exc:
+        print(f"flightstack tune: {exc}", file=sys.stderr)
+        return 1
+    out = args.out or Path(f"{args.controller}_matched.toml")
+    out.write_text(
+        f"# {args.controller} gains scaled by {res.scale:.6g} to match {args.reference}'s effort on "
+        f"{args.task}: u_norm {res.u_norm_hz:.4f} vs {res.reference_u_norm_hz:.4f} Hz\n"
+        + gains_to_toml(res.gains)
+    )
+    print(
+        f"scale {res.scale:.6g}: u_norm {res.u_norm_hz:.4f} Hz vs {args.reference} {res.reference_u_norm_hz:.4f} Hz "
+        f"({100 * res.relative_error:.4f} %) after {res.evaluations} runs; wrote {out}"
+    )
+    return 0

@@ -63,14 +63,23 @@ def _port_from(proc: subprocess.Popen, timeout_s: float = 30.0) -> int:
     raise RuntimeError("the offboard process did not report its port")
 
 
-def run_demo(
-    out: Path, controller: str = "hc", duration_s: float | None = None, rate_hz: float = 100.0
-) -> int:
+def mavlink_flight(
+    out: Path,
+    controller: str = "hc",
+    task: str = "nt03",
+    gains: str = "physics",
+    rate_hz: float = 100.0,
+    duration_s: float | None = None,
+    reference_derivatives: str = "exact",
+    timeout_s: float = 600.0,
+) -> tuple[dict, list[dict], float]:
+    """Fly ``task`` with the offboard stack and the lockstep vehicle as two processes.
+
+    Returns the offboard's JSON result, the vehicle's events and the wall time.  The offboard
+    listens on an ephemeral port of 127.0.0.1; logs go to ``out``.
+    """
     out.mkdir(parents=True, exist_ok=True)
     extra = [] if duration_s is None else ["--duration-s", str(duration_s)]
-    print(
-        f"demo: starting the offboard stack ({controller}, NT03, physics gains) on udp:127.0.0.1:0 ..."
-    )
     off = _start(
         [
             "offboard",
@@ -79,60 +88,77 @@ def run_demo(
             "--controller",
             controller,
             "--task",
-            "nt03",
+            task,
             "--gains",
-            "physics",
+            gains,
             "--rate-hz",
             str(rate_hz),
             "--log",
             str(out),
             "--json",
+            "--reference-derivatives",
+            reference_derivatives,
             *extra,
         ]
     )
-    port = _port_from(off)
-    print(
-        f"demo: offboard listens on 127.0.0.1:{port}; starting the simulated vehicle (lockstep) ..."
-    )
-    veh = _start(
-        [
-            "vehicle",
-            "--link",
-            f"udpout:127.0.0.1:{port}",
-            "--lockstep",
-            "--rate-hz",
-            str(rate_hz),
-            "--exit-when-landed",
-            "--tlog",
-            str(out / "vehicle.tlog"),
-        ]
-    )
+    veh = None
     t0 = time.perf_counter()
     try:
-        stdout, stderr = off.communicate(timeout=600)
-    except KeyboardInterrupt:
-        off.terminate()
-        veh.terminate()
-        raise
-    wall = time.perf_counter() - t0
-    try:
-        veh_out, _ = veh.communicate(timeout=60)
-    except subprocess.TimeoutExpired:
-        veh.terminate()
-        veh_out, _ = veh.communicate()
+        port = _port_from(off)
+        veh = _start(
+            [
+                "vehicle",
+                "--link",
+                f"udpout:127.0.0.1:{port}",
+                "--lockstep",
+                "--rate-hz",
+                str(rate_hz),
+                "--exit-when-landed",
+                "--tlog",
+                str(out / "vehicle.tlog"),
+            ]
+        )
+        stdout, stderr = off.communicate(timeout=timeout_s)
+        wall = time.perf_counter() - t0
+        try:
+            veh_out, _ = veh.communicate(timeout=60)
+        except subprocess.TimeoutExpired:
+            veh.terminate()
+            veh_out, _ = veh.communicate()
+    finally:
+        for proc in (off, veh):
+            if proc is not None and proc.poll() is None:
+                proc.kill()
+                proc.wait()
     if off.returncode != 0:
-        print(stderr, file=sys.stderr)
-        print(f"demo: the offboard stack failed (exit {off.returncode})", file=sys.stderr)
-        return 1
+        raise RuntimeError(
+            f"the offboard stack failed (exit {off.returncode}): {stderr.strip()[-500:]}"
+        )
     result = json.loads(stdout.strip().splitlines()[-1])
+    events = [json.loads(x) for x in veh_out.splitlines() if x.startswith("{")]
+    return result, events, wall
+
+
+def run_demo(
+    out: Path, controller: str = "hc", duration_s: float | None = None, rate_hz: float = 100.0
+) -> int:
+    print(
+        f"demo: flying NT03 with {controller} (physics gains): offboard stack on udp:127.0.0.1 (ephemeral "
+        "port) and the simulated vehicle in lockstep, two processes ..."
+    )
+    try:
+        result, events, wall = mavlink_flight(
+            out, controller, "nt03", "physics", rate_hz, duration_s
+        )
+    except RuntimeError as exc:
+        print(f"demo: {exc}", file=sys.stderr)
+        return 1
     k = result["kpi"]
     kpis = Kpis(**{**k, "rmse": Rmse(**k["rmse"])})
     print(format_kpi_table([(f"{controller}/nt03 MAVLink", kpis)]))
-    events = [json.loads(x) for x in veh_out.splitlines() if x.startswith("{")]
     touchdown = [e for e in events if e.get("event") == "touchdown"]
     print(
-        f"demo: {result['cycles']} control cycles over MAVLink in {wall:.1f} s wall; "
-        f"link {result['link']}"
+        f"demo: {result['cycles']} control cycles over MAVLink in {wall:.1f} s wall; link {result['link']}"
     )
     if touchdown:
         print(f"demo: landed at {touchdown[-1]['speed_m_s']:.2f} m/s and disarmed")
@@ -146,10 +172,14 @@ def run_demo(
         "NT03 take-off and entry (0-20 s)",
         (0, split),
     )
-    f2 = tracking_figure(
-        [(controller, run)], out / "nt03_circle.png", "NT03 circle (20 s on)", (split, 1e9)
-    )
+    figures = [f1]
+    if run.t_s[-1] > split:
+        figures.append(
+            tracking_figure(
+                [(controller, run)], out / "nt03_circle.png", "NT03 circle (20 s on)", (split, 1e9)
+            )
+        )
     print(
-        f"demo: figures {f1} and {f2}; logs in {out}/ (offboard.tlog, vehicle.tlog, offboard.csv)"
+        f"demo: figures {', '.join(map(str, figures))}; logs in {out}/ (offboard.tlog, vehicle.tlog, offboard.csv)"
     )
     return 0

@@ -42,6 +42,8 @@ def tracking_figure(
             if window_s is None
             else (t >= window_s[0]) & (t <= window_s[1])
         )
+        if not np.any(sel):
+            continue
         t = t[sel]
         p, pr = r.p_W[sel], r.p_r[sel]  # type: ignore[attr-defined]
         e, er = _euler_deg(r.q_WB[sel]), _euler_deg(r.q_r[sel])  # type: ignore[attr-defined]

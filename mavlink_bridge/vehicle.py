@@ -251,6 +251,7 @@ class SimulatedVehicle:
             self.stats["odometry_lost"] += 1
             return
         self._outbox.append((now + self.cfg.latency_ms / 1000.0, msg))
+        self._odometry_sent_at = time.monotonic()  # round trip: sample taken -> command back
         self._flush(now)
 
     def _flush(self, now: float) -> None:
@@ -258,7 +259,6 @@ class SimulatedVehicle:
             _, msg = self._outbox.popleft()
             if self.ep.send(msg):
                 self.stats["odometry_sent"] += 1
-                self._odometry_sent_at = time.monotonic()
 
     # --- main loop ------------------------------------------------------------------------
 

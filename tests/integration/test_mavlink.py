@@ -233,3 +233,20 @@ def test_bad_link_busy_port_and_no_peer_errors(tmp_path):
     assert "no HEARTBEAT" in err and "udpout" in err
     vbad = Proc("vehicle", "--link", "udpout:127.0.0.1")
     assert vbad.wait(60) == 2 and "bad link string" in "".join(vbad.err)
+
+
+@pytest.mark.realtime
+def test_latency_loss_and_noise_options(tmp_path):
+    off, veh = fly(tmp_path, ["--task", "nt03", "--duration-s", "8"],
+                   ["--latency-ms", "3", "--loss", "0.02", "--noise", "--seed", "3", "--exit-when-landed"], "lossy")
+    try:
+        assert off.wait(60) == 0, "".join(off.err)
+        veh.wait(30)
+    finally:
+        off.kill()
+        veh.kill()
+    stats = veh.wait_event("exit", 1)["stats"]
+    assert 0 < stats["odometry_lost"] < 60  # about 2 % of ~1000 samples
+    result = off.stdout_json()
+    assert result["cycles"] < 800 and result["kpi"]["ep_norm_m"] < 0.1  # flew through the gaps
+    assert stats["round_trip_ms"]["median"] > 3.0  # the latency is there

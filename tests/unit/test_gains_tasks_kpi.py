@@ -183,7 +183,7 @@ def test_attitude_kpis_handle_double_cover_and_yaw_wrap():
     q_r = quat_from_euler_zyx(np.radians([0, 0, 179.0]))
     q = -quat_from_euler_zyx(np.radians([0, 0, -179.0]))  # 2 deg away, other hemisphere
     n = 4
-    k = compute_kpis(
+    args = (
         np.arange(n) * 1.0,
         np.zeros((n, 3)),
         np.tile(q, (n, 1)),
@@ -192,16 +192,8 @@ def test_attitude_kpis_handle_double_cover_and_yaw_wrap():
         np.ones((n, 6)),
         np.ones(6),
     )
+    k = compute_kpis(*args)
     assert k.ea_deg == pytest.approx(2.0, abs=1e-9)
     assert k.rmse.yaw_deg == pytest.approx(2.0, abs=1e-9)
     with pytest.raises(ValueError, match="from_s"):
-        compute_kpis(
-            np.arange(n) * 1.0,
-            np.zeros((n, 3)),
-            np.tile(q, (n, 1)),
-            np.zeros((n, 3)),
-            np.tile(q_r, (n, 1)),
-            np.ones((n, 6)),
-            np.ones(6),
-            from_s=10.0,
-        )
+        compute_kpis(*args, from_s=10.0)

@@ -1,0 +1,136 @@
+"""Running independent flights: serially, on a local process pool, or on a Dask cluster.
+
+Every run is a pure function of its configuration (noise is seeded per run), so the three
+executors give identical results.  A run that raises is returned with its error and the
+campaign goes on; Ctrl-C stops submitting, keeps what finished and returns it.
+"""
+
+from __future__ import annotations
+
+import sys
+import tempfile
+import time
+import traceback
+from collections.abc import Callable, Iterable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from flightstack.experiments import CampaignRun
+
+SERIES_HZ = 100.0
+
+
+def _series(
+    t: np.ndarray, p: np.ndarray, q: np.ndarray, p_r: np.ndarray, q_r: np.ndarray, rate_hz: float
+) -> dict:
+    step = max(1, int(round(rate_hz / SERIES_HZ)))
+    return {
+        "t_s": t[::step],
+        "p_W": p[::step],
+        "q_WB": q[::step],
+        "p_r": p_r[::step],
+        "q_r": q_r[::step],
+    }
+
+
+def run_one(run: CampaignRun) -> dict[str, Any]:
+    """Fly one campaign run; never raises (errors are part of the result)."""
+    t0 = time.perf_counter()
+    out: dict[str, Any] = {"key": run.key, "kpi": None, "error": None, "series": None}
+    try:
+        if run.mavlink:
+            out.update(_run_mavlink(run))
+        else:
+            from flightstack.runner import run_closed_loop
+
+            r = run_closed_loop(run.config)
+            out["kpi"] = None if r.kpi is None else r.kpi.as_dict()
+            if r.diverged:
+                out["error"] = f"diverged: {r.diverged}"
+            if run.keep_series:
+                out["series"] = _series(r.t_s, r.p_W, r.q_WB, r.p_r, r.q_r, run.config.control_hz)
+    except Exception as exc:  # noqa: BLE001 - a failed run is reported, the campaign goes on
+        out["error"] = f"{type(exc).__name__}: {exc}"
+        out["traceback"] = traceback.format_exc(limit=5)
+    out["wall_s"] = time.perf_counter() - t0
+    return out
+
+
+def _run_mavlink(run: CampaignRun) -> dict[str, Any]:
+    from flightstack.demo import mavlink_flight, read_run_csv
+
+    cfg = run.config
+    with tempfile.TemporaryDirectory(prefix="hr01-mavlink-") as d:
+        result, _, _ = mavlink_flight(
+            Path(d),
+            cfg.controller,
+            cfg.task,
+            cfg.gains,
+            cfg.control_hz,
+            cfg.duration_s,
+            cfg.reference_derivatives,
+        )
+        series = None
+        if run.keep_series:
+            s = read_run_csv(Path(d) / "offboard.csv")
+            series = _series(s.t_s, s.p_W, s.q_WB, s.p_r, s.q_r, cfg.control_hz)
+    return {"kpi": result["kpi"], "series": series}
+
+
+def execute(
+    runs: list[CampaignRun],
+    workers: int = 2,
+    scheduler: str | None = None,
+    progress: bool = True,
+    submit: Callable[[CampaignRun], dict[str, Any]] = run_one,
+) -> dict[str, dict[str, Any]]:
+    """Results keyed by run key.  ``scheduler`` is a Dask scheduler address."""
+    bar = tqdm(
+        total=len(runs), unit="run", disable=not progress or None, file=sys.stderr, smoothing=0.1
+    )
+    results: dict[str, dict[str, Any]] = {}
+    try:
+        for res in _results(runs, workers, scheduler, submit):
+            results[res["key"]] = res
+            bar.update(1)
+            if res["error"]:
+                bar.write(f"run failed: {res['key']}: {res['error']}")
+    except KeyboardInterrupt:
+        bar.write(f"interrupted: keeping {len(results)} of {len(runs)} finished runs")
+    finally:
+        bar.close()
+    return results
+
+
+def _results(
+    runs: list[CampaignRun], workers: int, scheduler: str | None, submit
+) -> Iterable[dict[str, Any]]:
+    if scheduler:
+        from dask.distributed import Client
+        from dask.distributed import as_completed as dask_completed
+
+        with Client(scheduler) as client:
+            futures = client.map(submit, runs, pure=False)
+            try:
+                for fut in dask_completed(futures):
+                    yield fut.result()
+            finally:
+                client.cancel(futures)
+        return
+    if workers <= 1:
+        for run in runs:
+            yield submit(run)
+        return
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        futures = [pool.submit(submit, run) for run in runs]
+        try:
+            for fut in as_completed(futures):
+                yield fut.result()
+        except KeyboardInterrupt:
+            for fut in futures:
+                fut.cancel()
+            raise

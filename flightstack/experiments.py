@@ -1,0 +1,170 @@
+"""The thesis' validation campaign (chapter 4) as data: which runs stand behind which table.
+
+Every table of SPEC section 12 is a :class:`Group`: a KPI table and/or an RMSE table, and rows
+that each name a thesis row and the :class:`~flightstack.runner.RunConfig` that reproduces it.
+The campaign runs every group under every ``reference_derivatives`` policy; noisy rows are
+repeated over ``seeds`` seeds.  Identical configurations are run once and shared.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from importlib import resources
+from typing import Any
+
+import tomllib
+
+from flightstack.runner import RunConfig
+from flightstack.tasks import REFERENCE_POLICIES
+
+QUICK_DURATION_S = {"nt01": 3.0, "nt02": 3.0, "nt03": 8.0}
+
+
+@dataclass(frozen=True)
+class Row:
+    """One thesis row: its key in the data file, our label and the run behind it."""
+
+    thesis_key: str
+    label: str
+    config: RunConfig
+    mavlink: bool = False
+
+    @property
+    def noisy(self) -> bool:
+        return self.config.noise
+
+
+@dataclass(frozen=True)
+class Group:
+    """Thesis tables that share runs (a KPI table and its RMSE companion)."""
+
+    name: str
+    kpi_table: str | None
+    rmse_table: str | None
+    rows: tuple[Row, ...]
+
+
+@dataclass(frozen=True)
+class CampaignRun:
+    """One execution: a configuration under a policy, with a seed."""
+
+    key: str
+    config: RunConfig
+    mavlink: bool = False
+    keep_series: bool = False
+
+
+def _nt01(controller: str = "hc", **kw: Any) -> RunConfig:
+    return RunConfig(controller=controller, task="nt01", **kw)
+
+
+def thesis_groups() -> tuple[Group, ...]:
+    """The thesis' tables 4.3-4.19 as groups of rows (numerical gains unless noted)."""
+    hc = _nt01()
+    rows_43 = (
+        Row("HC_old", "HC_old (hc-original)", _nt01("hc-original")),
+        Row("HC_new", "HC_new (hc)", hc),
+    )
+    mass = tuple(
+        Row(f"HC_+{p}%", f"HC mass +{p} %", _nt01(mass_scale=1 + p / 100)) for p in (10, 15, 20)
+    )
+    inertia = tuple(
+        Row(f"HC_+{p}%", f"HC inertia +{p} %", _nt01(inertia_scale=1 + p / 100))
+        for p in (10, 15, 20)
+    )
+    force = tuple(
+        Row(f"HC_{a:g}", f"HC force {a:g} N", _nt01(force_n=a)) for a in (0.1, 0.2, 0.3, 0.4, 0.5)
+    )
+    torque = tuple(
+        Row(f"HC_{b:g}", f"HC torque {b:g} N m", _nt01(torque_nm=b)) for b in (0.5, 0.75, 1.0)
+    )
+    nominal = Row("HC", "HC", hc)
+    test01 = tuple(Row(c.upper(), c.upper(), _nt01(c)) for c in ("hc", "fc", "gc"))
+    test02 = tuple(Row(c.upper(), c.upper(), _nt01(c, noise=True)) for c in ("hc", "fc", "gc"))
+    test03 = tuple(
+        Row(c.upper(), c.upper(), RunConfig(controller=c, task="nt02", noise=True))
+        for c in ("hc", "fc")
+    )
+    physics = tuple(
+        Row(
+            c.upper(),
+            c.upper(),
+            RunConfig(
+                controller=c,
+                task="nt03",
+                gains="physics",
+                control_hz=100.0,
+                physics_hz=1000.0,
+                saturate=True,
+                motor_lag=True,
+            ),
+            mavlink=True,
+        )
+        for c in ("hc", "fc")
+    )
+    return (
+        Group("Original vs improved HC (NT01, ideal)", "4.3", "4.4", rows_43),
+        Group("Mass uncertainty", None, "4.5", (nominal, *mass)),
+        Group("Inertia uncertainty", None, "4.6", (nominal, *inertia)),
+        Group("Constant force", None, "4.7", (nominal, *force)),
+        Group("Constant torque", None, "4.8", (nominal, *torque)),
+        Group("Test 01: HC, FC, GC on NT01, ideal", "4.10", "4.11", test01),
+        Group("Test 02: NT01 with noise", "4.13", "4.14", test02),
+        Group("Test 03: NT02 with noise", "4.15", "4.16", test03),
+        Group("Physics-based NT03 over MAVLink (lockstep)", "4.18", "4.19", physics),
+    )
+
+
+def configure(row: Row, policy: str, seed: int, quick: bool) -> RunConfig:
+    """The row's configuration under a policy, a seed and the quick durations."""
+    changes: dict[str, Any] = {"reference_derivatives": policy, "seed": seed if row.noisy else 0}
+    if quick:
+        changes["duration_s"] = QUICK_DURATION_S[row.config.task]
+    return dataclasses.replace(row.config, **changes)
+
+
+def run_key(cfg: RunConfig, mavlink: bool) -> str:
+    """A stable identifier of a configuration (the fields that differ from the defaults)."""
+    default = RunConfig()
+    parts = [
+        f"{f.name}={getattr(cfg, f.name)}"
+        for f in dataclasses.fields(cfg)
+        if getattr(cfg, f.name) != getattr(default, f.name) or f.name in ("controller", "task")
+    ]
+    return ("mavlink," if mavlink else "") + ",".join(parts)
+
+
+def plan(
+    quick: bool = False, seeds: int = 1, policies: tuple[str, ...] = REFERENCE_POLICIES
+) -> tuple[list[CampaignRun], dict[tuple[str, str, str, int], str]]:
+    """All unique runs, and the map (table-group name, thesis row, policy, seed) -> run key."""
+    if seeds < 1:
+        raise ValueError(f"seeds must be >= 1, got {seeds}")
+    runs: dict[str, CampaignRun] = {}
+    index: dict[tuple[str, str, str, int], str] = {}
+    figure_groups = {"4.3", "4.10", "4.13", "4.15", "4.18"}
+    for group in thesis_groups():
+        keep = (group.kpi_table or "") in figure_groups
+        for row in group.rows:
+            for policy in policies:
+                for seed in range(1, seeds + 1) if row.noisy else (0,):
+                    cfg = configure(row, policy, seed, quick)
+                    key = run_key(cfg, row.mavlink)
+                    if key not in runs or (keep and not runs[key].keep_series):
+                        runs[key] = CampaignRun(
+                            key, cfg, row.mavlink, keep_series=keep and policy == "exact"
+                        )
+                    index[(group.name, row.thesis_key, policy, seed)] = key
+    return list(runs.values()), index
+
+
+def thesis_values() -> dict[str, dict[str, Any]]:
+    """The transcribed thesis tables (``flightstack/data/thesis_tables.toml``)."""
+    text = resources.files("flightstack").joinpath("data/thesis_tables.toml").read_text()
+    data = tomllib.loads(text)
+    out: dict[str, dict[str, Any]] = {}
+    for kind in ("kpi", "rmse"):
+        for table, rows in data[kind].items():
+            out[table] = {"kind": kind, **rows}
+    return out

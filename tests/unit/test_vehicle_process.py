@@ -1,0 +1,89 @@
+"""The simulated vehicle's state machine, driven message by message (one real UDP socket)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import common as mavlink2
+
+from dynamics.allocation import Allocation
+from mavlink_bridge import codec
+from mavlink_bridge.link import free_udp_port
+from mavlink_bridge.vehicle import SimulatedVehicle, VehicleConfig, descent_command
+
+
+def _vehicle(hr01, **kw):
+    v = SimulatedVehicle(VehicleConfig(link=f"udpout:127.0.0.1:{free_udp_port()}", **kw), hr01)
+    v.ep.open()
+    return v
+
+
+def _hover_cmd(hr01, scale=1.3):
+    u = Allocation(hr01).hover_u(hr01.mass_kg, 9.81) * scale
+    return codec.encode_actuators(u, hr01.max_speed_hz, 0, armed=True)
+
+
+def test_motor_output_is_refused_while_disarmed(hr01, capsys):
+    v = _vehicle(hr01)
+    try:
+        assert v.handle(_hover_cmd(hr01), 0.0) is False
+        for _ in range(50):
+            v.tick()
+        assert v.sim.on_ground and v.sim.state.p_W[2] == 0.0
+        v.handle(codec.arm_command(True), 0.0)
+        v.handle(codec.offboard_mode_command(), 0.0)
+        assert v.armed and v.offboard
+        assert v.handle(_hover_cmd(hr01), 0.0) is True
+        for _ in range(100):  # 1 s at 100 Hz with 30 % more than hover thrust
+            v.tick()
+        assert not v.sim.on_ground and v.sim.state.p_W[2] > 0.3
+        v.handle(codec.arm_command(False), 0.0)
+        assert not v.armed and np.all(v.u_cmd == 0)
+    finally:
+        v.ep.close()
+    assert '"event": "armed"' in capsys.readouterr().out
+
+
+def test_non_finite_commands_are_rejected_and_counted(hr01):
+    v = _vehicle(hr01)
+    try:
+        v.handle(codec.arm_command(True), 0.0)
+        bad = _hover_cmd(hr01)
+        bad.controls = [float("nan")] * 16
+        assert v.handle(bad, 0.0) is False and v.stats["rejected_commands"] == 1
+    finally:
+        v.ep.close()
+
+
+def test_safe_descent_law_holds_level_and_sinks_slowly(hr01):
+    from dynamics.simulator import Simulator, SimulatorConfig
+    from dynamics.state import State
+
+    sim = Simulator(hr01, SimulatorConfig(ground=True))
+    sim.reset(State(np.array([0, 0, 2.0]), np.array([0.3, -0.2, 0.0]), np.array([0.99, 0.05, 0.0, 0.1]) / np.linalg.norm([0.99, 0.05, 0, 0.1]), np.zeros(3)))
+    J = np.array(hr01.inertia_kg_m2)
+    for _ in range(8000):
+        if sim.on_ground:
+            break
+        sim.step(descent_command(sim.state, sim.allocation, hr01.mass_kg, J, 9.81))
+    assert sim.on_ground and sim.touchdown_speed_m_s < 0.6
+
+
+def test_lockstep_with_loss_and_bad_rates_are_refused():
+    with pytest.raises(ValueError, match="real-time"):
+        VehicleConfig(lockstep=True, loss=0.1)
+    with pytest.raises(ValueError, match="multiple"):
+        VehicleConfig(rate_hz=300, physics_hz=1000)
+    with pytest.raises(ValueError, match="probability"):
+        VehicleConfig(loss=1.5)
+
+
+def test_unsupported_commands_are_acknowledged_as_such(hr01):
+    v = _vehicle(hr01)
+    sent = []
+    v.ep.send = lambda msg: sent.append(msg) or True  # capture instead of the socket
+    try:
+        v.handle(codec.command_long(mavlink2.MAV_CMD_NAV_TAKEOFF), 0.0)
+    finally:
+        v.ep.close()
+    assert sent[-1].result == mavlink2.MAV_RESULT_UNSUPPORTED
