@@ -400,6 +400,12 @@ def _build_tune(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--gains", default="numerical", help="starting gains (preset or TOML)")
     p.add_argument("--duration-s", type=float, default=None)
     p.add_argument(
+        "--reference-derivatives",
+        choices=("exact", "numeric", "smooth"),
+        default="smooth",
+        help="policy of both runs (default smooth: see flightstack.tune.match_effort)",
+    )
+    p.add_argument(
         "--out",
         type=Path,
         default=None,
@@ -414,7 +420,14 @@ def _tune(args: argparse.Namespace) -> int:
     from flightstack.tune import match_effort
 
     try:
-        res = match_effort(args.controller, args.reference, args.task, args.gains, args.duration_s)
+        res = match_effort(
+            args.controller,
+            args.reference,
+            args.task,
+            args.gains,
+            args.duration_s,
+            reference_derivatives=args.reference_derivatives,
+        )
     except RuntimeError as exc:
         print(f"flightstack tune: {exc}", file=sys.stderr)
         return 1

@@ -3,7 +3,8 @@
 The thesis tunes FC and GC "to achieve the same control input norm as the HC".  Here one
 scalar multiplies every gain group of the tuned controller (GC: K_p1..3 and K_R1..3; FC: the
 state weights Q, so K scales like its square root), and ``scipy.optimize.brentq`` finds the
-scale at which ``u_norm_hz`` matches the reference's within the tolerance.  One scalar keeps the
+scale at which ``u_norm_hz`` matches the reference's within the tolerance (see
+:func:`match_effort` for the search and why the default reference policy is ``smooth``).  One scalar keeps the
 problem well posed: a single effort figure cannot fix several independent scales.
 """
 
@@ -61,16 +62,28 @@ def match_effort(
     duration_s: float | None = None,
     rtol: float = 1e-3,
     bracket: tuple[float, float] = (0.05, 20.0),
+    reference_derivatives: str = "smooth",
     **run_options: object,
 ) -> TuneResult:
-    """Find the gain scale of ``controller`` that matches ``reference``'s ``u_norm_hz``."""
+    """Find the gain scale of ``controller`` whose ``u_norm_hz`` matches ``reference``'s.
+
+    The default reference policy is ``smooth``: with step references the HC's effort is set by
+    the impulse its filtered w_d derivative gives on each step, which no FC gain reproduces
+    (measured: FC reaches at most 107.70 Hz against the HC's 108.01 Hz on NT01).  The scale
+    starts at 1 (the given gains); if that already matches within ``rtol`` it is kept, else
+    ``brentq`` searches ``bracket``, or, without a sign change there, a bounded search on
+    log(scale) minimises the mismatch.
+    """
+    import math
     import tempfile
     from pathlib import Path
 
     from flightstack.control.gains import gains_to_toml
 
     base = load_gains(gains)
-    common = dict(task=task, duration_s=duration_s, **run_options)
+    common = dict(
+        task=task, duration_s=duration_s, reference_derivatives=reference_derivatives, **run_options
+    )
     ref = run_closed_loop(RunConfig(controller=reference, gains=gains, **common))  # type: ignore[arg-type]
     if ref.kpi is None:
         raise RuntimeError(
@@ -90,17 +103,31 @@ def match_effort(
                 return float("inf")
             return r.kpi.u_norm_hz - target
 
-        lo, hi = bracket
-        f_lo, f_hi = effort(lo), effort(hi)
-        if f_lo * f_hi > 0:
-            raise RuntimeError(
-                f"cannot match: over gain scales [{lo}, {hi}] the effort of {controller} goes from "
-                f"{f_lo + target:.4f} to {f_hi + target:.4f} Hz, not across {target:.4f} Hz"
-            )
-        scale = scipy.optimize.brentq(effort, lo, hi, xtol=1e-6, rtol=1e-6, maxiter=60)
+        f1 = effort(1.0)
+        scale = 1.0
+        if abs(f1) > rtol * target:
+            lo, hi = bracket
+            f_lo, f_hi = effort(lo), effort(hi)
+            if f_lo * f_hi < 0:
+                scale = scipy.optimize.brentq(effort, lo, hi, xtol=1e-6, rtol=1e-6, maxiter=60)
+            else:
+                res = scipy.optimize.minimize_scalar(
+                    lambda x: abs(effort(math.exp(x))),
+                    bounds=(math.log(lo), math.log(hi)),
+                    method="bounded",
+                    options={"xatol": 1e-3, "maxiter": 40},
+                )
+                scale = math.exp(res.x)
+                best = effort(scale)
+                if abs(best) > rtol * target:
+                    raise RuntimeError(
+                        f"cannot match: over gain scales [{lo}, {hi}] the effort of {controller} stays between "
+                        f"{min(f_lo, f_hi, f1) + target:.4f} and {max(f_lo, f_hi, f1) + target:.4f} Hz "
+                        f"(closest {best + target:.4f}) while {reference} spends {target:.4f} Hz; try another "
+                        "--reference-derivatives policy"
+                    )
         final = effort(scale) + target
-    tuned = scaled_gains(base, controller, scale)
-    result = TuneResult(scale, final, target, evals, tuned)
+    result = TuneResult(scale, final, target, evals, scaled_gains(base, controller, scale))
     if result.relative_error > rtol:
         raise RuntimeError(
             f"effort matching stopped {100 * result.relative_error:.3f} % away (tolerance {100 * rtol} %)"

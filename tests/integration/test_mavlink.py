@@ -237,8 +237,12 @@ def test_bad_link_busy_port_and_no_peer_errors(tmp_path):
 
 @pytest.mark.realtime
 def test_latency_loss_and_noise_options(tmp_path):
-    off, veh = fly(tmp_path, ["--task", "nt03", "--duration-s", "8"],
-                   ["--latency-ms", "3", "--loss", "0.02", "--noise", "--seed", "3", "--exit-when-landed"], "lossy")
+    off, veh = fly(
+        tmp_path,
+        ["--task", "nt03", "--duration-s", "8"],
+        ["--latency-ms", "3", "--loss", "0.02", "--noise", "--seed", "3", "--exit-when-landed"],
+        "lossy",
+    )
     try:
         assert off.wait(60) == 0, "".join(off.err)
         veh.wait(30)

@@ -60,7 +60,14 @@ def test_safe_descent_law_holds_level_and_sinks_slowly(hr01):
     from dynamics.state import State
 
     sim = Simulator(hr01, SimulatorConfig(ground=True))
-    sim.reset(State(np.array([0, 0, 2.0]), np.array([0.3, -0.2, 0.0]), np.array([0.99, 0.05, 0.0, 0.1]) / np.linalg.norm([0.99, 0.05, 0, 0.1]), np.zeros(3)))
+    sim.reset(
+        State(
+            np.array([0, 0, 2.0]),
+            np.array([0.3, -0.2, 0.0]),
+            np.array([0.99, 0.05, 0.0, 0.1]) / np.linalg.norm([0.99, 0.05, 0, 0.1]),
+            np.zeros(3),
+        )
+    )
     J = np.array(hr01.inertia_kg_m2)
     for _ in range(8000):
         if sim.on_ground:
