@@ -181,6 +181,15 @@ def euler_zyx_from_quat(q: Vec) -> Vec:
     return euler_zyx_from_rot(quat_to_rot(q))
 
 
+def euler_zyx_from_quats(q: Vec) -> Vec:
+    """Row-wise ZYX Euler angles (N, 3) of ``[w, x, y, z]`` quaternions (N, 4), vectorised."""
+    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    phi = np.arctan2(2 * (y * z + w * x), 1 - 2 * (x * x + y * y))
+    theta = -np.arcsin(np.clip(2 * (x * z - w * y), -1.0, 1.0))
+    psi = np.arctan2(2 * (x * y + w * z), 1 - 2 * (y * y + z * z))
+    return np.column_stack([phi, theta, psi])
+
+
 def euler_rate_matrix(rpy_rad: Vec) -> Vec:
     """``T(delta)`` of thesis eq. 3.10: ``d(delta)/dt = T(delta) w_B`` for ZYX angles."""
     sr, cr = math.sin(rpy_rad[0]), math.cos(rpy_rad[0])

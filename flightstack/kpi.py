@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from dynamics.frames import euler_zyx_from_quat
+from dynamics.frames import euler_zyx_from_quats
 
 Vec = NDArray[Any]  # float arrays; shapes are given in the docstrings
 RAD2DEG = 180.0 / math.pi
@@ -75,8 +75,8 @@ def compute_kpis(
     p, q, pr, qr, u = p_W[sel], q_WB[sel], p_r[sel], q_r[sel], u_hz2[sel]
     e_p = p - pr
     speeds_rad_s = np.sign(u) * np.sqrt(np.abs(u)) * 2.0 * math.pi
-    eul = np.array([euler_zyx_from_quat(x) for x in q])
-    eul_r = np.array([euler_zyx_from_quat(x) for x in qr])
+    eul = euler_zyx_from_quats(q / np.linalg.norm(q, axis=1, keepdims=True))
+    eul_r = euler_zyx_from_quats(qr / np.linalg.norm(qr, axis=1, keepdims=True))
     e_ang = _wrap(eul - eul_r)
     rm_p = np.sqrt(np.mean(e_p**2, axis=0))
     rm_a = np.sqrt(np.mean(e_ang**2, axis=0)) * RAD2DEG

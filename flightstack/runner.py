@@ -201,9 +201,12 @@ def run_closed_loop(
         meas = noise.apply(state) if noise else state
         u = controller.update(t_grid[k], meas, reference_row(table, k))
         log["u"][k] = u
-        diverged = _divergence(state, u, table["p"][k], cfg.divergence_bound_m, t_grid[k])
-        if diverged:
-            break
+        # NaN in the state reaches u through every controller, so u is checked every cycle and
+        # the full state and the error bound every tenth.
+        if not math.isfinite(float(u.sum())) or k % 10 == 0:
+            diverged = _divergence(state, u, table["p"][k], cfg.divergence_bound_m, t_grid[k])
+            if diverged:
+                break
         for _ in range(sub):
             sim.step(u)
         if progress is not None and k % 1000 == 0:
