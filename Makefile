@@ -32,6 +32,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/bench_simulator.py
 	$(BIN)/python bench/bench_control.py
 	$(BIN)/python bench/bench_mavlink.py
+	$(BIN)/python bench/bench_campaign.py --quick
 
 clean:
 	rm -rf $(VENV) demo_out .pytest_cache

@@ -253,4 +253,24 @@ def test_latency_loss_and_noise_options(tmp_path):
     assert 0 < stats["odometry_lost"] < 60  # about 2 % of ~1000 samples
     result = off.stdout_json()
     assert result["cycles"] < 800 and result["kpi"]["ep_norm_m"] < 0.1  # flew through the gaps
-    assert stats["round_trip_ms"]["median"] > 3.0  # the latency is there
+    # released 3 ms after the tick began; the round trip starts when the sample is queued, after
+    # the ~0.3 ms of physics, so it is at least 3 ms minus one tick
+    assert stats["round_trip_ms"]["median"] > 2.5
+
+
+@pytest.mark.realtime
+def test_ctrl_c_on_the_stack_disarms_and_keeps_the_logs(tmp_path):
+    off, veh = fly(tmp_path, ["--task", "nt03"], [], "ctrl_c")
+    try:
+        veh.wait_event("armed", 20)
+        time.sleep(2.0)
+        off.popen.send_signal(signal.SIGINT)
+        rc = off.wait(10)
+        disarmed = veh.wait_event("disarmed", 5)
+    finally:
+        off.kill()
+        veh.kill()
+    assert rc == 130 and disarmed["reason"] == "commanded"
+    log = tmp_path / "ctrl_c"
+    assert len((log / "offboard.csv").read_text().splitlines()) > 100
+    assert (log / "offboard.tlog").stat().st_size > 10_000 and (log / "summary.json").exists()

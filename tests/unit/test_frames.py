@@ -77,7 +77,9 @@ def test_euler_zyx_round_trip_and_scipy(phi, theta, psi):
 @given(st.lists(quat, min_size=1, max_size=20))
 def test_vectorised_euler_matches_the_scalar_one(qs):
     arr = np.array(qs)
-    np.testing.assert_allclose(fr.euler_zyx_from_quats(arr), [fr.euler_zyx_from_quat(q) for q in qs], atol=1e-9)
+    np.testing.assert_allclose(
+        fr.euler_zyx_from_quats(arr), [fr.euler_zyx_from_quat(q) for q in qs], atol=1e-9
+    )
 
 
 @settings(max_examples=100)
