@@ -213,6 +213,9 @@ def _build_vehicle(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "--exit-when-landed", action="store_true", help="exit once disarmed after a landing"
     )
     p.add_argument("--tlog", default=None, help="write the vehicle's MAVLink traffic")
+    p.add_argument(
+        "--rt-priority", type=int, default=0, help="ask for SCHED_FIFO at this priority (0: off)"
+    )
     return p
 
 
@@ -244,7 +247,12 @@ def _vehicle(args: argparse.Namespace) -> int:
     except ValueError as exc:
         print(f"flightstack vehicle: error: {exc}", file=sys.stderr)
         return 2
-    return SimulatedVehicle(cfg, load_vehicle(args.urdf, args.rotor_params)).run()
+    vehicle = SimulatedVehicle(cfg, load_vehicle(args.urdf, args.rotor_params))
+    if args.rt_priority:
+        from mavlink_bridge.clock import request_realtime
+
+        print(f"flightstack vehicle: {request_realtime(args.rt_priority)}", file=sys.stderr)
+    return vehicle.run()
 
 
 # --- offboard -----------------------------------------------------------------------------
@@ -271,6 +279,9 @@ def _build_offboard(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "--odometry-timeout-s", type=float, default=0.2, help="stop when odometry is older"
     )
     p.add_argument("--no-land", action="store_true", help="do not command a landing at the end")
+    p.add_argument(
+        "--rt-priority", type=int, default=0, help="ask for SCHED_FIFO at this priority (0: off)"
+    )
     p.set_defaults(task="nt03")
     return p
 
@@ -297,6 +308,10 @@ def _offboard(args: argparse.Namespace) -> int:
         load_vehicle(args.urdf, args.rotor_params),
         announce=lambda line: print(line, file=sys.stderr, flush=True),
     )
+    if args.rt_priority:
+        from mavlink_bridge.clock import request_realtime
+
+        print(f"flightstack offboard: {request_realtime(args.rt_priority)}", file=sys.stderr)
     try:
         result = session.fly()
     except OffboardError as exc:

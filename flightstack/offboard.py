@@ -11,6 +11,7 @@ Logs: the MAVLink traffic as ``offboard.tlog`` and the controller's time series 
 
 from __future__ import annotations
 
+import gc
 import json
 import signal
 import sys
@@ -211,6 +212,8 @@ class OffboardSession:
             self.connect()
             self._command(codec.arm_command(True), "arm")
             self._command(codec.offboard_mode_command(), "OFFBOARD mode")
+            gc.collect()
+            gc.freeze()  # keep the start-up heap out of collections during the control loop
             self._loop()
             if self.cfg.land_at_end:
                 self.ep.send(codec.land_command())

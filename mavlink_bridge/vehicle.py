@@ -11,6 +11,7 @@ wall clock.  Events go to stdout as JSON lines so that supervisors and tests can
 
 from __future__ import annotations
 
+import gc
 import json
 import math
 import signal
@@ -129,6 +130,7 @@ class SimulatedVehicle:
             "odometry_sent": 0,
             "odometry_lost": 0,
             "commands": 0,
+            "missed_at_s": [],
         }
         self._outbox: deque[tuple[float, Any]] = deque()
         self._odometry_sent_at: float | None = None
@@ -269,6 +271,10 @@ class SimulatedVehicle:
         except LinkError as exc:
             print(f"flightstack vehicle: error: {exc}", file=sys.stderr)
             return 2
+        # Real-time loop: move the start-up heap out of the collector's way (gc.freeze) so that a
+        # full collection cannot stall a 4 ms control period.
+        gc.collect()
+        gc.freeze()
         self.event(
             "started",
             link=str(self.ep.spec),
@@ -340,6 +346,8 @@ class SimulatedVehicle:
     def _wall_tick(self, now: float) -> None:
         if self.commanding and not self.descending and not self.got_command:
             self.stats["missed_cycles"] += 1
+            if len(self.stats["missed_at_s"]) < 20:
+                self.stats["missed_at_s"].append(round(self.sim.t_s, 3))
         self.got_command = False
         self.tick()
         self._send_odometry(now)

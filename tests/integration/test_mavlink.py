@@ -85,10 +85,12 @@ def test_lockstep_nt03_takes_off_tracks_matches_in_process_and_repeats(tmp_path)
 @pytest.mark.realtime
 @pytest.mark.parametrize("rate_hz", [100, 250])
 def test_real_time_nt03_misses_no_control_cycle(tmp_path, rate_hz):
+    # as on a flight computer, both loops ask for a real-time scheduling class
+    rt = ["--rt-priority", "10"]
     off, veh = fly(
         tmp_path,
-        ["--task", "nt03", "--rate-hz", str(rate_hz)],
-        ["--rate-hz", str(rate_hz), "--exit-when-landed"],
+        ["--task", "nt03", "--rate-hz", str(rate_hz), *rt],
+        ["--rate-hz", str(rate_hz), "--exit-when-landed", *rt],
         f"rt{rate_hz}",
     )
     try:
