@@ -19,7 +19,7 @@ from tempfile import TemporaryDirectory
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from flightstack.runner import RunConfig, run_closed_loop  # noqa: E402
+from flightstack.runner import physics_nt03, run_closed_loop  # noqa: E402
 from tests.integration.procs import fly  # noqa: E402
 
 
@@ -61,17 +61,7 @@ def main() -> None:
         walls = [_run(tmp, f"ls{i}", 100, None, lockstep=True)[0] for i in range(args.repeats)]
         base = []
         for _ in range(args.repeats):
-            r = run_closed_loop(
-                RunConfig(
-                    controller="hc",
-                    task="nt03",
-                    gains="physics",
-                    control_hz=100,
-                    physics_hz=1000,
-                    saturate=True,
-                    motor_lag=True,
-                )
-            )
+            r = run_closed_loop(physics_nt03("hc"))
             base.append(r.wall_s)
         print(
             f"NT03 lockstep 100 Hz over MAVLink: median wall {statistics.median(walls):.2f} s "

@@ -15,7 +15,7 @@ from typing import Any
 
 import tomllib
 
-from flightstack.runner import RunConfig
+from flightstack.runner import RunConfig, physics_nt03
 from flightstack.tasks import REFERENCE_POLICIES
 
 QUICK_DURATION_S = {"nt01": 3.0, "nt02": 3.0, "nt03": 8.0}
@@ -90,15 +90,7 @@ def thesis_groups() -> tuple[Group, ...]:
         Row(
             c.upper(),
             c.upper(),
-            RunConfig(
-                controller=c,
-                task="nt03",
-                gains="physics",
-                control_hz=100.0,
-                physics_hz=1000.0,
-                saturate=True,
-                motor_lag=True,
-            ),
+            physics_nt03(c),
             mavlink=True,
         )
         for c in ("hc", "fc")

@@ -255,3 +255,17 @@ def _divergence(state: State, u: Vec, p_r: Vec, bound_m: float, t: float) -> str
             f"position error {err:.2f} m exceeds the divergence bound {bound_m} m at t = {t:.3f} s"
         )
     return None
+
+
+def physics_nt03(controller: str = "hc", rate_hz: float = 100.0) -> RunConfig:
+    """NT03 as the simulated vehicle flies it (thesis section 4.4): ``physics`` gains, control at
+    ``rate_hz``, 1 kHz physics, motor lag and speed saturation (ground contact comes with NT03)."""
+    return RunConfig(
+        controller=controller,
+        task="nt03",
+        gains="physics",
+        control_hz=rate_hz,
+        physics_hz=1000.0,
+        saturate=True,
+        motor_lag=True,
+    )

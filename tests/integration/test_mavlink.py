@@ -12,18 +12,8 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
-from flightstack.runner import RunConfig, run_closed_loop
+from flightstack.runner import physics_nt03, run_closed_loop
 from tests.integration.procs import Proc, fly
-
-PHYSICS_NT03 = dict(
-    controller="hc",
-    task="nt03",
-    gains="physics",
-    control_hz=100.0,
-    physics_hz=1000.0,
-    saturate=True,
-    motor_lag=True,
-)
 
 
 def _flight(tmp_path, name, extra_vehicle=(), extra_off=()):
@@ -50,7 +40,7 @@ def test_lockstep_nt03_takes_off_tracks_matches_in_process_and_repeats(tmp_path)
     data = np.loadtxt(tmp_path / "a" / "offboard.csv", delimiter=",", skiprows=1)
     t, z = data[:, 0], data[:, 3]
     assert z[t < 0.05].max() < 0.01 and z[(t > 6) & (t < 20)].min() > 1.9  # took off and holds 2 m
-    ref = run_closed_loop(RunConfig(**PHYSICS_NT03))
+    ref = run_closed_loop(physics_nt03("hc"))
     for key in ("u_norm_hz", "omega_norm_rad_s", "ep_norm_m", "ea_deg", "msi"):
         ours, theirs = result["kpi"][key], getattr(ref.kpi, key)
         assert abs(ours - theirs) <= 0.10 * abs(theirs), (
