@@ -180,7 +180,6 @@ class HierarchicalController:
         self._qd: tuple[float, ...] = (1.0, 0.0, 0.0, 0.0)
         self._xi: tuple[float, ...] = (0.0, 0.0, 0.0)
         self._w_d_filt: tuple[float, ...] | None = None
-        self._w_d_prev: Vec | None = None  # used by the NumPy reference implementation in the tests
         self._alpha = 1.0 - math.exp(-dt_s / self.options.w_d_dot_tau_s)
         self._J = tuple(float(x) for x in self.J.reshape(-1))
         self._B = np.hstack(
@@ -196,7 +195,6 @@ class HierarchicalController:
         self.q_d = np.array(state.q_WB, dtype=float)
         f_r = self._f_r(state.p_W - ref.p_W, state.v_W - ref.v_W, ref)
         self.f_c = max(float(np.linalg.norm(f_r)), self.f_c_floor_n)
-        self._w_d_prev = None
         self._w_d_filt = None
         self.floor_hits = 0
 

@@ -24,6 +24,10 @@ def _shortest_error(q_a: Vec, q_b: Vec) -> Vec:
 class ReferenceHC(HierarchicalController):
     """Same states and options as the product; ``update`` in NumPy vector form."""
 
+    def reset(self, t_s: float, state: State, ref: Reference) -> None:
+        super().reset(t_s, state, ref)
+        self._w_d_prev: Vec | None = None  # first filtered-derivative sample seeds the filter
+
     def _f_r_np(self, e_p: Vec, e_v: Vec, ref: Reference) -> Vec:
         g_ = self.gains
         return (
