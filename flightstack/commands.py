@@ -324,6 +324,7 @@ def _offboard(args: argparse.Namespace) -> int:
         "cycles": session.cycles,
         "rejected_odometry": session.rejected_odometry,
         "link": session.ep.stats.as_dict(),
+        "gc": session.gc_stats,
     }
     if args.json:
         print(result_json(result, extra))

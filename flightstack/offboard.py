@@ -28,6 +28,7 @@ from flightstack.kpi import compute_kpis
 from flightstack.runner import RunConfig, RunResult, build_controller
 from flightstack.tasks import ReferenceSampler, make_task, reference_row
 from mavlink_bridge import codec
+from mavlink_bridge.clock import GcWatch
 from mavlink_bridge.link import MavEndpoint
 
 EXIT_STALE = 3
@@ -123,6 +124,8 @@ class OffboardSession:
         self.cycles = 0
         self._next_heartbeat = 0.0
         self._pending: list[Any] = []
+        self._gc_watch: GcWatch | None = None
+        self.gc_stats: dict[str, float] = {}
 
     # --- helpers ----------------------------------------------------------------------------
 
@@ -214,6 +217,7 @@ class OffboardSession:
             self._command(codec.offboard_mode_command(), "OFFBOARD mode")
             gc.collect()
             gc.freeze()  # keep the start-up heap out of collections during the control loop
+            self._gc_watch = GcWatch()
             self._loop()
             if self.cfg.land_at_end:
                 self.ep.send(codec.land_command())
@@ -223,6 +227,8 @@ class OffboardSession:
             raise KeyboardInterrupt from None
         finally:
             signal.signal(signal.SIGTERM, previous)
+            if self._gc_watch is not None:
+                self.gc_stats = self._gc_watch.stop()
             result = self.result(time.perf_counter() - wall0)
             self.write_logs(result)
             self.ep.close()
@@ -337,6 +343,7 @@ class OffboardSession:
             "cycles": self.cycles,
             "rejected_odometry": self.rejected_odometry,
             "link": self.ep.stats.as_dict(),
+            "gc": self.gc_stats,
             "kpi": None if result.kpi is None else result.kpi.as_dict(),
         }
         (self.log_dir / "summary.json").write_text(json.dumps(summary, indent=2))

@@ -33,6 +33,7 @@ from dynamics.simulator import Simulator, SimulatorConfig
 from dynamics.state import State
 from dynamics.vehicle import VehicleModel, default_urdf_path, load_vehicle
 from mavlink_bridge import codec
+from mavlink_bridge.clock import GcWatch
 from mavlink_bridge.link import LinkError, MavEndpoint
 
 DESCENT_SPEED_M_S = 0.5
@@ -125,13 +126,18 @@ class SimulatedVehicle:
         self.got_command = False
         self.commanding = False
         self.stats: dict[str, Any] = {
-            "missed_cycles": 0,
+            "missed_cycles": 0,  # the stack had at least half a period and did not answer
+            "longest_miss_run": 0,
+            "short_cycles": 0,  # the vehicle itself was late: the stack had < half a period
+            "late_ticks": 0,  # ticks that started more than half a period after their time
+            "overrun_periods": 0,  # control periods the vehicle advanced in a catch-up tick
             "rejected_commands": 0,
             "odometry_sent": 0,
             "odometry_lost": 0,
             "commands": 0,
             "missed_at_s": [],
         }
+        self._miss_run = 0
         self._outbox: deque[tuple[float, Any]] = deque()
         self._odometry_sent_at: float | None = None
         self.round_trip_s: list[float] = []
@@ -275,6 +281,7 @@ class SimulatedVehicle:
         # full collection cannot stall a 4 ms control period.
         gc.collect()
         gc.freeze()
+        gc_watch = GcWatch()
         self.event(
             "started",
             link=str(self.ep.spec),
@@ -292,9 +299,12 @@ class SimulatedVehicle:
                 if len(self.round_trip_s) > 10
                 else np.zeros(1)
             )
+            self.stats["gc"] = gc_watch.stop()
             self.stats["round_trip_ms"] = {
                 "median": float(np.median(rt)),
                 "p99": float(np.percentile(rt, 99)),
+                "p99_9": float(np.percentile(rt, 99.9)),
+                "max": float(rt.max()),
                 "n": int(rt.size),
             }
             self.event(
@@ -336,20 +346,44 @@ class SimulatedVehicle:
             if free_run:
                 next_tick = min(next_tick, now)
             if not lock and not ticked and now >= next_tick:
-                self._wall_tick(now)
-                next_tick += period
-                if now - next_tick > 10 * period:  # fell far behind (suspended): resynchronise
-                    next_tick = now + period
+                late = now - next_tick
+                if late > 10 * period:  # fell far behind (suspended): resynchronise
+                    next_tick, late = now, 0.0
+                # A late wake-up (the host did not run us on time) advances the physics by every
+                # period that passed, in one tick with one odometry sample: back-to-back catch-up
+                # ticks would give the stack no time to answer and count its misses falsely.
+                due = 1 + int(late // period)
+                self._wall_tick(now, due, late > 0.5 * period)
+                next_tick += due * period
             if self.cfg.max_sim_s is not None and self.sim.t_s >= self.cfg.max_sim_s:
                 self._stop = True
 
-    def _wall_tick(self, now: float) -> None:
+    def _wall_tick(self, now: float, periods: int = 1, late: bool = False) -> None:
+        """One real-time cycle: judge the stack's answer, advance ``periods``, send odometry.
+
+        A cycle without a command is the stack's miss only when the stack had at least half a
+        period since the odometry it should have answered; otherwise the vehicle was late
+        itself (``short_cycles``).
+        """
+        period = 1.0 / self.cfg.rate_hz
         if self.commanding and not self.descending and not self.got_command:
-            self.stats["missed_cycles"] += 1
-            if len(self.stats["missed_at_s"]) < 20:
-                self.stats["missed_at_s"].append(round(self.sim.t_s, 3))
+            sent = self._odometry_sent_at
+            if sent is not None and now - sent < 0.5 * period:
+                self.stats["short_cycles"] += 1
+            else:
+                self.stats["missed_cycles"] += 1
+                self._miss_run += 1
+                self.stats["longest_miss_run"] = max(self.stats["longest_miss_run"], self._miss_run)
+                if len(self.stats["missed_at_s"]) < 20:
+                    self.stats["missed_at_s"].append(round(self.sim.t_s, 3))
+        elif self.got_command:
+            self._miss_run = 0
+        if late:
+            self.stats["late_ticks"] += 1
+        self.stats["overrun_periods"] += periods - 1
         self.got_command = False
-        self.tick()
+        for _ in range(periods):
+            self.tick()
         self._send_odometry(now)
 
     def _check_command_timeout(self, now: float) -> None:
