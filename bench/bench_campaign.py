@@ -9,8 +9,8 @@ from __future__ import annotations
 import argparse
 import time
 
-from flightstack.campaign import execute
-from flightstack.experiments import plan
+from flightstack.campaign.execute import execute
+from flightstack.campaign.plan import plan
 
 
 def main() -> None:

@@ -18,7 +18,7 @@ from dynamics.simulator import Simulator
 from dynamics.state import State
 from dynamics.vehicle import default_urdf_path, load_vehicle
 from flightstack.control import CONTROLLERS
-from flightstack.runner import RunConfig, build_controller, run_closed_loop
+from flightstack.runtime.runner import RunConfig, build_controller, run_closed_loop
 from flightstack.tasks import ReferenceSampler, make_task, reference_row
 
 

@@ -19,7 +19,7 @@ from tempfile import TemporaryDirectory
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from flightstack.runner import physics_nt03, run_closed_loop  # noqa: E402
+from flightstack.runtime.runner import physics_nt03, run_closed_loop  # noqa: E402
 from tests.integration.procs import fly  # noqa: E402
 
 

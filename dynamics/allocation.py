@@ -14,14 +14,13 @@ pseudo-inverse ``M_K^+ = K M^T (M K M^T)^-1`` with ``K = F_bar F_bar^T`` (so tha
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import scipy.linalg
 from numpy.typing import NDArray
 
-if TYPE_CHECKING:
-    from dynamics.vehicle import VehicleModel
+from dynamics.model import UnderActuatedError, VehicleModel
 
 Vec = NDArray[Any]  # float arrays; shapes are given in the docstrings
 
@@ -79,9 +78,7 @@ def actuation_report(vehicle: VehicleModel) -> ActuationReport:
 
 
 def check_full_actuation(vehicle: VehicleModel) -> ActuationReport:
-    """Raise :class:`~dynamics.vehicle.UnderActuatedError` naming the failed conditions."""
-    from dynamics.vehicle import UnderActuatedError
-
+    """Raise :class:`~dynamics.model.UnderActuatedError` naming the failed conditions."""
     report = actuation_report(vehicle)
     failed = report.failures()
     if failed:
@@ -113,6 +110,7 @@ class Allocation:
 
     def __init__(self, vehicle: VehicleModel) -> None:
         self.report = check_full_actuation(vehicle)
+        self.vehicle = vehicle
         self.n = vehicle.n_rotors
         self.F = force_matrix(vehicle)
         self.M = moment_matrix(vehicle)
@@ -140,6 +138,19 @@ class Allocation:
     def hover_u(self, mass_kg: float, g_m_s2: float) -> Vec:
         """Rotor commands [Hz^2] holding the vehicle level against gravity."""
         return self.wrench_to_u(np.array([0.0, 0.0, mass_kg * g_m_s2]), np.zeros(3))
+
+
+def shared_allocation(vehicle: VehicleModel, allocation: Allocation | None) -> Allocation:
+    """``allocation`` when it was built for ``vehicle`` (the one shared by a plant and its
+    controllers), else a new one; an allocation of another vehicle is refused."""
+    if allocation is None:
+        return Allocation(vehicle)
+    if allocation.vehicle is not vehicle:
+        raise ValueError(
+            f"the allocation given was built for {allocation.vehicle.source}, not for this "
+            f"vehicle ({vehicle.source}): pass the allocation of the same VehicleModel"
+        )
+    return allocation
 
 
 def u_to_speed_hz(u_hz2: Vec) -> Vec:

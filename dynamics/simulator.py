@@ -16,7 +16,7 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
-from dynamics.allocation import Allocation
+from dynamics.allocation import Allocation, shared_allocation
 from dynamics.disturbances import ConstantWrench, PlantMismatch
 from dynamics.frames import quat_to_rot, wxyz_to_xyzw
 from dynamics.integrate import INTEGRATORS, stepper
@@ -82,10 +82,15 @@ class Simulator:
     True
     """
 
-    def __init__(self, vehicle: VehicleModel, config: SimulatorConfig | None = None) -> None:
+    def __init__(
+        self,
+        vehicle: VehicleModel,
+        config: SimulatorConfig | None = None,
+        allocation: Allocation | None = None,
+    ) -> None:
         self.config = config or SimulatorConfig()
         self.vehicle = vehicle
-        self.allocation = Allocation(vehicle)
+        self.allocation = shared_allocation(vehicle, allocation)
         mm = self.config.mismatch
         self.plant_vehicle = vehicle.scaled(mm.mass_scale, mm.inertia_scale)
         dist = self.config.disturbance

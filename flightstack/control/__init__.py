@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from dynamics.allocation import Allocation
 from dynamics.vehicle import VehicleModel
 from flightstack.control.base import Controller, ControllerError
 from flightstack.control.fc import FlatnessController
@@ -15,15 +16,23 @@ CONTROLLERS = ("hc", "hc-revised", "hc-original", "fc", "gc")
 
 
 def make_controller(
-    name: str, vehicle: VehicleModel, gains: GainSet, dt_s: float, **options: Any
+    name: str,
+    vehicle: VehicleModel,
+    gains: GainSet,
+    dt_s: float,
+    allocation: Allocation | None = None,
+    **options: Any,
 ) -> Controller:
     """Build controller ``name`` for ``vehicle``; unknown options are errors.
 
     Options: for the HC family those of :class:`~flightstack.control.hc.HCOptions` (except
-    ``variant``); for ``fc``: ``schedule``.  ``g_m_s2`` is accepted by all.
+    ``variant``); for ``fc``: ``schedule``.  ``g_m_s2`` is accepted by all.  ``allocation``
+    is the vehicle's shared :class:`~dynamics.allocation.Allocation` (built when omitted).
     """
     g = options.pop("g_m_s2", None)
-    extra = {} if g is None else {"g_m_s2": g}
+    extra: dict[str, Any] = {"allocation": allocation}
+    if g is not None:
+        extra["g_m_s2"] = g
     if name in HC_VARIANTS:
         try:
             opts = HCOptions(variant=name, **options)

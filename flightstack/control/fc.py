@@ -17,7 +17,7 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import NDArray
 
-from dynamics.allocation import Allocation
+from dynamics.allocation import Allocation, shared_allocation
 from dynamics.frames import cross, euler_rate_matrix, euler_zyx_from_quat, quat_to_rot
 from dynamics.rigid_body import STANDARD_GRAVITY_M_S2
 from dynamics.state import State
@@ -52,6 +52,7 @@ class FlatnessController:
         dt_s: float,
         schedule: bool = False,
         g_m_s2: float = STANDARD_GRAVITY_M_S2,
+        allocation: Allocation | None = None,
     ) -> None:
         self.name = "fc"
         self.dt_s = dt_s
@@ -60,7 +61,7 @@ class FlatnessController:
         self.J = np.array(vehicle.inertia_kg_m2)
         self.g = g_m_s2
         self.schedule = schedule
-        self.alloc = Allocation(vehicle)
+        self.alloc = shared_allocation(vehicle, allocation)
         self.K = lqr_gain(self.m, self.J, gains)
         self._K0 = self.K
         self._scheduled_at: Vec | None = None

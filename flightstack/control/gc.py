@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from dynamics.allocation import Allocation
+from dynamics.allocation import Allocation, shared_allocation
 from dynamics.frames import cross, quat_to_rot, vee
 from dynamics.rigid_body import STANDARD_GRAVITY_M_S2
 from dynamics.state import State
@@ -36,6 +36,7 @@ class GeometricController:
         gains: GCGains,
         dt_s: float,
         g_m_s2: float = STANDARD_GRAVITY_M_S2,
+        allocation: Allocation | None = None,
     ) -> None:
         self.name = "gc"
         self.dt_s = dt_s
@@ -43,7 +44,7 @@ class GeometricController:
         self.m = vehicle.mass_kg
         self.J = np.array(vehicle.inertia_kg_m2)
         self.g = g_m_s2
-        self.alloc = Allocation(vehicle)
+        self.alloc = shared_allocation(vehicle, allocation)
         self._k = {
             name: np.array(getattr(gains, name))
             for name in ("k_p1", "k_p2", "k_p3", "k_r1", "k_r2", "k_r3")

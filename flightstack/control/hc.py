@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from dynamics.allocation import Allocation
+from dynamics.allocation import Allocation, shared_allocation
 from dynamics.frames import cross, quat_to_rot
 from dynamics.rigid_body import STANDARD_GRAVITY_M_S2
 from dynamics.state import State
@@ -148,6 +148,7 @@ class HierarchicalController:
         dt_s: float,
         options: HCOptions | None = None,
         g_m_s2: float = STANDARD_GRAVITY_M_S2,
+        allocation: Allocation | None = None,
     ) -> None:
         self.options = options or HCOptions()
         self.name = self.options.variant
@@ -156,7 +157,7 @@ class HierarchicalController:
         self.m = vehicle.mass_kg
         self.J = np.array(vehicle.inertia_kg_m2)
         self.g = g_m_s2
-        self.alloc = Allocation(vehicle)
+        self.alloc = shared_allocation(vehicle, allocation)
         self.use_integral = self.options.variant == "hc"
         self.use_d_dot = self.options.variant != "hc-original"
         g_ = gains

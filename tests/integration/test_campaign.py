@@ -10,10 +10,10 @@ from pathlib import Path
 
 import pytest
 
-from flightstack.campaign import execute
-from flightstack.experiments import CampaignRun, plan, thesis_values
-from flightstack.report import write_report
-from flightstack.runner import RunConfig
+from flightstack.campaign.execute import execute
+from flightstack.campaign.plan import CampaignRun, plan, thesis_values
+from flightstack.campaign.report import write_report
+from flightstack.runtime.runner import RunConfig
 
 ALL_TABLES = [
     "4.3",

@@ -11,7 +11,7 @@ import pytest
 
 from flightstack.control import CONTROLLERS
 from flightstack.kpi import attitude_error_rad
-from flightstack.runner import RunConfig, run_closed_loop
+from flightstack.runtime.runner import RunConfig, run_closed_loop
 from flightstack.tasks import make_task
 
 

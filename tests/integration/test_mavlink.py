@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
-from flightstack.runner import physics_nt03, run_closed_loop
+from flightstack.runtime.runner import physics_nt03, run_closed_loop
 from tests.integration.procs import Proc, fly
 
 

@@ -7,9 +7,9 @@ import sys
 
 import pytest
 
+from flightstack.campaign.effort import match_effort
 from flightstack.control.gains import gains_to_toml, load_gains
-from flightstack.runner import RunConfig, run_closed_loop
-from flightstack.tune import match_effort
+from flightstack.runtime.runner import RunConfig, run_closed_loop
 
 # NT01 just past its first yaw step (12 s): before a step every controller spends the hover effort.
 DURATION_S = 12.5

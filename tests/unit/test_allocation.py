@@ -79,3 +79,32 @@ def test_octorotor_allocation_identities(tmp_path):
     np.testing.assert_allclose(a.M @ a.M_K_pinv, np.eye(3), atol=1e-12)
     ub = a.u_bar(np.array([0.0, 0.0, 1.0]))
     np.testing.assert_allclose(a.A @ ub, [0, 0, 1, 0, 0, 0], atol=1e-12)
+
+
+@pytest.mark.parametrize("controller", ["hc", "fc", "gc"])
+def test_one_run_builds_one_allocation_shared_by_plant_and_controller(
+    controller, monkeypatch, hr01
+):
+    from dynamics import allocation as allocation_module
+    from flightstack.runtime.runner import RunConfig, run_closed_loop
+
+    built = []
+    original = allocation_module.Allocation.__init__
+
+    def counting(self, vehicle):
+        built.append(vehicle)
+        original(self, vehicle)
+
+    monkeypatch.setattr(allocation_module.Allocation, "__init__", counting)
+    result = run_closed_loop(RunConfig(controller=controller, task="hover", duration_s=0.01), hr01)
+    assert result.kpi is not None and len(built) == 1
+
+
+def test_an_allocation_of_another_vehicle_is_refused(hr01, tmp_path):
+    from dynamics.allocation import shared_allocation
+
+    other = load_vehicle(write(tmp_path, multirotor_urdf(n=8)))
+    alloc = Allocation(hr01)
+    assert shared_allocation(hr01, alloc) is alloc
+    with pytest.raises(ValueError, match="built for"):
+        shared_allocation(other, alloc)

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from flightstack.experiments import plan, thesis_groups
-from flightstack.report import write_report
+from flightstack.campaign.plan import plan, thesis_groups
+from flightstack.campaign.report import write_report
 
 
 def _kpi(ep: float) -> dict:

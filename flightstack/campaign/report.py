@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from flightstack.experiments import QUICK_DURATION_S, Group, thesis_groups, thesis_values
+from flightstack.campaign.plan import QUICK_DURATION_S, Group, thesis_groups, thesis_values
 from flightstack.tasks import REFERENCE_POLICIES
 
 KPI_COLS = ("u_norm_hz", "ep_norm_m", "ea_deg", "msi")
@@ -284,7 +284,7 @@ def _figures(results: dict[str, dict[str, Any]], index, out: Path) -> dict[str, 
 
 
 def write_csv(results: dict[str, dict[str, Any]], runs, path: Path) -> None:
-    from flightstack.runner import RunConfig
+    from flightstack.runtime.runner import RunConfig
 
     fields = [f.name for f in dataclasses.fields(RunConfig)]
     kcols = ["u_norm_hz", "omega_norm_rad_s", "ep_norm_m", "ea_deg", "msi"]

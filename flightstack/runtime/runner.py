@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from dynamics.allocation import Allocation
 from dynamics.disturbances import ConstantWrench, PlantMismatch
 from dynamics.motors import MotorConfig
 from dynamics.sensors import MeasurementNoise, NoiseConfig
@@ -135,7 +136,9 @@ class RunResult:
         )
 
 
-def build_plant(cfg: RunConfig, vehicle: VehicleModel, task: Task) -> Simulator:
+def build_plant(
+    cfg: RunConfig, vehicle: VehicleModel, task: Task, allocation: Allocation | None = None
+) -> Simulator:
     ground = task.ground_start if cfg.ground is None else cfg.ground
     sim_cfg = SimulatorConfig(
         dt_s=1.0 / cfg.physics_hz,
@@ -145,17 +148,18 @@ def build_plant(cfg: RunConfig, vehicle: VehicleModel, task: Task) -> Simulator:
         disturbance=ConstantWrench.thesis(cfg.force_n, cfg.torque_nm),
         ground=ground,
     )
-    return Simulator(vehicle, sim_cfg)
+    return Simulator(vehicle, sim_cfg, allocation)
 
 
-def build_controller(cfg: RunConfig, vehicle: VehicleModel):
+def build_controller(cfg: RunConfig, vehicle: VehicleModel, allocation: Allocation | None = None):
+    """The controller of ``cfg``, sharing ``allocation`` with the plant when given."""
     gains = load_gains(cfg.gains)
     dt = 1.0 / cfg.control_hz
     if cfg.controller.startswith("hc"):
-        return make_controller(cfg.controller, vehicle, gains, dt, w_d_dot=cfg.w_d_dot)
+        return make_controller(cfg.controller, vehicle, gains, dt, allocation, w_d_dot=cfg.w_d_dot)
     if cfg.controller == "fc":
-        return make_controller("fc", vehicle, gains, dt, schedule=cfg.fc_schedule)
-    return make_controller(cfg.controller, vehicle, gains, dt)
+        return make_controller("fc", vehicle, gains, dt, allocation, schedule=cfg.fc_schedule)
+    return make_controller(cfg.controller, vehicle, gains, dt, allocation)
 
 
 def run_closed_loop(
@@ -172,7 +176,7 @@ def run_closed_loop(
     t_grid = np.arange(n) * dt
     table = sampler.sample(t_grid)
     sim = build_plant(cfg, vehicle, task)
-    controller = build_controller(cfg, vehicle)
+    controller = build_controller(cfg, vehicle, sim.allocation)  # one allocation per run
     noise = MeasurementNoise(NoiseConfig(), np.random.default_rng(cfg.seed)) if cfg.noise else None
     sub = int(round(cfg.physics_hz / cfg.control_hz))
     sim.reset(

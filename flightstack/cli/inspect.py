@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 from typing import Any
 
@@ -15,7 +16,8 @@ from dynamics.allocation import (
     u_to_speed_hz,
 )
 from dynamics.rigid_body import STANDARD_GRAVITY_M_S2
-from dynamics.vehicle import VehicleModel
+from dynamics.vehicle import VehicleModel, load_vehicle
+from flightstack.cli.common import add_vehicle_args
 
 
 def inspect_vehicle(vehicle: VehicleModel, g_m_s2: float = STANDARD_GRAVITY_M_S2) -> dict[str, Any]:
@@ -76,3 +78,21 @@ def format_inspection(info: dict[str, Any]) -> str:
 
 def to_json(info: dict[str, Any]) -> str:
     return json.dumps(info)
+
+
+# --- the sub-command ------------------------------------------------------------------------
+
+NAME = "inspect"
+
+
+def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    p = sub.add_parser(NAME, help="print a vehicle's allocation and hover solution")
+    add_vehicle_args(p, positional=True)
+    p.add_argument("--json", action="store_true", help="emit one JSON object")
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    info = inspect_vehicle(load_vehicle(args.urdf, args.rotor_params))
+    print(to_json(info) if args.json else format_inspection(info))
+    return 0

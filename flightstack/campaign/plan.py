@@ -1,7 +1,7 @@
 """The thesis' validation campaign (chapter 4) as data: which runs stand behind which table.
 
 Every table of SPEC section 12 is a :class:`Group`: a KPI table and/or an RMSE table, and rows
-that each name a thesis row and the :class:`~flightstack.runner.RunConfig` that reproduces it.
+that each name a thesis row and the :class:`~flightstack.runtime.runner.RunConfig` that reproduces it.
 The campaign runs every group under every ``reference_derivatives`` policy; noisy rows are
 repeated over ``seeds`` seeds.  Identical configurations are run once and shared.
 """
@@ -15,7 +15,7 @@ from typing import Any
 
 import tomllib
 
-from flightstack.runner import RunConfig, physics_nt03
+from flightstack.runtime.runner import RunConfig, physics_nt03
 from flightstack.tasks import REFERENCE_POLICIES
 
 QUICK_DURATION_S = {"nt01": 3.0, "nt02": 3.0, "nt03": 8.0}
@@ -152,8 +152,8 @@ def plan(
 
 
 def thesis_values() -> dict[str, dict[str, Any]]:
-    """The transcribed thesis tables (``flightstack/data/thesis_tables.toml``)."""
-    text = resources.files("flightstack").joinpath("data/thesis_tables.toml").read_text()
+    """The transcribed thesis tables (``flightstack/campaign/data/thesis_tables.toml``)."""
+    text = resources.files("flightstack.campaign").joinpath("data/thesis_tables.toml").read_text()
     data = tomllib.loads(text)
     out: dict[str, dict[str, Any]] = {}
     for kind in ("kpi", "rmse"):

@@ -1,8 +1,8 @@
-"""``flightstack demo``: the simulated vehicle and the offboard stack as two real processes.
+"""The two-process flight: the simulated vehicle and the offboard stack as real processes.
 
 The offboard stack listens on an ephemeral UDP port of 127.0.0.1; the vehicle (lockstep,
-physics mode) sends to it.  NT03 is flown with the chosen controller and the ``physics``
-gains; the KPI table is printed and the tracking figure of both phases is written.
+physics mode) sends to it.  Used by ``flightstack demo`` and by the campaign's physics-based
+runs; :func:`read_run_csv` reads the ``offboard.csv`` either writes.
 """
 
 from __future__ import annotations
@@ -15,8 +15,6 @@ from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
-
-from flightstack.kpi import Kpis, Rmse, format_kpi_table
 
 
 def read_run_csv(path: Path) -> SimpleNamespace:
@@ -137,49 +135,3 @@ def mavlink_flight(
     result = json.loads(stdout.strip().splitlines()[-1])
     events = [json.loads(x) for x in veh_out.splitlines() if x.startswith("{")]
     return result, events, wall
-
-
-def run_demo(
-    out: Path, controller: str = "hc", duration_s: float | None = None, rate_hz: float = 100.0
-) -> int:
-    print(
-        f"demo: flying NT03 with {controller} (physics gains): offboard stack on udp:127.0.0.1 (ephemeral "
-        "port) and the simulated vehicle in lockstep, two processes ..."
-    )
-    try:
-        result, events, wall = mavlink_flight(
-            out, controller, "nt03", "physics", rate_hz, duration_s
-        )
-    except RuntimeError as exc:
-        print(f"demo: {exc}", file=sys.stderr)
-        return 1
-    k = result["kpi"]
-    kpis = Kpis(**{**k, "rmse": Rmse(**k["rmse"])})
-    print(format_kpi_table([(f"{controller}/nt03 MAVLink", kpis)]))
-    touchdown = [e for e in events if e.get("event") == "touchdown"]
-    print(
-        f"demo: {result['cycles']} control cycles over MAVLink in {wall:.1f} s wall; link {result['link']}"
-    )
-    if touchdown:
-        print(f"demo: landed at {touchdown[-1]['speed_m_s']:.2f} m/s and disarmed")
-    from flightstack.plots import tracking_figure
-
-    run = read_run_csv(out / "offboard.csv")
-    split = 20.0
-    f1 = tracking_figure(
-        [(controller, run)],
-        out / "nt03_takeoff.png",
-        "NT03 take-off and entry (0-20 s)",
-        (0, split),
-    )
-    figures = [f1]
-    if run.t_s[-1] > split:
-        figures.append(
-            tracking_figure(
-                [(controller, run)], out / "nt03_circle.png", "NT03 circle (20 s on)", (split, 1e9)
-            )
-        )
-    print(
-        f"demo: figures {', '.join(map(str, figures))}; logs in {out}/ (offboard.tlog, vehicle.tlog, offboard.csv)"
-    )
-    return 0

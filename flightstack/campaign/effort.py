@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import scipy.optimize
 
 from flightstack.control.gains import GainSet, load_gains
-from flightstack.runner import RunConfig, run_closed_loop
+from flightstack.runtime.runner import RunConfig, run_closed_loop
 
 
 @dataclass(frozen=True)

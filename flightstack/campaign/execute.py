@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from flightstack.experiments import CampaignRun
+from flightstack.campaign.plan import CampaignRun
 
 SERIES_HZ = 100.0
 
@@ -45,7 +45,7 @@ def run_one(run: CampaignRun) -> dict[str, Any]:
         if run.mavlink:
             out.update(_run_mavlink(run))
         else:
-            from flightstack.runner import run_closed_loop
+            from flightstack.runtime.runner import run_closed_loop
 
             r = run_closed_loop(run.config)
             out["kpi"] = None if r.kpi is None else r.kpi.as_dict()
@@ -61,7 +61,7 @@ def run_one(run: CampaignRun) -> dict[str, Any]:
 
 
 def _run_mavlink(run: CampaignRun) -> dict[str, Any]:
-    from flightstack.demo import mavlink_flight, read_run_csv
+    from flightstack.runtime.two_process import mavlink_flight, read_run_csv
 
     cfg = run.config
     with tempfile.TemporaryDirectory(prefix="hr01-mavlink-") as d:

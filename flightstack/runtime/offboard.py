@@ -25,7 +25,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from dynamics.vehicle import VehicleModel, default_urdf_path, load_vehicle
 from flightstack.kpi import compute_kpis
-from flightstack.runner import RunConfig, RunResult, build_controller
+from flightstack.runtime.runner import RunConfig, RunResult, build_controller
 from flightstack.tasks import ReferenceSampler, make_task, reference_row
 from mavlink_bridge import codec
 from mavlink_bridge.clock import GcWatch

@@ -1,0 +1,125 @@
+"""Options and helpers shared by the sub-commands (no sub-command lives here)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+from dynamics.vehicle import default_urdf_path
+from flightstack.cli.numbers import POSITIVE
+
+EXIT_USAGE = 2
+EXIT_FAILURE = 1
+
+
+class UsageError(Exception):
+    """Options that parse one by one but not together; the CLI exits with code 2."""
+
+
+@contextmanager
+def options_checked() -> Iterator[None]:
+    """Turn a configuration's ``ValueError`` (it names the field) into a usage error."""
+    try:
+        yield
+    except ValueError as exc:
+        raise UsageError(str(exc)) from exc
+
+
+def add_vehicle_args(p: argparse.ArgumentParser, positional: bool = False) -> None:
+    """``URDF`` (or ``--urdf``) and ``--rotor-params``."""
+    if positional:
+        p.add_argument(
+            "urdf",
+            nargs="?",
+            type=Path,
+            default=default_urdf_path(),
+            help="vehicle URDF (default: urdf/hr01.urdf)",
+        )
+    else:
+        p.add_argument(
+            "--urdf",
+            type=Path,
+            default=default_urdf_path(),
+            help="vehicle URDF (default: urdf/hr01.urdf)",
+        )
+    p.add_argument(
+        "--rotor-params",
+        type=Path,
+        default=None,
+        help="TOML side file with motor-model coefficients for a URDF without them",
+    )
+
+
+def add_flight_args(p: argparse.ArgumentParser) -> None:
+    """Controller, task and gain options shared by ``sim`` and ``offboard``."""
+    from flightstack.control import CONTROLLERS
+
+    p.add_argument("--controller", choices=CONTROLLERS, default="hc")
+    p.add_argument(
+        "--task", default="nt01", help="nt01, nt02, nt03, hover or a waypoint .csv/.toml file"
+    )
+    p.add_argument(
+        "--gains",
+        default=None,
+        help="numerical, physics or a gains TOML file "
+        "(default: physics for nt03, numerical otherwise)",
+    )
+    p.add_argument(
+        "--reference-derivatives", choices=("exact", "numeric", "smooth"), default="exact"
+    )
+    p.add_argument(
+        "--smooth-wn-rad-s", type=POSITIVE, default=10.0, help="prefilter frequency of 'smooth'"
+    )
+    p.add_argument(
+        "--nt02-attitude",
+        choices=("x0", "text"),
+        default="x0",
+        help="NT02 roll/pitch: x0 = roll 7 deg (thesis x0), text = pitch 7 deg (thesis prose)",
+    )
+    p.add_argument(
+        "--w-d-dot",
+        choices=("filtered", "analytic", "zero"),
+        default="filtered",
+        help="HC: how the derivative of w_d is obtained",
+    )
+    p.add_argument(
+        "--fc-schedule", action="store_true", help="FC: recompute the LQR gain at T(delta_r)"
+    )
+    p.add_argument("--duration-s", type=POSITIVE, default=None, help="override the task duration")
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+
+
+def default_gains(task: str) -> str:
+    return "physics" if task == "nt03" else "numerical"
+
+
+def flight_kwargs(args: argparse.Namespace) -> dict[str, Any]:
+    """The options of :func:`add_flight_args` as keyword arguments of RunConfig/OffboardConfig."""
+    return {
+        "controller": args.controller,
+        "task": args.task,
+        "gains": args.gains or default_gains(args.task),
+        "reference_derivatives": args.reference_derivatives,
+        "smooth_wn_rad_s": args.smooth_wn_rad_s,
+        "nt02_attitude": args.nt02_attitude,
+        "w_d_dot": args.w_d_dot,
+        "fc_schedule": args.fc_schedule,
+        "duration_s": args.duration_s,
+    }
+
+
+def result_json(result: Any, extra: dict[str, Any] | None = None) -> str:
+    out = {
+        "controller": result.config.controller,
+        "task": result.config.task,
+        "kpi": None if result.kpi is None else result.kpi.as_dict(),
+        "sim_s": result.sim_s,
+        "wall_s": result.wall_s,
+        "diverged": result.diverged,
+    }
+    out.update(extra or {})
+    return json.dumps(out)

@@ -1,0 +1,83 @@
+"""``flightstack demo``: fly NT03 with the vehicle and the offboard stack as two processes.
+
+The offboard stack listens on an ephemeral UDP port of 127.0.0.1; the vehicle (lockstep,
+physics mode) sends to it.  NT03 is flown with the chosen controller and the ``physics``
+gains; the KPI table is printed and the tracking figure of both phases is written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from flightstack.cli.numbers import POSITIVE, RATE_HZ
+from flightstack.kpi import Kpis, Rmse, format_kpi_table
+from flightstack.runtime.two_process import mavlink_flight, read_run_csv
+
+NAME = "demo"
+
+
+def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    p = sub.add_parser(
+        NAME, help="vehicle + offboard as two processes over UDP: fly NT03, print KPIs, plot"
+    )
+    p.add_argument(
+        "--out", type=Path, default=Path("demo_out"), help="folder for logs and the figure"
+    )
+    from flightstack.control import CONTROLLERS
+
+    p.add_argument("--controller", choices=CONTROLLERS, default="hc")
+    p.add_argument("--duration-s", type=POSITIVE, default=None)
+    p.add_argument("--rate-hz", type=RATE_HZ, default=100.0)
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    return run_demo(args.out, args.controller, args.duration_s, args.rate_hz)
+
+
+def run_demo(
+    out: Path, controller: str = "hc", duration_s: float | None = None, rate_hz: float = 100.0
+) -> int:
+    print(
+        f"demo: flying NT03 with {controller} (physics gains): offboard stack on udp:127.0.0.1 (ephemeral "
+        "port) and the simulated vehicle in lockstep, two processes ..."
+    )
+    try:
+        result, events, wall = mavlink_flight(
+            out, controller, "nt03", "physics", rate_hz, duration_s
+        )
+    except RuntimeError as exc:
+        print(f"demo: {exc}", file=sys.stderr)
+        return 1
+    k = result["kpi"]
+    kpis = Kpis(**{**k, "rmse": Rmse(**k["rmse"])})
+    print(format_kpi_table([(f"{controller}/nt03 MAVLink", kpis)]))
+    touchdown = [e for e in events if e.get("event") == "touchdown"]
+    print(
+        f"demo: {result['cycles']} control cycles over MAVLink in {wall:.1f} s wall; link {result['link']}"
+    )
+    if touchdown:
+        print(f"demo: landed at {touchdown[-1]['speed_m_s']:.2f} m/s and disarmed")
+    from flightstack.plots import tracking_figure
+
+    run = read_run_csv(out / "offboard.csv")
+    split = 20.0
+    f1 = tracking_figure(
+        [(controller, run)],
+        out / "nt03_takeoff.png",
+        "NT03 take-off and entry (0-20 s)",
+        (0, split),
+    )
+    figures = [f1]
+    if run.t_s[-1] > split:
+        figures.append(
+            tracking_figure(
+                [(controller, run)], out / "nt03_circle.png", "NT03 circle (20 s on)", (split, 1e9)
+            )
+        )
+    print(
+        f"demo: figures {', '.join(map(str, figures))}; logs in {out}/ (offboard.tlog, vehicle.tlog, offboard.csv)"
+    )
+    return 0

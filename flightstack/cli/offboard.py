@@ -1,0 +1,98 @@
+"""``flightstack offboard``: fly a controller on a task against a MAVLink vehicle."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from flightstack.cli.common import (
+    add_flight_args,
+    add_vehicle_args,
+    flight_kwargs,
+    options_checked,
+    result_json,
+)
+from flightstack.cli.numbers import POSITIVE, RATE_HZ, RT_PRIORITY
+
+NAME = "offboard"
+
+
+def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    p = sub.add_parser(NAME, help="fly a controller on a task against a MAVLink vehicle")
+    p.add_argument(
+        "--link", default="udp:127.0.0.1:14550", help="MAVLink link string (udp: listens)"
+    )
+    add_vehicle_args(p)
+    add_flight_args(p)
+    p.add_argument(
+        "--rate-hz", type=RATE_HZ, default=100.0, help="control rate (the vehicle's odometry rate)"
+    )
+    p.add_argument(
+        "--log",
+        type=Path,
+        default=None,
+        help="folder for offboard.tlog, offboard.csv, summary.json",
+    )
+    p.add_argument("--heartbeat-timeout-s", type=POSITIVE, default=10.0)
+    p.add_argument(
+        "--odometry-timeout-s", type=POSITIVE, default=0.2, help="stop when odometry is older"
+    )
+    p.add_argument("--no-land", action="store_true", help="do not command a landing at the end")
+    p.add_argument(
+        "--rt-priority",
+        type=RT_PRIORITY,
+        default=0,
+        help="ask for SCHED_FIFO at this priority (0: off)",
+    )
+    p.set_defaults(task="nt03")
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    from dynamics.vehicle import load_vehicle
+    from flightstack.kpi import format_kpi_table
+    from flightstack.runtime.offboard import OffboardConfig, OffboardError, OffboardSession
+    from mavlink_bridge.link import LinkError, parse_link
+
+    parse_link(args.link)
+    with options_checked():
+        cfg = OffboardConfig(
+            link=args.link,
+            **flight_kwargs(args),
+            rate_hz=args.rate_hz,
+            log_dir=str(args.log) if args.log else None,
+            heartbeat_timeout_s=args.heartbeat_timeout_s,
+            odometry_timeout_s=args.odometry_timeout_s,
+            land_at_end=not args.no_land,
+            urdf=str(args.urdf),
+        )
+        session = OffboardSession(
+            cfg,
+            load_vehicle(args.urdf, args.rotor_params),
+            announce=lambda line: print(line, file=sys.stderr, flush=True),
+        )
+    if args.rt_priority:
+        from mavlink_bridge.clock import request_realtime
+
+        print(f"flightstack offboard: {request_realtime(args.rt_priority)}", file=sys.stderr)
+    try:
+        result = session.fly()
+    except OffboardError as exc:
+        print(f"flightstack offboard: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except LinkError as exc:
+        print(f"flightstack offboard: error: {exc}", file=sys.stderr)
+        return 2
+    extra = {
+        "cycles": session.cycles,
+        "rejected_odometry": session.rejected_odometry,
+        "link": session.ep.stats.as_dict(),
+        "gc": session.gc_stats,
+    }
+    if args.json:
+        print(result_json(result, extra))
+    elif result.kpi is not None:
+        print(format_kpi_table([(cfg.controller + "/" + cfg.task + " (MAVLink)", result.kpi)]))
+        print(f"{session.cycles} control cycles; link {session.ep.stats.as_dict()}")
+    return 0

@@ -1,0 +1,109 @@
+"""``flightstack sim``: fly a controller on a task in process (the numerical validation)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from flightstack.cli.common import (
+    add_flight_args,
+    add_vehicle_args,
+    flight_kwargs,
+    options_checked,
+    result_json,
+)
+from flightstack.cli.numbers import FINITE, NON_NEGATIVE, POSITIVE, SEED, SIM_RATE_HZ
+
+NAME = "sim"
+
+
+def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    p = sub.add_parser(
+        NAME, help="fly a controller on a task in process (the numerical validation)"
+    )
+    add_vehicle_args(p)
+    add_flight_args(p)
+    p.add_argument(
+        "--noise", action="store_true", help="Gaussian measurement noise (thesis Table 4.12)"
+    )
+    p.add_argument("--seed", type=SEED, default=0)
+    p.add_argument("--mass-scale", type=POSITIVE, default=1.0, help="plant mass / model mass")
+    p.add_argument(
+        "--inertia-scale", type=POSITIVE, default=1.0, help="plant inertia / model inertia"
+    )
+    p.add_argument("--force-n", type=FINITE, default=0.0, help="world force [a, a, 0] N")
+    p.add_argument("--torque-nm", type=FINITE, default=0.0, help="body torque [b, b, b] N m")
+    p.add_argument("--saturate", action="store_true", help="clamp rotor speeds to [0, w_max]")
+    p.add_argument("--motor-lag", action="store_true", help="first-order motor lag from the URDF")
+    p.add_argument(
+        "--ground", action="store_true", default=None, help="ground contact (on for nt03)"
+    )
+    p.add_argument("--control-hz", type=SIM_RATE_HZ, default=1000.0)
+    p.add_argument("--physics-hz", type=SIM_RATE_HZ, default=None, help="default: the control rate")
+    p.add_argument("--integrator", choices=("rk4", "semi_implicit"), default="rk4")
+    p.add_argument("--from-s", type=NON_NEGATIVE, default=0.0, help="KPIs over t >= from_s")
+    p.add_argument("--plot", type=Path, default=None, help="write the tracking figure (PNG)")
+    p.add_argument("--csv", type=Path, default=None, help="write the time series (CSV)")
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from dynamics.vehicle import load_vehicle
+    from flightstack.kpi import format_kpi_table
+    from flightstack.runtime.runner import RunConfig, run_closed_loop
+    from flightstack.tasks import make_task
+
+    with options_checked():
+        cfg = RunConfig(
+            **flight_kwargs(args),
+            noise=args.noise,
+            seed=args.seed,
+            mass_scale=args.mass_scale,
+            inertia_scale=args.inertia_scale,
+            force_n=args.force_n,
+            torque_nm=args.torque_nm,
+            saturate=args.saturate,
+            motor_lag=args.motor_lag,
+            control_hz=args.control_hz,
+            physics_hz=args.physics_hz or args.control_hz,
+            from_s=args.from_s,
+            integrator=args.integrator,
+            ground=args.ground,
+            urdf=str(args.urdf),
+        )
+    total = make_task(args.task, args.duration_s, args.nt02_attitude).duration_s
+    vehicle = load_vehicle(args.urdf, args.rotor_params)
+    with tqdm(
+        total=round(total, 3), unit="sim-s", disable=None, file=sys.stderr, leave=False
+    ) as bar:
+        last = [0.0]
+
+        def progress(t: float) -> None:
+            bar.update(round(t - last[0], 3))
+            last[0] = t
+
+        with options_checked():
+            result = run_closed_loop(cfg, vehicle, progress)
+    if args.csv:
+        result.write_csv(args.csv)
+    if args.plot:
+        from flightstack.plots import tracking_figure
+
+        tracking_figure(
+            [(cfg.controller, result)], args.plot, title=f"{cfg.controller} on {cfg.task}"
+        )
+    if args.json:
+        print(result_json(result))
+    elif result.kpi is not None:
+        print(format_kpi_table([(cfg.label(), result.kpi)]))
+        print(
+            f"simulated {result.sim_s:.2f} s in {result.wall_s:.2f} s wall "
+            f"({result.sim_s / max(result.wall_s, 1e-9):.1f}x real time)"
+        )
+    if result.diverged:
+        print(f"flightstack sim: diverged: {result.diverged}", file=sys.stderr)
+        return 1
+    return 0

@@ -1,0 +1,91 @@
+"""``flightstack vehicle``: the simulated vehicle process (physics + MAVLink, like PX4 SITL)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from flightstack.cli.common import add_vehicle_args, options_checked
+from flightstack.cli.numbers import (
+    FINITE,
+    NON_NEGATIVE,
+    POSITIVE,
+    PROBABILITY,
+    RATE_HZ,
+    RT_PRIORITY,
+    SEED,
+    SIM_RATE_HZ,
+    Triple,
+)
+
+NAME = "vehicle"
+
+
+def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    p = sub.add_parser(NAME, help="run the simulated vehicle (physics + MAVLink, like PX4 SITL)")
+    p.add_argument("--link", default="udpout:127.0.0.1:14550", help="MAVLink link string")
+    add_vehicle_args(p)
+    p.add_argument("--rate-hz", type=RATE_HZ, default=100.0, help="odometry/control rate")
+    p.add_argument("--physics-hz", type=SIM_RATE_HZ, default=1000.0)
+    p.add_argument("--lockstep", action="store_true", help="advance time only on received commands")
+    p.add_argument(
+        "--start-m", type=Triple(), default=(2.0, 0.0, 0.0), help="start position X,Y,Z (ENU)"
+    )
+    p.add_argument("--start-yaw-deg", type=FINITE, default=0.0)
+    p.add_argument("--latency-ms", type=NON_NEGATIVE, default=0.0, help="odometry latency")
+    p.add_argument(
+        "--loss", type=PROBABILITY, default=0.0, help="odometry loss probability (real-time only)"
+    )
+    p.add_argument("--noise", action="store_true", help="odometry noise (thesis Table 4.12)")
+    p.add_argument("--seed", type=SEED, default=0)
+    p.add_argument(
+        "--command-timeout-s", type=POSITIVE, default=0.5, help="failsafe after this command gap"
+    )
+    p.add_argument("--velocity-frame", choices=("body_frd", "local_ned"), default="body_frd")
+    p.add_argument(
+        "--max-sim-s", type=POSITIVE, default=None, help="stop after this much vehicle time"
+    )
+    p.add_argument(
+        "--exit-when-landed", action="store_true", help="exit once disarmed after a landing"
+    )
+    p.add_argument("--tlog", default=None, help="write the vehicle's MAVLink traffic")
+    p.add_argument(
+        "--rt-priority",
+        type=RT_PRIORITY,
+        default=0,
+        help="ask for SCHED_FIFO at this priority (0: off)",
+    )
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    from dynamics.vehicle import load_vehicle
+    from mavlink_bridge.link import parse_link
+    from mavlink_bridge.vehicle import SimulatedVehicle, VehicleConfig
+
+    parse_link(args.link)
+    with options_checked():
+        cfg = VehicleConfig(
+            link=args.link,
+            urdf=str(args.urdf),
+            rate_hz=args.rate_hz,
+            physics_hz=args.physics_hz,
+            lockstep=args.lockstep,
+            start_m=args.start_m,
+            start_yaw_deg=args.start_yaw_deg,
+            latency_ms=args.latency_ms,
+            loss=args.loss,
+            noise=args.noise,
+            seed=args.seed,
+            command_timeout_s=args.command_timeout_s,
+            velocity_frame=args.velocity_frame,
+            max_sim_s=args.max_sim_s,
+            exit_when_landed=args.exit_when_landed,
+            tlog=args.tlog,
+        )
+    vehicle = SimulatedVehicle(cfg, load_vehicle(args.urdf, args.rotor_params))
+    if args.rt_priority:
+        from mavlink_bridge.clock import request_realtime
+
+        print(f"flightstack vehicle: {request_realtime(args.rt_priority)}", file=sys.stderr)
+    return vehicle.run()
