@@ -38,6 +38,11 @@ PX4_CUSTOM_MODE_OFFBOARD = PX4_MAIN_MODE_OFFBOARD << 16
 HIL_FLAG_LOCKSTEP = 1
 NAN21 = [math.nan] * 21
 
+# Values no vehicle of this kind reaches: ODOMETRY beyond them is refused, not flown on.
+MAX_ODOMETRY_POSITION_M = 1.0e5
+MAX_ODOMETRY_SPEED_M_S = 500.0
+MAX_ODOMETRY_RATE_RAD_S = 200.0
+
 
 class CodecError(ValueError):
     """A message that must not be used (non-finite values, wrong frame)."""
@@ -107,6 +112,12 @@ def decode_odometry(msg: mavlink2.MAVLink_odometry_message) -> Odometry:
     ]
     if not all(math.isfinite(v) for v in vals):
         raise CodecError("ODOMETRY has non-finite values")
+    if max(abs(msg.x), abs(msg.y), abs(msg.z)) > MAX_ODOMETRY_POSITION_M:
+        raise CodecError(f"ODOMETRY position beyond {MAX_ODOMETRY_POSITION_M:g} m")
+    if max(abs(msg.vx), abs(msg.vy), abs(msg.vz)) > MAX_ODOMETRY_SPEED_M_S:
+        raise CodecError(f"ODOMETRY velocity beyond {MAX_ODOMETRY_SPEED_M_S:g} m/s")
+    if max(abs(msg.rollspeed), abs(msg.pitchspeed), abs(msg.yawspeed)) > MAX_ODOMETRY_RATE_RAD_S:
+        raise CodecError(f"ODOMETRY body rate beyond {MAX_ODOMETRY_RATE_RAD_S:g} rad/s")
     q_ned = np.array(msg.q, dtype=float)
     n = float(np.linalg.norm(q_ned))
     if abs(n - 1.0) > 1e-3:
@@ -153,11 +164,17 @@ def encode_actuators(
 
 
 def decode_actuators(msg: mavlink2.MAVLink_hil_actuator_controls_message, max_speed_hz: Vec) -> Vec:
-    """Rotor command ``u`` [Hz^2] of HIL_ACTUATOR_CONTROLS; non-finite values are refused."""
+    """Rotor command ``u`` [Hz^2] of HIL_ACTUATOR_CONTROLS.
+
+    Non-finite controls and controls outside [0, 1] (beyond float32 rounding) are refused:
+    the stack never sends them, so they are corrupt or hostile, not a command to clip.
+    """
     n = len(max_speed_hz)
     c = np.array(msg.controls[:n], dtype=float)
     if not np.all(np.isfinite(c)):
         raise CodecError("HIL_ACTUATOR_CONTROLS has non-finite controls")
+    if np.any(c < -1e-6) or np.any(c > 1.0 + 1e-6):
+        raise CodecError("HIL_ACTUATOR_CONTROLS has controls outside [0, 1]")
     w = np.clip(c, 0.0, 1.0) * np.asarray(max_speed_hz, dtype=float)
     return w * w
 
@@ -210,6 +227,25 @@ def offboard_mode_command() -> mavlink2.MAVLink_command_long_message:
 
 def land_command() -> mavlink2.MAVLink_command_long_message:
     return command_long(mavlink2.MAV_CMD_NAV_LAND)
+
+
+def command_problem(msg: mavlink2.MAVLink_command_long_message) -> str | None:
+    """Why a COMMAND_LONG's parameters cannot be obeyed (None when they can).
+
+    Arm/disarm takes param1 0 or 1 (PX4 rounds it); set-mode takes a finite base mode and a
+    PX4 main mode 1..7 with an integral sub mode.  Non-finite values are never obeyed.
+    """
+    cmd = msg.command
+    if cmd == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM:
+        if not (math.isfinite(msg.param1) and round(msg.param1) in (0, 1)):
+            return f"arm/disarm param1 must be 0 or 1, got {msg.param1}"
+    elif cmd == mavlink2.MAV_CMD_DO_SET_MODE:
+        base, main, sub = msg.param1, msg.param2, msg.param3
+        if not all(math.isfinite(v) for v in (base, main, sub)):
+            return "set-mode parameters must be finite"
+        if not (1 <= main <= 7 and main == int(main) and 0 <= sub <= 255 and sub == int(sub)):
+            return f"set-mode: no PX4 mode {main}/{sub}"
+    return None
 
 
 def command_ack(command: int, result: int) -> mavlink2.MAVLink_command_ack_message:

@@ -131,13 +131,16 @@ class SimulatedVehicle:
             "short_cycles": 0,  # the vehicle itself was late: the stack had < half a period
             "late_ticks": 0,  # ticks that started more than half a period after their time
             "overrun_periods": 0,  # control periods the vehicle advanced in a catch-up tick
-            "rejected_commands": 0,
+            "rejected_commands": 0,  # HIL_ACTUATOR_CONTROLS refused (non-finite, range, time)
+            "rejected_command_long": 0,  # COMMAND_LONG with parameters it cannot take
             "odometry_sent": 0,
             "odometry_lost": 0,
             "commands": 0,
             "missed_at_s": [],
         }
         self._miss_run = 0
+        self._last_command_usec = 0
+        self._last_odometry_usec = 0
         self._outbox: deque[tuple[float, Any]] = deque()
         self._odometry_sent_at: float | None = None
         self.round_trip_s: list[float] = []
@@ -171,6 +174,13 @@ class SimulatedVehicle:
             except codec.CodecError:
                 self.stats["rejected_commands"] += 1
                 return False
+            # A command answers a sample we sent: never from the future, never older than the
+            # command before it or than a second of vehicle time.
+            oldest = max(self._last_command_usec, self._last_odometry_usec - 1_000_000)
+            if not (oldest <= msg.time_usec <= self._last_odometry_usec):
+                self.stats["rejected_commands"] += 1
+                return False
+            self._last_command_usec = msg.time_usec
             self.stats["commands"] += 1
             if self._odometry_sent_at is not None:
                 self.round_trip_s.append(now - self._odometry_sent_at)
@@ -188,8 +198,12 @@ class SimulatedVehicle:
     def _command(self, msg: Any) -> None:
         cmd = msg.command
         result = mavlink2.MAV_RESULT_ACCEPTED
-        if cmd == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM:
-            arm = msg.param1 > 0.5
+        problem = codec.command_problem(msg)
+        if problem is not None:
+            self.stats["rejected_command_long"] += 1
+            result = mavlink2.MAV_RESULT_DENIED
+        elif cmd == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM:
+            arm = round(msg.param1) == 1
             if arm and not self.armed:
                 self.armed, self.descending = True, False
                 self.event("armed", t_s=self.sim.t_s)
@@ -252,9 +266,9 @@ class SimulatedVehicle:
         state = self.sim.state
         if self.noise is not None:
             state = self.noise.apply(state)
-        msg = codec.encode_odometry(
-            state, int(round(self.sim.t_s * 1e6)), 0, self.cfg.velocity_frame
-        )
+        time_usec = int(round(self.sim.t_s * 1e6))
+        self._last_odometry_usec = time_usec
+        msg = codec.encode_odometry(state, time_usec, 0, self.cfg.velocity_frame)
         if self.cfg.loss > 0 and self.rng.random() < self.cfg.loss:
             self.stats["odometry_lost"] += 1
             return

@@ -31,6 +31,8 @@ from mavlink_bridge import codec
 from mavlink_bridge.clock import GcWatch
 from mavlink_bridge.link import MavEndpoint
 
+MAX_ODOMETRY_STEP_US = 1_000_000  # a later sample more than 1 s ahead is refused
+
 EXIT_STALE = 3
 EXIT_NO_VEHICLE = 4
 EXIT_REFUSED = 5
@@ -124,6 +126,8 @@ class OffboardSession:
         self.cycles = 0
         self._next_heartbeat = 0.0
         self._pending: list[Any] = []
+        self._seen_usec = -1  # the vehicle's clock before the flight (ODOMETRY time_usec)
+        self._flying = False
         self._gc_watch: GcWatch | None = None
         self.gc_stats: dict[str, float] = {}
 
@@ -133,7 +137,22 @@ class OffboardSession:
         if self._pending:
             out, self._pending = self._pending, []
             return out
-        return self.ep.poll(timeout_s)
+        msgs = self.ep.poll(timeout_s)
+        if not self._flying:
+            for msg in msgs:
+                if msg.get_type() == "ODOMETRY":
+                    self._follow_clock(msg)
+        return msgs
+
+    def _follow_clock(self, msg: Any) -> None:
+        """Before the flight: follow the vehicle's clock, as it streams, so that the flight's
+        first sample must continue it (a stray sample cannot reset the time base)."""
+        try:
+            t = codec.decode_odometry(msg).time_usec
+        except codec.CodecError:
+            return
+        if self._seen_usec < 0 or self._seen_usec < t <= self._seen_usec + MAX_ODOMETRY_STEP_US:
+            self._seen_usec = t
 
     def _heartbeat(self, now: float) -> None:
         if now >= self._next_heartbeat:
@@ -246,7 +265,8 @@ class OffboardSession:
     def _loop(self) -> None:
         cfg = self.cfg
         t0_us: int | None = None
-        last_us = -1
+        last_us = self._seen_usec
+        self._flying = True
         last_valid = time.monotonic()
         state_ref = None
         while True:
@@ -267,9 +287,15 @@ class OffboardSession:
                 except codec.CodecError:
                     self.rejected_odometry += 1
                     continue
-                last_valid = time.monotonic()
-                if odo.time_usec <= last_us:
+                first = t0_us is None
+                if last_us >= 0 and not (
+                    (last_us < odo.time_usec or (first and odo.time_usec == last_us))
+                    and odo.time_usec <= last_us + MAX_ODOMETRY_STEP_US
+                ):
+                    # time going backwards, repeated, or leaping ahead: not the vehicle's clock
+                    self.rejected_odometry += 1
                     continue
+                last_valid = time.monotonic()
                 last_us = odo.time_usec
                 if t0_us is None:
                     t0_us = odo.time_usec

@@ -104,6 +104,40 @@ def test_actuators_are_clipped_to_the_unidirectional_range():
     assert m.controls[0] == 0.0 and m.controls[1] == 1.0 and m.controls[6] == 0.0
 
 
+def _hover_odometry():
+    s = State(np.array([1.0, 2.0, 3.0]), np.zeros(3), np.array([1.0, 0, 0, 0]), np.zeros(3))
+    return wire(codec.encode_odometry(s, 1000))
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "why"),
+    [
+        ("x", math.nan, "non-finite"),
+        ("vy", math.inf, "non-finite"),
+        ("q", [0.0, 0.0, 0.0, 0.0], "norm"),
+        ("q", [math.nan, 0.0, 0.0, 0.0], "non-finite"),
+        ("z", -1e30, "position beyond"),
+        ("vx", 1e4, "velocity beyond"),
+        ("yawspeed", -1e3, "body rate beyond"),
+        ("frame_id", 200, "frame_id"),
+        ("child_frame_id", 99, "child_frame_id"),
+    ],
+)
+def test_odometry_with_hostile_values_is_refused(field, value, why):
+    m = _hover_odometry()
+    setattr(m, field, value)
+    with pytest.raises(codec.CodecError, match=why):
+        codec.decode_odometry(m)
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -0.5, 1.5, 1e30])
+def test_actuators_outside_the_unit_range_are_refused(bad):
+    m = wire(codec.encode_actuators(np.full(6, 4000.0), np.full(6, 108.0), 0))
+    m.controls[2] = bad
+    with pytest.raises(codec.CodecError):
+        codec.decode_actuators(m, np.full(6, 108.0))
+
+
 def test_heartbeats_and_commands():
     hb = wire(codec.vehicle_heartbeat(True, codec.PX4_CUSTOM_MODE_OFFBOARD))
     assert hb.type == mavlink2.MAV_TYPE_HEXAROTOR and hb.autopilot == mavlink2.MAV_AUTOPILOT_PX4
