@@ -84,3 +84,67 @@ def fly(
     port = off.wait_event("listening")["local_port"]
     veh = Proc("vehicle", "--link", f"udpout:127.0.0.1:{port}", *vehicle_args)
     return off, veh
+
+
+def link_flight(
+    tmp_path,
+    name: str,
+    controller: str = "hc",
+    loss: float = 0.0,
+    latency_ms: float = 0.0,
+    rate_hz: int = 100,
+    duration_s: float | None = None,
+    seed: int = 0,
+) -> dict[str, Any]:
+    """One real-time NT03 flight over a lossy, late link; what a link-quality study records.
+
+    Returns the stack's exit code and KPIs (None when it stopped early), the failsafes that
+    fired (the stack's stale-odometry stop, the vehicle's no-command descent) and the counts.
+    """
+    off_args = ["--controller", controller, "--task", "nt03", "--rate-hz", str(rate_hz)]
+    if duration_s is not None:
+        off_args += ["--duration-s", str(duration_s)]
+    veh_args = [
+        "--rate-hz",
+        str(rate_hz),
+        "--exit-when-landed",
+        "--loss",
+        str(loss),
+        "--latency-ms",
+        str(latency_ms),
+        "--seed",
+        str(seed),
+    ]
+    off, veh = fly(tmp_path, off_args, veh_args, name)
+    try:
+        rc = off.wait(400)
+        veh.wait(120)
+    finally:
+        off.kill()
+        veh.kill()
+    events = []
+    while not veh.events.empty():
+        veh.seen.append(veh.events.get())
+    events = veh.seen
+    exit_event = next((e for e in events if e.get("event") == "exit"), {})
+    failsafe = [
+        e["reason"]
+        for e in events
+        if e.get("event") == "descent" and "no actuator command" in e.get("reason", "")
+    ]
+    try:
+        result = off.stdout_json()
+    except AssertionError:
+        result = {}
+    return {
+        "controller": controller,
+        "loss": loss,
+        "latency_ms": latency_ms,
+        "exit_code": rc,
+        "stale_odometry_stop": rc == 3,
+        "vehicle_failsafe": bool(failsafe),
+        "kpi": result.get("kpi"),
+        "cycles": result.get("cycles", 0),
+        "stderr": "".join(off.err)[-300:] if rc != 0 else "",
+        "vehicle": exit_event.get("stats", {}),
+    }
