@@ -14,9 +14,11 @@ from __future__ import annotations
 import gc
 import json
 import math
+import resource
 import signal
 import sys
 import time
+from array import array
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
@@ -57,6 +59,7 @@ class VehicleConfig:
     command_timeout_s: float = 0.5
     velocity_frame: str = "body_frd"
     max_sim_s: float | None = None
+    stats_interval_s: float = 0.0  # > 0: a "stats" event this often (wall clock)
     exit_when_landed: bool = False
     tlog: str | None = None
 
@@ -78,6 +81,8 @@ class VehicleConfig:
             )
         if self.command_timeout_s <= 0:
             raise ValueError("command_timeout_s must be positive")
+        if self.stats_interval_s < 0:
+            raise ValueError(f"stats_interval_s must be >= 0, got {self.stats_interval_s}")
 
 
 def descent_command(
@@ -143,7 +148,8 @@ class SimulatedVehicle:
         self._last_odometry_usec = 0
         self._outbox: deque[tuple[float, Any]] = deque()
         self._odometry_sent_at: float | None = None
-        self.round_trip_s: list[float] = []
+        self.round_trip_s = array("d")  # 8 bytes a cycle: a 30-minute flight keeps ~1.4 MB
+        self._stats_from = 0  # first round trip of the current stats interval
         self._stop = False
         self.ep = MavEndpoint(
             config.link,
@@ -309,7 +315,7 @@ class SimulatedVehicle:
             pass
         finally:
             rt = (
-                np.array(self.round_trip_s[5:]) * 1e3
+                np.frombuffer(self.round_trip_s, dtype=float)[5:] * 1e3
                 if len(self.round_trip_s) > 10
                 else np.zeros(1)
             )
@@ -332,15 +338,38 @@ class SimulatedVehicle:
             self.ep.close()
         return 0
 
+    def _interval_stats(self) -> None:
+        """A "stats" event: the counters so far, the round trip and memory of this interval."""
+        rt = np.frombuffer(self.round_trip_s, dtype=float)[self._stats_from :] * 1e3
+        self._stats_from = len(self.round_trip_s)
+        keys = ("missed_cycles", "longest_miss_run", "late_ticks", "overrun_periods", "commands")
+        self.event(
+            "stats",
+            t_s=round(self.sim.t_s, 3),
+            **{k: self.stats[k] for k in keys},
+            round_trip_ms={
+                "median": float(np.median(rt)) if rt.size else None,
+                "p99": float(np.percentile(rt, 99)) if rt.size else None,
+                "max": float(rt.max()) if rt.size else None,
+                "n": int(rt.size),
+            },
+            max_rss_kb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
+        )
+
     def _loop(self) -> None:
         period = 1.0 / self.cfg.rate_hz
         next_tick = time.monotonic()
         next_heartbeat = next_tick
+        interval = self.cfg.stats_interval_s
+        next_stats = next_tick + interval
         while not self._stop:
             now = time.monotonic()
             if now >= next_heartbeat:
                 self.ep.send(codec.vehicle_heartbeat(self.armed, self.custom_mode))
                 next_heartbeat = now + 1.0
+            if interval > 0 and now >= next_stats:
+                self._interval_stats()
+                next_stats = now + interval
             self._check_command_timeout(now)
             lock = self.cfg.lockstep and self.offboard and self.armed and not self.descending
             timeout = min(next_heartbeat, next_tick if not lock else now + 0.05) - now

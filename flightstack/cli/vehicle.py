@@ -46,6 +46,12 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "--max-sim-s", type=POSITIVE, default=None, help="stop after this much vehicle time"
     )
     p.add_argument(
+        "--stats-interval-s",
+        type=NON_NEGATIVE,
+        default=0.0,
+        help="print a JSON 'stats' event this often (0: only at exit)",
+    )
+    p.add_argument(
         "--exit-when-landed", action="store_true", help="exit once disarmed after a landing"
     )
     p.add_argument("--tlog", default=None, help="write the vehicle's MAVLink traffic")
@@ -81,6 +87,7 @@ def run(args: argparse.Namespace) -> int:
             velocity_frame=args.velocity_frame,
             max_sim_s=args.max_sim_s,
             exit_when_landed=args.exit_when_landed,
+            stats_interval_s=args.stats_interval_s,
             tlog=args.tlog,
         )
     vehicle = SimulatedVehicle(cfg, load_vehicle(args.urdf, args.rotor_params))
