@@ -20,6 +20,7 @@ import numpy as np
 from tqdm import tqdm
 
 from flightstack.campaign.plan import CampaignRun
+from flightstack.campaign.store import ResultStore, canonical_config, config_hash
 
 SERIES_HZ = 100.0
 
@@ -81,21 +82,60 @@ def _run_mavlink(run: CampaignRun) -> dict[str, Any]:
     return {"kpi": result["kpi"], "series": series}
 
 
+def run_hash(run: CampaignRun) -> str:
+    """The store key of a campaign run: its configuration, the URDF's content, how it flies."""
+    return config_hash(run.config, mavlink=run.mavlink, keep_series=run.keep_series)
+
+
 def execute(
     runs: list[CampaignRun],
     workers: int = 2,
     scheduler: str | None = None,
     progress: bool = True,
     submit: Callable[[CampaignRun], dict[str, Any]] = run_one,
+    store: ResultStore | None = None,
+    rerun_failed: bool = False,
+    campaign: str = "thesis",
 ) -> dict[str, dict[str, Any]]:
-    """Results keyed by run key.  ``scheduler`` is a Dask scheduler address."""
-    bar = tqdm(
-        total=len(runs), unit="run", disable=not progress or None, file=sys.stderr, smoothing=0.1
-    )
+    """Results keyed by run key.  ``scheduler`` is a Dask scheduler address.
+
+    With a ``store``, runs it already holds are taken from it (failed ones are flown again
+    with ``rerun_failed``) and every new result is written to it as it arrives.
+    """
     results: dict[str, dict[str, Any]] = {}
+    todo = runs
+    hashes = {run.key: run_hash(run) for run in runs} if store is not None else {}
+    if store is not None:
+        todo = []
+        for run in runs:
+            got = store.get(hashes[run.key])
+            if got is None or (rerun_failed and got["error"]):
+                todo.append(run)
+            else:
+                results[run.key] = got
+        print(
+            f"experiments: {len(results)} of {len(runs)} runs from {store.path}, "
+            f"{len(todo)} to fly",
+            file=sys.stderr,
+        )
+    by_key = {run.key: run for run in todo}
+    bar = tqdm(
+        total=len(todo), unit="run", disable=not progress or None, file=sys.stderr, smoothing=0.1
+    )
     try:
-        for res in _results(runs, workers, scheduler, submit):
+        for res in _results(todo, workers, scheduler, submit):
             results[res["key"]] = res
+            if store is not None:
+                run = by_key[res["key"]]
+                store.put(
+                    hashes[run.key],
+                    run.key,
+                    canonical_config(run.config, mavlink=run.mavlink, keep_series=run.keep_series),
+                    res,
+                    campaign,
+                    run.mavlink,
+                    replace_failed=rerun_failed,
+                )
             bar.update(1)
             if res["error"]:
                 bar.write(f"run failed: {res['key']}: {res['error']}")

@@ -327,9 +327,11 @@ def write_report(
     quick: bool,
     seeds: int,
     policies: tuple[str, ...] = REFERENCE_POLICIES,
-    wall_s: float | None = None,
 ) -> Path:
-    """``report.md``, ``kpis.csv`` and the figures in ``out``."""
+    """``report.md``, ``kpis.csv`` and the figures in ``out``.
+
+    The report depends on the results only (no wall time), so a campaign resumed from its
+    store writes the same report as one that ran through."""
     out.mkdir(parents=True, exist_ok=True)
     write_csv(results, runs, out / "kpis.csv")
     look = Lookup(results, index)
@@ -345,7 +347,6 @@ def write_report(
         "# HR01: reproduction of the thesis' chapter 4",
         "",
         f"{len(results)} of {len(runs)} runs finished"
-        + (f" in {wall_s:.0f} s wall" if wall_s else "")
         + f"; {len(failed)} failed or diverged. Mode: {mode}; seeds per noisy run: {seeds}; "
         f"reference-derivative policies: {', '.join(policies)}.",
         "",

@@ -10,10 +10,10 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from flightstack.cli import demo, experiments, inspect, offboard, sim, tune, vehicle
+from flightstack.cli import demo, experiments, inspect, offboard, results, sim, tune, vehicle
 from flightstack.cli.common import EXIT_USAGE, UsageError
 
-SUBCOMMANDS = (inspect, sim, vehicle, offboard, demo, experiments, tune)
+SUBCOMMANDS = (inspect, sim, vehicle, offboard, demo, experiments, tune, results)
 
 
 def build_parser() -> argparse.ArgumentParser:

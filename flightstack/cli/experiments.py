@@ -30,6 +30,15 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument(
         "--policies", default="exact,numeric,smooth", help="reference-derivative policies"
     )
+    p.add_argument(
+        "--store",
+        type=Path,
+        default=None,
+        help="results store (SQLite; default OUT/results.sqlite): runs it holds are not flown again",
+    )
+    p.add_argument(
+        "--rerun-failed", action="store_true", help="fly again the runs the store holds as failed"
+    )
     return p
 
 
@@ -37,6 +46,7 @@ def run(args: argparse.Namespace) -> int:
     from flightstack.campaign.execute import execute
     from flightstack.campaign.plan import plan
     from flightstack.campaign.report import write_report
+    from flightstack.campaign.store import ResultStore, StoreError
     from flightstack.tasks import REFERENCE_POLICIES
 
     policies = tuple(p.strip() for p in args.policies.split(",") if p.strip())
@@ -49,10 +59,14 @@ def run(args: argparse.Namespace) -> int:
     where = f"Dask at {args.scheduler}" if args.scheduler else f"{args.workers} local worker(s)"
     print(f"experiments: {len(runs)} runs on {where}", file=sys.stderr)
     t0 = time.perf_counter()
-    results = execute(runs, args.workers, args.scheduler)
-    report = write_report(
-        args.out, results, runs, index, args.quick, args.seeds, policies, time.perf_counter() - t0
-    )
+    try:
+        with ResultStore(args.store or args.out / "results.sqlite") as store:
+            results = execute(
+                runs, args.workers, args.scheduler, store=store, rerun_failed=args.rerun_failed
+            )
+    except StoreError as exc:
+        raise UsageError(str(exc)) from exc
+    report = write_report(args.out, results, runs, index, args.quick, args.seeds, policies)
     failed = sum(1 for r in results.values() if r.get("error"))
     print(
         f"experiments: wrote {report} ({len(results)}/{len(runs)} runs, {failed} failed) "
