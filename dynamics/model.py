@@ -55,6 +55,11 @@ class Rotor:
         Speed limit ``w_max`` [rev/s].
     time_constant_up_s, time_constant_down_s : float
         First-order motor lag time constants [s].
+    rotor_drag_coeff : float
+        Gazebo's ``rotorDragCoefficient``: drag force ``-|w| c v_perp`` [N per (rad/s)(m/s)]
+        against the rotor's air-relative velocity across its axis (0 when the URDF has none).
+    rolling_moment_coeff : float
+        Gazebo's ``rollingMomentCoefficient``: moment ``-|w| c v_perp`` [N m per (rad/s)(m/s)].
     """
 
     name: str
@@ -67,6 +72,8 @@ class Rotor:
     max_speed_hz: float
     time_constant_up_s: float
     time_constant_down_s: float
+    rotor_drag_coeff: float = 0.0
+    rolling_moment_coeff: float = 0.0
 
     @property
     def max_u_hz2(self) -> float:

@@ -16,6 +16,7 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
+from dynamics.aero import RotorAero
 from dynamics.allocation import Allocation, shared_allocation
 from dynamics.disturbances import ConstantWrench, PlantMismatch
 from dynamics.frames import quat_to_rot, wxyz_to_xyzw
@@ -24,6 +25,7 @@ from dynamics.motors import MotorConfig, Motors
 from dynamics.rigid_body import STANDARD_GRAVITY_M_S2, RigidBody
 from dynamics.state import State
 from dynamics.vehicle import VehicleModel
+from dynamics.wind import Wind, WindConfig
 
 Vec = NDArray[Any]  # float arrays; shapes are given in the docstrings
 
@@ -48,6 +50,11 @@ class SimulatorConfig:
         Constant world force and body torque.
     ground : bool
         Ground contact at ``z = 0``.
+    aero : bool
+        The motor model's rotor aerodynamics (:mod:`dynamics.aero`): thrust loss with axial
+        airspeed, rotor drag, rolling moment.  Off: the ideal allocation ``A u``.
+    wind : WindConfig
+        Mean wind and Dryden turbulence (:mod:`dynamics.wind`); it acts through ``aero``.
     """
 
     dt_s: float = 1e-3
@@ -57,8 +64,14 @@ class SimulatorConfig:
     mismatch: PlantMismatch = field(default_factory=PlantMismatch)
     disturbance: ConstantWrench = field(default_factory=ConstantWrench)
     ground: bool = False
+    aero: bool = False
+    wind: WindConfig = field(default_factory=WindConfig)
 
     def __post_init__(self) -> None:
+        if self.wind.active and not self.aero:
+            raise ValueError(
+                "wind acts on the vehicle only through the rotor aerodynamics: turn aero on"
+            )
         if not (math.isfinite(self.dt_s) and 0.0 < self.dt_s <= 0.1):
             raise ValueError(f"dt_s must be in (0, 0.1] s, got {self.dt_s!r}")
         if self.integrator not in INTEGRATORS:
@@ -87,6 +100,7 @@ class Simulator:
         vehicle: VehicleModel,
         config: SimulatorConfig | None = None,
         allocation: Allocation | None = None,
+        rng: np.random.Generator | None = None,
     ) -> None:
         self.config = config or SimulatorConfig()
         self.vehicle = vehicle
@@ -103,6 +117,13 @@ class Simulator:
         self._A = self.allocation.A
         self._wrench = np.zeros(6)
         self._model, self._data = self.body.model, self.body.data
+        self.aero = RotorAero(vehicle) if self.config.aero else None
+        self.wind = (
+            Wind(self.config.wind, self.config.dt_s, rng or np.random.default_rng(0))
+            if self.config.wind.active
+            else None
+        )
+        self.wind_W = np.zeros(3)
         self.t_s = 0.0
         self.q = pin.neutral(self._model)
         self.v = np.zeros(6)
@@ -139,6 +160,11 @@ class Simulator:
         R = quat_to_rot(q_WB)
         return State(q[:3].copy(), R @ self.v[:3], q_WB, self.v[3:].copy())
 
+    def motors_command0(self) -> Vec:
+        """The command the rotors were left at by :meth:`reset` (what a delayed line holds)."""
+        w = self.motors.speed_hz
+        return np.abs(w) * w
+
     # --- stepping -------------------------------------------------------------------------
 
     def _accel(self, q: Vec, v: Vec) -> Vec:
@@ -148,7 +174,14 @@ class Simulator:
         """Advance one ``dt_s`` with rotor commands ``u_cmd_hz2`` [Hz^2] held over the step."""
         u = self.motors.step(u_cmd_hz2)
         self.u_applied_hz2 = u
-        wrench = self._A @ u
+        if self.aero is None:
+            wrench = self._A @ u
+        else:  # held over the step, from the state at its start (as Gazebo applies it)
+            if self.wind is not None:
+                self.wind_W = self.wind.step()
+            q = self.q
+            R = quat_to_rot(np.array([q[6], q[3], q[4], q[5]]))
+            wrench = self.aero.wrench(u, self.v[:3], self.v[3:], R.T @ self.wind_W)
         if self._has_torque:
             wrench[3:] += self._torque_B
         self._wrench = wrench

@@ -257,6 +257,18 @@ def _rotor(name: str, p: Vec, R: Vec, params: dict[str, object], where: str) -> 
         raise UrdfError(
             f"{where}: rotor {name!r} turningDirection must be cw or ccw, got {direction!r}"
         )
+
+    def optional(key: str) -> float:
+        if key not in params:
+            return 0.0
+        try:
+            value = float(params[key])  # type: ignore[arg-type]
+        except (TypeError, ValueError) as exc:
+            raise UrdfError(f"{where}: rotor {name!r} {key} is not a number") from exc
+        if not (math.isfinite(value) and value >= 0.0):
+            raise UrdfError(f"{where}: rotor {name!r} {key} must be >= 0, got {value}")
+        return value
+
     c_f = num("motorConstant") * TWO_PI**2
     c_tau = num("momentConstant") * c_f
     return Rotor(
@@ -270,6 +282,8 @@ def _rotor(name: str, p: Vec, R: Vec, params: dict[str, object], where: str) -> 
         max_speed_hz=num("maxRotVelocity") / TWO_PI,
         time_constant_up_s=num("timeConstantUp"),
         time_constant_down_s=num("timeConstantDown"),
+        rotor_drag_coeff=optional("rotorDragCoefficient"),
+        rolling_moment_coeff=optional("rollingMomentCoefficient"),
     )
 
 

@@ -34,6 +34,7 @@ from dynamics.sensors import MeasurementNoise, NoiseConfig
 from dynamics.simulator import Simulator, SimulatorConfig
 from dynamics.state import State
 from dynamics.vehicle import VehicleModel, default_urdf_path, load_vehicle
+from dynamics.wind import WindConfig
 from mavlink_bridge import codec
 from mavlink_bridge.clock import GcWatch
 from mavlink_bridge.link import LinkError, MavEndpoint
@@ -52,7 +53,7 @@ class VehicleConfig:
     lockstep: bool = False
     start_m: tuple[float, float, float] = (2.0, 0.0, 0.0)
     start_yaw_deg: float = 0.0
-    latency_ms: float = 0.0
+    latency_ms: float = 0.0  # odometry latency: wall clock in real time, vehicle time in lockstep
     loss: float = 0.0
     noise: bool = False
     seed: int = 0
@@ -60,6 +61,9 @@ class VehicleConfig:
     velocity_frame: str = "body_frd"
     max_sim_s: float | None = None
     stats_interval_s: float = 0.0  # > 0: a "stats" event this often (wall clock)
+    aero: bool = True  # the motor model's rotor aerodynamics (physics mode)
+    wind_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    turbulence: str = "none"
     exit_when_landed: bool = False
     tlog: str | None = None
 
@@ -73,14 +77,24 @@ class VehicleConfig:
             )
         if not (0.0 <= self.loss < 1.0):
             raise ValueError(f"loss must be a probability in [0, 1), got {self.loss}")
-        if self.latency_ms < 0:
-            raise ValueError(f"latency_ms must be >= 0, got {self.latency_ms}")
+        if not (0 <= self.latency_ms <= 1000):
+            raise ValueError(f"latency_ms must be in [0, 1000], got {self.latency_ms}")
         if self.lockstep and self.loss > 0:
             raise ValueError(
                 "--loss needs real-time mode: in lockstep a lost ODOMETRY stalls vehicle time"
             )
         if self.command_timeout_s <= 0:
             raise ValueError("command_timeout_s must be positive")
+        if self.lockstep:
+            periods = self.latency_ms * 1e-3 * self.rate_hz
+            if abs(periods - round(periods)) > 1e-6:
+                raise ValueError(
+                    f"latency_ms ({self.latency_ms}) must be a whole number of control periods "
+                    f"({1e3 / self.rate_hz:g} ms) in lockstep, where it is vehicle time"
+                )
+        wind = WindConfig(self.wind_m_s, self.turbulence)
+        if wind.active and not self.aero:
+            raise ValueError("wind and turbulence act through the rotor aerodynamics: aero on")
         if self.stats_interval_s < 0:
             raise ValueError(f"stats_interval_s must be >= 0, got {self.stats_interval_s}")
 
@@ -107,9 +121,13 @@ class SimulatedVehicle:
         self.cfg = config
         self.vehicle = vehicle or load_vehicle(config.urdf or default_urdf_path())
         sim_cfg = SimulatorConfig(
-            dt_s=1.0 / config.physics_hz, motors=MotorConfig(lag=True, saturate=True), ground=True
+            dt_s=1.0 / config.physics_hz,
+            motors=MotorConfig(lag=True, saturate=True),
+            ground=True,
+            aero=config.aero,
+            wind=WindConfig(config.wind_m_s, config.turbulence),
         )
-        self.sim = Simulator(self.vehicle, sim_cfg)
+        self.sim = Simulator(self.vehicle, sim_cfg, rng=np.random.default_rng([config.seed, 2]))
         self.sub = int(round(config.physics_hz / config.rate_hz))
         start = State.at_rest(
             np.array(config.start_m, dtype=float),
@@ -148,6 +166,11 @@ class SimulatedVehicle:
         self._last_odometry_usec = 0
         self._outbox: deque[tuple[float, Any]] = deque()
         self._odometry_sent_at: float | None = None
+        self._taken_at: dict[int, float] = {}  # time_usec of a sample -> wall time it was taken
+        # lockstep latency: a line of samples in vehicle time, the oldest one sent
+        self._lockstep_line: deque[tuple[int, Any, float]] = deque(
+            maxlen=int(round(config.latency_ms * 1e-3 * config.rate_hz)) + 1
+        )
         self.round_trip_s = array("d")  # 8 bytes a cycle: a 30-minute flight keeps ~1.4 MB
         self._stats_from = 0  # first round trip of the current stats interval
         self._stop = False
@@ -188,9 +211,9 @@ class SimulatedVehicle:
                 return False
             self._last_command_usec = msg.time_usec
             self.stats["commands"] += 1
-            if self._odometry_sent_at is not None:
-                self.round_trip_s.append(now - self._odometry_sent_at)
-                self._odometry_sent_at = None
+            taken = self._taken_at.pop(msg.time_usec, None)
+            if taken is not None:  # the round trip of the very sample this command answers
+                self.round_trip_s.append(now - taken)
             self.last_command_wall = now
             self.got_command = True
             if self.armed and not self.descending and codec.actuators_armed(msg):
@@ -269,18 +292,45 @@ class SimulatedVehicle:
                     break
 
     def _send_odometry(self, now: float) -> None:
+        time_usec = int(round(self.sim.t_s * 1e6))
+        line = self._lockstep_line
+        if self.cfg.lockstep:
+            # latency in vehicle time: the sample sent is the one taken latency_ms ago; a resend
+            # at the same instant (the set-mode answer) repeats the last one sent
+            if not line or line[-1][0] < time_usec:
+                line.append((time_usec, self._odometry_message(time_usec), now))
+            time_usec, msg, taken = line[0]
+            self._outbox.append((now, msg))
+        else:
+            msg = self._odometry_message(time_usec)
+            if self.cfg.loss > 0 and self.rng.random() < self.cfg.loss:
+                self.stats["odometry_lost"] += 1
+                return
+            self._outbox.append((now + self.cfg.latency_ms / 1000.0, msg))
+            taken = now
+        self._last_odometry_usec = time_usec
+        self._odometry_sent_at = time.monotonic()
+        self._taken_at[time_usec] = taken
+        if len(self._taken_at) > 4 * (line.maxlen or 1) + 64:  # answered or lost long ago
+            for old in [t for t in self._taken_at if t < time_usec - 2_000_000]:
+                del self._taken_at[old]
+        self._flush(now)
+
+    def _fill_lockstep_line(self) -> None:
+        """Lockstep latency of k periods: the first k samples are taken at rest on the ground
+        before anything is sent, so the line is full and every sample sent is k periods old."""
+        line = self._lockstep_line
+        now = time.monotonic()
+        while self.cfg.lockstep and len(line) < (line.maxlen or 1) - 1:
+            time_usec = int(round(self.sim.t_s * 1e6))
+            line.append((time_usec, self._odometry_message(time_usec), now))
+            self.tick()
+
+    def _odometry_message(self, time_usec: int) -> Any:
         state = self.sim.state
         if self.noise is not None:
             state = self.noise.apply(state)
-        time_usec = int(round(self.sim.t_s * 1e6))
-        self._last_odometry_usec = time_usec
-        msg = codec.encode_odometry(state, time_usec, 0, self.cfg.velocity_frame)
-        if self.cfg.loss > 0 and self.rng.random() < self.cfg.loss:
-            self.stats["odometry_lost"] += 1
-            return
-        self._outbox.append((now + self.cfg.latency_ms / 1000.0, msg))
-        self._odometry_sent_at = time.monotonic()  # round trip: sample taken -> command back
-        self._flush(now)
+        return codec.encode_odometry(state, time_usec, 0, self.cfg.velocity_frame)
 
     def _flush(self, now: float) -> None:
         while self._outbox and self._outbox[0][0] <= now:
@@ -299,6 +349,7 @@ class SimulatedVehicle:
             return 2
         # Real-time loop: move the start-up heap out of the collector's way (gc.freeze) so that a
         # full collection cannot stall a 4 ms control period.
+        self._fill_lockstep_line()
         gc.collect()
         gc.freeze()
         gc_watch = GcWatch()

@@ -93,6 +93,31 @@ def add_flight_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
 
 
+def add_air_args(p: argparse.ArgumentParser, aero_default: str) -> None:
+    """``--aero``, ``--wind-m-s``, ``--turbulence``: the air the rotors fly through."""
+    from dynamics.wind import TURBULENCE_LEVELS
+    from flightstack.cli.numbers import Triple
+
+    p.add_argument(
+        "--aero",
+        choices=("on", "off"),
+        default=aero_default,
+        help=f"rotor aerodynamics of Gazebo's motor model (default {aero_default})",
+    )
+    p.add_argument(
+        "--wind-m-s",
+        type=Triple("m/s"),
+        default=(0.0, 0.0, 0.0),
+        help="mean wind X,Y,Z in the world frame (ENU) [m/s]; needs --aero on",
+    )
+    p.add_argument(
+        "--turbulence",
+        choices=TURBULENCE_LEVELS,
+        default="none",
+        help="Dryden turbulence (MIL-F-8785C low altitude), seeded by --seed; needs --aero on",
+    )
+
+
 def default_gains(task: str) -> str:
     return "physics" if task == "nt03" else "numerical"
 

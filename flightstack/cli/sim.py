@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from flightstack.cli.common import (
+    add_air_args,
     add_flight_args,
     add_vehicle_args,
     flight_kwargs,
@@ -42,6 +43,19 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--control-hz", type=SIM_RATE_HZ, default=1000.0)
     p.add_argument("--physics-hz", type=SIM_RATE_HZ, default=None, help="default: the control rate")
     p.add_argument("--integrator", choices=("rk4", "semi_implicit"), default="rk4")
+    add_air_args(p, "off")
+    p.add_argument(
+        "--delay-ms",
+        type=NON_NEGATIVE,
+        default=0.0,
+        help="odometry -> controller transport delay, whole control periods",
+    )
+    p.add_argument(
+        "--command-delay-ms",
+        type=NON_NEGATIVE,
+        default=0.0,
+        help="controller -> rotors transport delay, whole control periods",
+    )
     p.add_argument("--from-s", type=NON_NEGATIVE, default=0.0, help="KPIs over t >= from_s")
     p.add_argument("--plot", type=Path, default=None, help="write the tracking figure (PNG)")
     p.add_argument("--csv", type=Path, default=None, help="write the time series (CSV)")
@@ -73,6 +87,11 @@ def run(args: argparse.Namespace) -> int:
             integrator=args.integrator,
             ground=args.ground,
             urdf=str(args.urdf),
+            aero=args.aero == "on",
+            wind_m_s=args.wind_m_s,
+            turbulence=args.turbulence,
+            delay_ms=args.delay_ms,
+            command_delay_ms=args.command_delay_ms,
         )
     total = make_task(args.task, args.duration_s, args.nt02_attitude).duration_s
     vehicle = load_vehicle(args.urdf, args.rotor_params)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from flightstack.cli.common import add_vehicle_args, options_checked
+from flightstack.cli.common import add_air_args, add_vehicle_args, options_checked
 from flightstack.cli.numbers import (
     FINITE,
     NON_NEGATIVE,
@@ -32,7 +32,13 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "--start-m", type=Triple(), default=(2.0, 0.0, 0.0), help="start position X,Y,Z (ENU)"
     )
     p.add_argument("--start-yaw-deg", type=FINITE, default=0.0)
-    p.add_argument("--latency-ms", type=NON_NEGATIVE, default=0.0, help="odometry latency")
+    p.add_argument(
+        "--latency-ms",
+        type=NON_NEGATIVE,
+        default=0.0,
+        help="odometry latency (wall clock; vehicle time in --lockstep, whole periods)",
+    )
+    add_air_args(p, "on")
     p.add_argument(
         "--loss", type=PROBABILITY, default=0.0, help="odometry loss probability (real-time only)"
     )
@@ -88,6 +94,9 @@ def run(args: argparse.Namespace) -> int:
             max_sim_s=args.max_sim_s,
             exit_when_landed=args.exit_when_landed,
             stats_interval_s=args.stats_interval_s,
+            aero=args.aero == "on",
+            wind_m_s=args.wind_m_s,
+            turbulence=args.turbulence,
             tlog=args.tlog,
         )
     vehicle = SimulatedVehicle(cfg, load_vehicle(args.urdf, args.rotor_params))

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,6 +26,7 @@ from dynamics.sensors import MeasurementNoise, NoiseConfig
 from dynamics.simulator import Simulator, SimulatorConfig
 from dynamics.state import State
 from dynamics.vehicle import VehicleModel, default_urdf_path, load_vehicle
+from dynamics.wind import WindConfig
 from flightstack.control import CONTROLLERS, make_controller
 from flightstack.control.gains import load_gains
 from flightstack.kpi import Kpis, compute_kpis
@@ -65,6 +67,11 @@ class RunConfig:
     ground: bool | None = None
     divergence_bound_m: float = 10.0
     urdf: str | None = None
+    aero: bool = False
+    wind_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    turbulence: str = "none"
+    delay_ms: float = 0.0
+    command_delay_ms: float = 0.0
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
@@ -86,6 +93,26 @@ class RunConfig:
             raise RunError(f"duration_s must be positive, got {self.duration_s!r}")
         if not self.divergence_bound_m > 0:
             raise RunError("divergence_bound_m must be positive")
+        try:
+            wind = WindConfig(self.wind_m_s, self.turbulence)
+        except ValueError as exc:
+            raise RunError(str(exc)) from exc
+        object.__setattr__(self, "wind_m_s", wind.mean_W_m_s)
+        if wind.active and not self.aero:
+            raise RunError("wind and turbulence act through the rotor aerodynamics: add --aero on")
+        for name in ("delay_ms", "command_delay_ms"):
+            self.delay_periods(name)
+
+    def delay_periods(self, name: str = "delay_ms") -> int:
+        """A delay as a whole number of control periods (refused when it is not one)."""
+        ms = getattr(self, name)
+        periods = ms * 1e-3 * self.control_hz
+        if not (math.isfinite(ms) and ms >= 0 and abs(periods - round(periods)) < 1e-6):
+            raise RunError(
+                f"{name} must be >= 0 and a whole number of control periods "
+                f"({1e3 / self.control_hz:g} ms at {self.control_hz:g} Hz), got {ms!r}"
+            )
+        return int(round(periods))
 
     def label(self) -> str:
         return f"{self.controller}/{self.task}"
@@ -147,8 +174,12 @@ def build_plant(
         mismatch=PlantMismatch(cfg.mass_scale, cfg.inertia_scale),
         disturbance=ConstantWrench.thesis(cfg.force_n, cfg.torque_nm),
         ground=ground,
+        aero=cfg.aero,
+        wind=WindConfig(cfg.wind_m_s, cfg.turbulence, altitude_m=2.0),
     )
-    return Simulator(vehicle, sim_cfg, allocation)
+    # the turbulence draws from its own stream, apart from the measurement noise's
+    rng = np.random.default_rng([cfg.seed, 2])
+    return Simulator(vehicle, sim_cfg, allocation, rng)
 
 
 def build_controller(cfg: RunConfig, vehicle: VehicleModel, allocation: Allocation | None = None):
@@ -194,6 +225,11 @@ def run_closed_loop(
     state = sim.state
     controller.reset(0.0, noise.apply(state) if noise else state, reference_row(table, 0))
     k = 0
+    # transport delays in whole control periods: the controller sees the sample taken
+    # ``d_meas`` periods ago; the rotors get the command given ``d_cmd`` periods ago
+    d_meas, d_cmd = cfg.delay_periods("delay_ms"), cfg.delay_periods("command_delay_ms")
+    samples: deque[State] = deque(maxlen=d_meas + 1)
+    commands: deque[Vec] = deque([sim.motors_command0()] * d_cmd, maxlen=d_cmd + 1)
     for k in range(n):
         state = sim.state
         log["p"][k], log["v"][k], log["q"][k], log["w"][k] = (
@@ -202,17 +238,19 @@ def run_closed_loop(
             state.q_WB,
             state.w_B,
         )
-        meas = noise.apply(state) if noise else state
-        u = controller.update(t_grid[k], meas, reference_row(table, k))
+        samples.append(noise.apply(state) if noise else state)
+        u = controller.update(t_grid[k], samples[0], reference_row(table, k))
         log["u"][k] = u
+        commands.append(u)
         # NaN in the state reaches u through every controller, so u is checked every cycle and
         # the full state and the error bound every tenth.
         if not math.isfinite(float(u.sum())) or k % 10 == 0:
             diverged = _divergence(state, u, table["p"][k], cfg.divergence_bound_m, t_grid[k])
             if diverged:
                 break
+        u_rotors = commands[0]
         for _ in range(sub):
-            sim.step(u)
+            sim.step(u_rotors)
         if progress is not None and k % 1000 == 0:
             progress(t_grid[k])
     wall = time.perf_counter() - wall0
@@ -261,10 +299,12 @@ def _divergence(state: State, u: Vec, p_r: Vec, bound_m: float, t: float) -> str
     return None
 
 
-def physics_nt03(controller: str = "hc", rate_hz: float = 100.0) -> RunConfig:
+def physics_nt03(controller: str = "hc", rate_hz: float = 100.0, aero: bool = True) -> RunConfig:
     """NT03 as the simulated vehicle flies it (thesis section 4.4): ``physics`` gains, control at
-    ``rate_hz``, 1 kHz physics, motor lag and speed saturation (ground contact comes with NT03)."""
+    ``rate_hz``, 1 kHz physics, motor lag and speed saturation, the rotor aerodynamics (ground
+    contact comes with NT03)."""
     return RunConfig(
+        aero=aero,
         controller=controller,
         task="nt03",
         gains="physics",

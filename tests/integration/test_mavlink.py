@@ -284,3 +284,48 @@ def test_ctrl_c_on_the_stack_disarms_and_keeps_the_logs(tmp_path):
     log = tmp_path / "ctrl_c"
     assert len((log / "offboard.csv").read_text().splitlines()) > 100
     assert (log / "offboard.tlog").stat().st_size > 10_000 and (log / "summary.json").exists()
+
+
+def _late_flight(tmp_path, name, latency_ms):
+    off, veh = fly(
+        tmp_path,
+        ["--controller", "hc", "--task", "nt03", "--rate-hz", "100", "--duration-s", "12"],
+        ["--lockstep", "--rate-hz", "100", "--exit-when-landed", "--latency-ms", str(latency_ms)],
+        name,
+    )
+    try:
+        assert off.wait(180) == 0, "".join(off.err)
+        veh.wait(60)
+    finally:
+        off.kill()
+        veh.kill()
+    return off.stdout_json()["kpi"], (tmp_path / name / "offboard.csv").read_text()
+
+
+def test_lockstep_latency_is_vehicle_time(tmp_path):
+    # Before, --latency-ms held samples on the wall clock, which lockstep ignores: the flight
+    # was the same with or without it.  Now it is a line of whole periods in vehicle time: the
+    # flight changes, and stays deterministic.
+    kpi_0, csv_0 = _late_flight(tmp_path, "l0", 0)
+    kpi_30, csv_30 = _late_flight(tmp_path, "l30", 30)
+    _, csv_30b = _late_flight(tmp_path, "l30b", 30)
+    assert csv_30 == csv_30b
+    assert csv_30 != csv_0 and kpi_30["ep_norm_m"] != kpi_0["ep_norm_m"]
+
+
+@pytest.mark.realtime
+def test_the_round_trip_includes_the_latency_of_the_sample_it_answers(tmp_path):
+    off, veh = fly(
+        tmp_path,
+        ["--task", "nt03", "--rate-hz", "100", "--duration-s", "6"],
+        ["--rate-hz", "100", "--exit-when-landed", "--latency-ms", "20"],
+        "rt_late",
+    )
+    try:
+        assert off.wait(60) == 0, "".join(off.err)
+        veh.wait(30)
+    finally:
+        off.kill()
+        veh.kill()
+    rt = veh.wait_event("exit", 1)["stats"]["round_trip_ms"]
+    assert 20.0 <= rt["median"] < 25.0, rt
