@@ -59,6 +59,70 @@ def _nt01(controller: str = "hc", **kw: Any) -> RunConfig:
     return RunConfig(controller=controller, task="nt01", **kw)
 
 
+GAZEBO_GROUP = "What explains Table 4.18"
+
+
+@dataclass(frozen=True)
+class Effect:
+    """One candidate explanation of the thesis' Gazebo result, as changes to physics NT03."""
+
+    name: str
+    label: str
+    changes: tuple[tuple[str, Any], ...]
+    delay_ms: float = 0.0
+    wind_m_s: float = 0.0
+
+
+GAZEBO_EFFECTS = (
+    Effect("none", "none (ideal air, no delay)", ()),
+    Effect("aero", "rotor aerodynamics", (("aero", True),)),
+    Effect(
+        "wind2",
+        "aero + wind 2 m/s, light turbulence",
+        (("aero", True), ("wind_m_s", (2.0, 0.0, 0.0)), ("turbulence", "light")),
+        wind_m_s=2.0,
+    ),
+    Effect(
+        "wind5",
+        "aero + wind 5 m/s, moderate turbulence",
+        (("aero", True), ("wind_m_s", (5.0, 0.0, 0.0)), ("turbulence", "moderate")),
+        wind_m_s=5.0,
+    ),
+    Effect("delay10", "delay 10 ms", (("delay_ms", 10.0),), delay_ms=10.0),
+    Effect("delay20", "delay 20 ms", (("delay_ms", 20.0),), delay_ms=20.0),
+    Effect("delay30", "delay 30 ms", (("delay_ms", 30.0),), delay_ms=30.0),
+    Effect("delay40", "delay 40 ms", (("delay_ms", 40.0),), delay_ms=40.0),
+    Effect("delay50", "delay 50 ms", (("delay_ms", 50.0),), delay_ms=50.0),
+    Effect("noise", "sensor noise (Table 4.12)", (("noise", True),)),
+    Effect(
+        "all",
+        "all: aero, wind 2 m/s light, delay 20 ms, noise",
+        (
+            ("aero", True),
+            ("wind_m_s", (2.0, 0.0, 0.0)),
+            ("turbulence", "light"),
+            ("delay_ms", 20.0),
+            ("noise", True),
+        ),
+        delay_ms=20.0,
+        wind_m_s=2.0,
+    ),
+)
+
+
+def gazebo_rows() -> tuple[Row, ...]:
+    """HC and FC on physics NT03 in process under each effect (thesis key ``effect/HC``)."""
+    return tuple(
+        Row(
+            f"{e.name}/{c.upper()}",
+            f"{c.upper()}, {e.label}",
+            dataclasses.replace(physics_nt03(c, aero=False), **dict(e.changes)),
+        )
+        for e in GAZEBO_EFFECTS
+        for c in ("hc", "fc")
+    )
+
+
 def thesis_groups() -> tuple[Group, ...]:
     """The thesis' tables 4.3-4.19 as groups of rows (numerical gains unless noted)."""
     hc = _nt01()
@@ -105,6 +169,7 @@ def thesis_groups() -> tuple[Group, ...]:
         Group("Test 02: NT01 with noise", "4.13", "4.14", test02),
         Group("Test 03: NT02 with noise", "4.15", "4.16", test03),
         Group("Physics-based NT03 over MAVLink (lockstep)", "4.18", "4.19", physics),
+        Group(GAZEBO_GROUP, None, None, gazebo_rows()),
     )
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -13,7 +14,14 @@ from typing import Any
 
 import numpy as np
 
-from flightstack.campaign.plan import QUICK_DURATION_S, Group, thesis_groups, thesis_values
+from flightstack.campaign.gazebo import section as gazebo_section
+from flightstack.campaign.plan import (
+    GAZEBO_GROUP,
+    QUICK_DURATION_S,
+    Group,
+    thesis_groups,
+    thesis_values,
+)
 from flightstack.tasks import REFERENCE_POLICIES
 
 KPI_COLS = ("u_norm_hz", "ep_norm_m", "ea_deg", "msi")
@@ -360,6 +368,9 @@ def write_report(
     claims = _claims()
     for group in thesis_groups():
         lines += [f"## {group.name}", ""]
+        if group.name == GAZEBO_GROUP:
+            lines += gazebo_section(functools.partial(look.mean, group.name), policies, out)
+            continue
         physics = group.kpi_table == "4.18"
         if group.kpi_table:
             lines += _table(

@@ -41,3 +41,30 @@ def test_seeds_are_aggregated_as_mean_and_std(tmp_path):
     )
     assert "0.003 ± 0.0014" in gc_line  # mean of 0.002 and 0.004, sample std 0.00141
     assert sum(1 for (g, r, p, s) in index if g == test02 and r == "GC") == 2
+
+
+def test_the_gazebo_section_judges_each_effect(tmp_path):
+    from flightstack.campaign.gazebo import section, verdicts
+    from flightstack.campaign.plan import GAZEBO_EFFECTS
+
+    # FC better everywhere but under "delay50", where HC wins attitude and FC keeps position
+    def mean(row, policy, col):
+        effect, ctrl = row.split("/")
+        if col == "ea_deg":
+            return (
+                (0.4 if ctrl == "HC" else 2.0)
+                if effect == "delay50"
+                else (0.5 if ctrl == "HC" else 0.1)
+            )
+        return 0.02 if ctrl == "HC" else 0.01
+
+    by_name = {e.name: e for e in GAZEBO_EFFECTS}
+    assert verdicts(mean, by_name["delay50"], "exact") == (True, True)
+    assert verdicts(mean, by_name["aero"], "exact") == (False, True)
+    lines = section(mean, ("exact",), tmp_path)
+    text = "\n".join(lines)
+    assert "Both thesis claims hold under: delay 50 ms (exact)." in text
+    assert "HC beats FC on attitude from a delay of 50 ms on" in text
+    assert (tmp_path / "fig_gazebo_effects.png").is_file()
+    nan = section(lambda *_: float("nan"), ("exact",), tmp_path)
+    assert "Under no effect" in "\n".join(nan)

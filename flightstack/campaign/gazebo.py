@@ -1,0 +1,127 @@
+"""The report's section "What explains Table 4.18": each candidate effect, its verdicts, a figure.
+
+The thesis explains its Gazebo result (HC better than FC on attitude, FC slightly better on
+position; Tables 4.18/4.19) by the physics engine breaking the FC's linear model.  The runs
+(``plan.GAZEBO_EFFECTS``) fly HC and FC on physics NT03 in process under each effect alone and
+all together; this module judges, per effect and reference policy, whether both claims hold.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from pathlib import Path
+
+from flightstack.campaign.plan import GAZEBO_EFFECTS, Effect
+
+# mean(row_key, policy, column) -> value (NaN when the run is missing or failed)
+Mean = Callable[[str, str, str], float]
+
+
+def verdicts(mean: Mean, effect: Effect, policy: str) -> tuple[bool, bool]:
+    """(HC beats FC on attitude, FC better on position) for one effect and policy."""
+    ea_hc, ea_fc = (mean(f"{effect.name}/{c}", policy, "ea_deg") for c in ("HC", "FC"))
+    ep_hc, ep_fc = (mean(f"{effect.name}/{c}", policy, "ep_norm_m") for c in ("HC", "FC"))
+    return ea_hc < ea_fc, ep_fc < ep_hc
+
+
+def _cell(v: float) -> str:
+    return "—" if math.isnan(v) else f"{v:.4g}"
+
+
+def section(mean: Mean, policies: tuple[str, ...], out: Path) -> list[str]:
+    """Markdown lines of the section (table, verdicts, conclusion) and its figure in ``out``."""
+    lines = [
+        "HC and FC on NT03 with the `physics` gains in process (100 Hz control, 1 kHz physics, "
+        "motor lag and saturation, ground), each candidate effect alone and all together. Thesis "
+        "(Gazebo): HC better on attitude (e_a 0.433° vs 2.1°), FC slightly better on position.",
+        "",
+        "| effect | policy | ‖e_p‖ HC [m] | ‖e_p‖ FC [m] | e_a HC [°] | e_a FC [°] "
+        "| HC beats FC on attitude | FC better on position |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    reproduced: list[str] = []
+    for e in GAZEBO_EFFECTS:
+        for policy in policies:
+            vals = [
+                mean(f"{e.name}/{c}", policy, col)
+                for col in ("ep_norm_m", "ea_deg")
+                for c in ("HC", "FC")
+            ]
+            att, pos = verdicts(mean, e, policy)
+            if any(math.isnan(v) for v in vals):
+                att = pos = False
+            if att and pos:
+                reproduced.append(f"{e.label} ({policy})")
+            lines.append(
+                f"| {e.label} | {policy} | "
+                + " | ".join(_cell(v) for v in vals)
+                + f" | {'yes' if att else 'no'} | {'yes' if pos else 'no'} |"
+            )
+    lines.append("")
+    if reproduced:
+        lines.append("Both thesis claims hold under: " + "; ".join(reproduced) + ".")
+    else:
+        lines.append(
+            "Under no effect, alone or together, do both thesis claims hold: the FC keeps the "
+            "better attitude, so the thesis' Gazebo ordering is not explained by any of them."
+        )
+    for policy in policies:
+        flips = [
+            e.delay_ms
+            for e in GAZEBO_EFFECTS
+            if e.name.startswith("delay") and verdicts(mean, e, policy)[0]
+        ]
+        lines.append(
+            f"- `{policy}`: "
+            + (
+                f"HC beats FC on attitude from a delay of {min(flips):g} ms on"
+                if flips
+                else "no delay up to 50 ms makes HC beat FC on attitude"
+            )
+            + "."
+        )
+    lines.append("")
+    fig = figure(mean, policies, out)
+    if fig:
+        lines += [f"![{fig}]({fig})", ""]
+    return lines
+
+
+def figure(mean: Mean, policies: tuple[str, ...], out: Path) -> str | None:
+    """e_a(HC) - e_a(FC) against delay and against wind, one line per policy."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    delays = [e for e in GAZEBO_EFFECTS if e.name == "none" or e.name.startswith("delay")]
+    winds = [e for e in GAZEBO_EFFECTS if e.name in ("aero", "wind2", "wind5")]
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
+    drawn = False
+    for policy in policies:
+        for ax, effects, x in ((ax1, delays, "delay_ms"), (ax2, winds, "wind_m_s")):
+            xs, ys = [], []
+            for e in effects:
+                d = mean(f"{e.name}/HC", policy, "ea_deg") - mean(f"{e.name}/FC", policy, "ea_deg")
+                if not math.isnan(d):
+                    xs.append(getattr(e, x))
+                    ys.append(d)
+            if xs:
+                ax.plot(xs, ys, "o-", label=policy)
+                drawn = True
+    for ax, label in (
+        (ax1, "odometry delay [ms]"),
+        (ax2, "mean wind [m/s] (with aero, turbulence)"),
+    ):
+        ax.axhline(0.0, color="k", lw=0.8)
+        ax.set_xlabel(label)
+        ax.set_ylabel("e_a(HC) − e_a(FC) [deg]  (< 0: HC better)")
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend()
+    fig.suptitle("What explains Table 4.18: HC minus FC attitude error on physics NT03")
+    name = "fig_gazebo_effects.png"
+    if drawn:
+        fig.savefig(out / name, dpi=110)
+    plt.close(fig)
+    return name if drawn else None
