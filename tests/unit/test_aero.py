@@ -183,3 +183,25 @@ def test_a_delay_is_a_whole_number_of_control_periods_and_acts():
     # nothing commanded reaches the rotors for three periods: they start three periods later
     first = lambda r: int(np.argmax(r.p_W[:, 2] > 1e-6))  # noqa: E731
     assert first(cmd) == first(plain) + 3
+
+
+def test_air_effects_fly_any_fully_actuated_urdf(tmp_path):
+    octo = write(tmp_path, multirotor_urdf(n=8, alpha_deg=20.0, beta_deg=5.0))
+    cfg = RunConfig(
+        controller="hc",
+        task="hover",
+        duration_s=3.0,
+        urdf=str(octo),
+        aero=True,
+        wind_m_s=(2.0, -1.0, 0.0),
+        turbulence="light",
+        seed=4,
+    )
+    vehicle = load_vehicle(octo)
+    r = run_closed_loop(cfg, vehicle)
+    assert r.diverged is None and r.kpi.ep_norm_m < 0.05
+    # the wind pushed the vehicle: a still-air hover of the same vehicle tracks better
+    calm = run_closed_loop(
+        dataclasses.replace(cfg, wind_m_s=(0.0, 0.0, 0.0), turbulence="none"), vehicle
+    )
+    assert calm.kpi.ep_norm_m < r.kpi.ep_norm_m

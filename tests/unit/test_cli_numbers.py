@@ -106,6 +106,12 @@ def test_options_that_conflict_exit_2_naming_the_field(capsys):
     code = main(["vehicle", "--rate-hz", "300", "--physics-hz", "1000"])
     err = capsys.readouterr().err
     assert code == 2 and "physics_hz" in err and "rate_hz" in err
+    code = main(["sim", "--wind-m-s", "3,0,0"])
+    err = capsys.readouterr().err
+    assert code == 2 and "--aero on" in err
+    code = main(["sim", "--control-hz", "100", "--delay-ms", "15"])
+    err = capsys.readouterr().err
+    assert code == 2 and "delay_ms" in err and "whole number of control periods" in err
     code = main(["experiments", "thesis", "--policies", "exact,bogus"])
     err = capsys.readouterr().err
     assert code == 2 and "--policies" in err and "bogus" in err
