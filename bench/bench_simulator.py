@@ -19,6 +19,7 @@ from dynamics.motors import MotorConfig
 from dynamics.simulator import Simulator, SimulatorConfig
 from dynamics.state import State
 from dynamics.vehicle import default_urdf_path, load_vehicle
+from dynamics.wind import WindConfig
 
 
 def _times_us(fn, n: int) -> np.ndarray:
@@ -67,6 +68,15 @@ def main() -> None:
             ref = 4 * floor if integ == "rk4" else floor
             label = f"Simulator.step {integ} {'lag+sat' if lag else 'ideal'}"
             print(_row(label, t, ref))
+    # the physics mode's extra: the motor model's aerodynamics, with and without turbulence
+    for wind in (WindConfig(), WindConfig((2.0, 0.0, 0.0), "light")):
+        cfg = SimulatorConfig(motors=MotorConfig(lag=True, saturate=True), aero=True, wind=wind)
+        sim = Simulator(vehicle, cfg, rng=np.random.default_rng(0))
+        u = sim.allocation.hover_u(vehicle.mass_kg, cfg.g_m_s2)
+        sim.reset(State.at_rest([0.0, 0.0, 1.0]), u_hz2=u)
+        t = _times_us(lambda sim=sim, u=u: sim.step(u), n)
+        label = f"... + aero{' + turbulence' if wind.active else ''}"
+        print(_row(label, t, 4 * floor))
 
 
 if __name__ == "__main__":

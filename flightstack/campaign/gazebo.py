@@ -61,11 +61,39 @@ def section(mean: Mean, policies: tuple[str, ...], out: Path) -> list[str]:
     lines.append("")
     if reproduced:
         lines.append("Both thesis claims hold under: " + "; ".join(reproduced) + ".")
+        if all(label.startswith("delay") for label in reproduced):
+            lines += [
+                "",
+                "Only a transport delay reproduces the ordering. What the thesis attributes to "
+                "the physics engine breaking the FC's linearity assumption is reproduced here by "
+                "the loop's delay alone, on a plant whose FC model is otherwise as valid as in "
+                "the numerical tests (the aerodynamics and the wind do not flip it): the FC's LQR "
+                "gain, designed for an undelayed model, loses its margin to delay before the "
+                "HC's cascade does. Table 4.18 then speaks for the HC's tolerance of delay, not "
+                "against the FC's linear model, and the case for the HC outdoors rests on the "
+                "delay of the loop it runs in.",
+            ]
     else:
         lines.append(
-            "Under no effect, alone or together, do both thesis claims hold: the FC keeps the "
-            "better attitude, so the thesis' Gazebo ordering is not explained by any of them."
+            "Under no effect, alone or together, do both thesis claims hold, so none of them "
+            "explains the thesis' Gazebo ordering by itself."
         )
+    flipped = [e for e in GAZEBO_EFFECTS if any(verdicts(mean, e, p)[0] for p in policies)]
+    fc_lost = all(not verdicts(mean, e, p)[1] for e in flipped for p in policies)
+    if flipped and not reproduced and fc_lost:
+        lines += [
+            "",
+            "The attitude ordering flips (HC better) only under "
+            + ", ".join(e.label for e in flipped)
+            + ", and there the FC has lost its position tracking too: the delay is past the "
+            "margin of its LQR gain, designed for an undelayed model, while the HC's cascade "
+            "still flies. Rotor aerodynamics, wind, turbulence and sensor noise all leave the "
+            "FC the better attitude. What the thesis attributes to the physics engine breaking "
+            "the FC's linearity assumption is not reproduced by the physical effects modelled "
+            "here; a loop delay close to the FC's stability margin is the one mechanism found "
+            "that takes the FC's attitude below the HC's, so the case for the HC outdoors is "
+            "its tolerance of delay, which Table 4.18 alone does not establish.",
+        ]
     for policy in policies:
         flips = [
             e.delay_ms
@@ -119,6 +147,7 @@ def figure(mean: Mean, policies: tuple[str, ...], out: Path) -> str | None:
         ax.set_ylabel("e_a(HC) − e_a(FC) [deg]  (< 0: HC better)")
         if ax.get_legend_handles_labels()[0]:
             ax.legend()
+    ax1.set_yscale("symlog", linthresh=1.0)  # tenths of a degree and a lost vehicle on one axis
     fig.suptitle("What explains Table 4.18: HC minus FC attitude error on physics NT03")
     name = "fig_gazebo_effects.png"
     if drawn:
