@@ -26,7 +26,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from tests.integration.procs import fly  # noqa: E402
+from tests.integration.procs import fly_to_end  # noqa: E402
 
 _WAKEUP_PROBE = r"""
 import os, select, sys, time
@@ -59,18 +59,12 @@ def wakeup_latency_ms(seconds: float) -> np.ndarray:
 
 def flight(tmp: Path, name: str, rate_hz: int) -> dict:
     rt = ["--rt-priority", "10"]
-    off, veh = fly(
+    off, veh, rc = fly_to_end(
         tmp,
         ["--task", "nt03", "--rate-hz", str(rate_hz), *rt],
         ["--rate-hz", str(rate_hz), "--exit-when-landed", *rt],
         name,
     )
-    try:
-        rc = off.wait(300)
-        veh.wait(120)
-    finally:
-        off.kill()
-        veh.kill()
     if rc != 0:
         raise SystemExit(f"offboard failed: {''.join(off.err)[-1000:]}")
     return veh.wait_event("exit", 5)["stats"]

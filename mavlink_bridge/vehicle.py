@@ -298,7 +298,7 @@ class SimulatedVehicle:
             # latency in vehicle time: the sample sent is the one taken latency_ms ago; a resend
             # at the same instant (the set-mode answer) repeats the last one sent
             if not line or line[-1][0] < time_usec:
-                line.append((time_usec, self._odometry_message(time_usec), now))
+                line.append((time_usec, self._odometry_message(time_usec), time.monotonic()))
             time_usec, msg, taken = line[0]
             self._outbox.append((now, msg))
         else:
@@ -307,7 +307,7 @@ class SimulatedVehicle:
                 self.stats["odometry_lost"] += 1
                 return
             self._outbox.append((now + self.cfg.latency_ms / 1000.0, msg))
-            taken = now
+            taken = time.monotonic()  # the sample is taken now, after this tick's physics
         self._last_odometry_usec = time_usec
         self._odometry_sent_at = time.monotonic()
         self._taken_at[time_usec] = taken

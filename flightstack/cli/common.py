@@ -118,6 +118,28 @@ def add_air_args(p: argparse.ArgumentParser, aero_default: str) -> None:
     )
 
 
+def add_realtime_args(p: argparse.ArgumentParser) -> None:
+    """``--rt-priority``: the scheduling class a flight computer would give the loop."""
+    from flightstack.cli.numbers import RT_PRIORITY
+
+    p.add_argument(
+        "--rt-priority",
+        type=RT_PRIORITY,
+        default=0,
+        help="ask for SCHED_FIFO at this priority (0: off)",
+    )
+
+
+def request_realtime(command: str, priority: int) -> None:
+    """Ask for the class and say on stderr what was granted (nothing when ``priority`` is 0)."""
+    if priority:
+        import sys
+
+        from mavlink_bridge.clock import request_realtime as request
+
+        print(f"flightstack {command}: {request(priority)}", file=sys.stderr)
+
+
 def default_gains(task: str) -> str:
     return "physics" if task == "nt03" else "numerical"
 

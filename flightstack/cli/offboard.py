@@ -8,12 +8,14 @@ from pathlib import Path
 
 from flightstack.cli.common import (
     add_flight_args,
+    add_realtime_args,
     add_vehicle_args,
     flight_kwargs,
     options_checked,
+    request_realtime,
     result_json,
 )
-from flightstack.cli.numbers import POSITIVE, RATE_HZ, RT_PRIORITY
+from flightstack.cli.numbers import POSITIVE, RATE_HZ
 
 NAME = "offboard"
 
@@ -39,12 +41,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "--odometry-timeout-s", type=POSITIVE, default=0.2, help="stop when odometry is older"
     )
     p.add_argument("--no-land", action="store_true", help="do not command a landing at the end")
-    p.add_argument(
-        "--rt-priority",
-        type=RT_PRIORITY,
-        default=0,
-        help="ask for SCHED_FIFO at this priority (0: off)",
-    )
+    add_realtime_args(p)
     p.set_defaults(task="nt03")
     return p
 
@@ -72,10 +69,7 @@ def run(args: argparse.Namespace) -> int:
             load_vehicle(args.urdf, args.rotor_params),
             announce=lambda line: print(line, file=sys.stderr, flush=True),
         )
-    if args.rt_priority:
-        from mavlink_bridge.clock import request_realtime
-
-        print(f"flightstack offboard: {request_realtime(args.rt_priority)}", file=sys.stderr)
+    request_realtime(NAME, args.rt_priority)
     try:
         result = session.fly()
     except OffboardError as exc:

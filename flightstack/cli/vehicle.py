@@ -3,16 +3,20 @@
 from __future__ import annotations
 
 import argparse
-import sys
 
-from flightstack.cli.common import add_air_args, add_vehicle_args, options_checked
+from flightstack.cli.common import (
+    add_air_args,
+    add_realtime_args,
+    add_vehicle_args,
+    options_checked,
+    request_realtime,
+)
 from flightstack.cli.numbers import (
     FINITE,
     NON_NEGATIVE,
     POSITIVE,
     PROBABILITY,
     RATE_HZ,
-    RT_PRIORITY,
     SEED,
     SIM_RATE_HZ,
     Triple,
@@ -61,12 +65,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "--exit-when-landed", action="store_true", help="exit once disarmed after a landing"
     )
     p.add_argument("--tlog", default=None, help="write the vehicle's MAVLink traffic")
-    p.add_argument(
-        "--rt-priority",
-        type=RT_PRIORITY,
-        default=0,
-        help="ask for SCHED_FIFO at this priority (0: off)",
-    )
+    add_realtime_args(p)
     return p
 
 
@@ -100,8 +99,5 @@ def run(args: argparse.Namespace) -> int:
             tlog=args.tlog,
         )
     vehicle = SimulatedVehicle(cfg, load_vehicle(args.urdf, args.rotor_params))
-    if args.rt_priority:
-        from mavlink_bridge.clock import request_realtime
-
-        print(f"flightstack vehicle: {request_realtime(args.rt_priority)}", file=sys.stderr)
+    request_realtime(NAME, args.rt_priority)
     return vehicle.run()

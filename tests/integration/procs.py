@@ -86,6 +86,25 @@ def fly(
     return off, veh
 
 
+def fly_to_end(
+    tmp_path,
+    offboard_args: list[str],
+    vehicle_args: list[str],
+    name: str = "run",
+    timeout_s: float = 400.0,
+) -> tuple[Proc, Proc, int]:
+    """:func:`fly`, then wait for both processes to end (killed on the way out); the stack's
+    exit code."""
+    off, veh = fly(tmp_path, offboard_args, vehicle_args, name)
+    try:
+        rc = off.wait(timeout_s)
+        veh.wait(120)
+    finally:
+        off.kill()
+        veh.kill()
+    return off, veh, rc
+
+
 def link_flight(
     tmp_path,
     name: str,
@@ -115,14 +134,7 @@ def link_flight(
         "--seed",
         str(seed),
     ]
-    off, veh = fly(tmp_path, off_args, veh_args, name)
-    try:
-        rc = off.wait(400)
-        veh.wait(120)
-    finally:
-        off.kill()
-        veh.kill()
-    events = []
+    off, veh, rc = fly_to_end(tmp_path, off_args, veh_args, name)
     while not veh.events.empty():
         veh.seen.append(veh.events.get())
     events = veh.seen
