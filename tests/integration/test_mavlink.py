@@ -77,14 +77,15 @@ def test_lockstep_nt03_takes_off_tracks_matches_in_process_and_repeats(tmp_path)
 def test_real_time_nt03_answers_nearly_every_control_cycle(tmp_path, rate_hz):
     """The stack answers every odometry sample in time, but for isolated host stalls.
 
-    This VM's host now and then does not run a process for 3-60 ms (bench/bench_realtime.py
-    measures it beside the flights), so zero misses is not a property of our code.  What is:
-    misses stay at or below 0.1 % of the cycles (20 quiet flights at 250 Hz: at most 0.06 %),
-    and no run of them is longer than the longest host stall measured, 60 ms; a stack that
-    falls behind systematically (an update slower than the period, telemetry work that blocks
-    every second) loses hundreds, and one that blocks for longer than 60 ms at a time (a
-    synchronous download, a blocking flush) is caught by the run bound.  The vehicle's own late
-    wake-ups are counted apart and bounded at 1 %.
+    This VM's host now and then does not run a process for 3-80 ms (bench/bench_realtime.py
+    measures it beside the flights), so zero misses is not a property of our code (1 of 20 quiet
+    250 Hz flights had none).  What is: misses stay at or below 0.5 % of the cycles (20 quiet
+    flights: median 0.03 %, worst 0.093 %, so 5x margin), and no run of them is longer than
+    100 ms (worst seen 5 cycles, 20 ms; the longest host stall seen, 78 ms); a stack that falls
+    behind systematically (an update slower than the period: ~100 %; telemetry blocking 10 ms
+    every second: ~0.8 %) or blocks for longer than 100 ms at a time (a synchronous download,
+    a blocking flush) fails.  The vehicle's own late wake-ups are counted apart and bounded at
+    1 % (worst seen 0.19 %).
     """
     # as on a flight computer, both loops ask for a real-time scheduling class
     rt = ["--rt-priority", "10"]
@@ -109,8 +110,8 @@ def test_real_time_nt03_answers_nearly_every_control_cycle(tmp_path, rate_hz):
         f"(longest run {stats['longest_miss_run']}), vehicle late {stats['late_ticks']}, "
         f"round trip {stats['round_trip_ms']}"
     )
-    assert stats["missed_cycles"] <= 0.001 * cycles, stats
-    assert stats["longest_miss_run"] <= max(1, int(0.060 * rate_hz)), stats
+    assert stats["missed_cycles"] <= 0.005 * cycles, stats
+    assert stats["longest_miss_run"] <= int(0.100 * rate_hz), stats
     assert stats["late_ticks"] <= 0.01 * cycles, stats
 
 
