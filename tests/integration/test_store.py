@@ -116,6 +116,7 @@ def _rows(path: Path) -> dict[str, tuple]:
 
 def test_a_campaign_killed_half_way_resumes_to_the_same_store_and_report(tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
+    total = len(plan(quick=True, seeds=1, policies=("exact",))[0])
     proc = _experiments(a)
     store = a / "results.sqlite"
     deadline = time.monotonic() + 120
@@ -124,13 +125,13 @@ def test_a_campaign_killed_half_way_resumes_to_the_same_store_and_report(tmp_pat
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait(30)
     before = _rows(store)
-    assert 8 <= len(before) < 25, len(before)
+    assert 8 <= len(before) < total, len(before)
     resumed = _experiments(a)
     _, err = resumed.communicate(timeout=300)
     assert resumed.returncode == 0, err
-    assert f"{len(before)} of 25 runs from" in err and f"{25 - len(before)} to fly" in err
+    assert f"{len(before)} of {total} runs from" in err and f"{total - len(before)} to fly" in err
     after = _rows(store)
-    assert len(after) == 25
+    assert len(after) == total
     assert all(after[h] == before[h] for h in before)  # finished runs were not flown again
     full = _experiments(b)
     _, err = full.communicate(timeout=300)
