@@ -278,8 +278,13 @@ def test_ctrl_c_on_the_stack_disarms_and_keeps_the_logs(tmp_path):
         veh.wait_event("armed", 20)
         time.sleep(2.0)
         off.popen.send_signal(signal.SIGINT)
-        rc = off.wait(10)
-        disarmed = veh.wait_event("disarmed", 5)
+        try:  # generous: a loaded 2-core machine may be slow to write the logs on the way out
+            rc = off.wait(30)
+        except subprocess.TimeoutExpired:
+            raise AssertionError(
+                f"the stack did not exit on SIGINT; stderr: {''.join(off.err)}"
+            ) from None
+        disarmed = veh.wait_event("disarmed", 10)
     finally:
         off.kill()
         veh.kill()

@@ -119,11 +119,13 @@ def test_a_campaign_killed_half_way_resumes_to_the_same_store_and_report(tmp_pat
     total = len(plan(quick=True, seeds=1, policies=("exact",))[0])
     proc = _experiments(a)
     store = a / "results.sqlite"
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and len(_rows(store) if store.exists() else {}) < 8:
-        time.sleep(0.05)
-    os.killpg(proc.pid, signal.SIGKILL)
-    proc.wait(30)
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and len(_rows(store) if store.exists() else {}) < 8:
+            time.sleep(0.05)
+    finally:  # its own session: kill the whole group, whatever happens to this test
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(30)
     before = _rows(store)
     assert 8 <= len(before) < total, len(before)
     resumed = _experiments(a)
