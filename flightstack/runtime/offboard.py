@@ -272,14 +272,18 @@ class OffboardSession:
         while True:
             now = time.monotonic()
             self._heartbeat(now)
-            stale = now - last_valid
-            if stale > cfg.odometry_timeout_s:
-                raise OffboardError(
-                    f"stale odometry: no valid ODOMETRY for {stale:.2f} s (limit {cfg.odometry_timeout_s} s); "
-                    "stopped commanding",
-                    EXIT_STALE,
-                )
-            for msg in self._poll(max(0.001, cfg.odometry_timeout_s - stale)):
+            # Read what arrived before judging staleness: if this process was not run for a
+            # while (a host stall), the samples that came meanwhile are waiting in the socket.
+            msgs = self._poll(max(0.0, cfg.odometry_timeout_s - (now - last_valid)))
+            if not msgs:
+                stale = time.monotonic() - last_valid
+                if stale > cfg.odometry_timeout_s:
+                    raise OffboardError(
+                        f"stale odometry: no valid ODOMETRY for {stale:.2f} s "
+                        f"(limit {cfg.odometry_timeout_s} s); stopped commanding",
+                        EXIT_STALE,
+                    )
+            for msg in msgs:
                 if msg.get_type() != "ODOMETRY":
                     continue
                 try:

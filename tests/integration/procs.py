@@ -4,11 +4,16 @@ from __future__ import annotations
 
 import json
 import queue
+import signal
 import subprocess
 import sys
 import threading
 import time
 from typing import Any
+
+
+def _default_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 class Proc:
@@ -22,6 +27,10 @@ class Proc:
             stderr=subprocess.PIPE,
             text=True,
             bufsize=1,
+            # A runner started in the background of a non-interactive shell passes SIGINT on
+            # as ignored, and Python then installs no KeyboardInterrupt: give the child the
+            # default disposition, as a terminal would.
+            preexec_fn=_default_sigint,
         )
         self.out: list[str] = []
         self.err: list[str] = []
