@@ -21,10 +21,12 @@ does the wire format (packing, CRC, parsing).
 from __future__ import annotations
 
 import errno
+import hashlib
 import select
 import socket
 import struct
 import time
+from collections.abc import Collection
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, BinaryIO
@@ -250,7 +252,8 @@ class LinkStats:
     received: int = 0
     sent: int = 0
     bad_data: int = 0
-    foreign: int = 0
+    foreign: int = 0  # from a system this endpoint does not accept (or dropped by its owner)
+    bad_signature: int = 0  # unsigned or badly signed while signing is on
     by_type: dict[str, int] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
@@ -259,16 +262,44 @@ class LinkStats:
             "sent": self.sent,
             "bad_data": self.bad_data,
             "foreign": self.foreign,
+            "bad_signature": self.bad_signature,
         }
+
+
+SIGNING_KEY_HELP = (
+    "a signing key file holds 32 raw bytes, 64 hex digits, or a passphrase (whose SHA-256 is "
+    "the key, as MAVProxy's `signing setup PASSPHRASE` makes it)"
+)
+
+
+def load_signing_key(path: str | Path) -> bytes:
+    """The 32-byte MAVLink 2 signing key in ``path`` (see :data:`SIGNING_KEY_HELP`)."""
+    p = Path(path)
+    try:
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise LinkError(f"cannot read the signing key {p}: {exc.strerror}") from exc
+    if len(raw) == 32:
+        return raw
+    text = raw.decode("utf-8", errors="replace").strip()
+    if len(text) == 64 and all(c in "0123456789abcdefABCDEF" for c in text):
+        return bytes.fromhex(text)
+    if not text:
+        raise LinkError(f"the signing key {p} is empty; {SIGNING_KEY_HELP}")
+    return hashlib.sha256(text.encode("utf-8")).digest()
 
 
 class MavEndpoint:
     """A MAVLink 2 endpoint over one transport.
 
-    The constructor does no I/O; :meth:`open` binds or connects.  Messages from a system other
-    than ``peer_system`` are dropped and counted, as are bytes that do not parse.  With
-    ``tlog`` every message in and out is written with an 8-byte big-endian microsecond
-    timestamp, the format pymavlink's ``mavlogdump.py`` reads.
+    The constructor does no I/O; :meth:`open` binds or connects.  Messages from a system not
+    in ``peer_systems`` (None: any system) are dropped and counted, as are bytes that do not
+    parse.  Every message sent carries the next sequence number (pymavlink's
+    ``MAVLink.send``), so receivers can count loss.  With ``signing_key`` every message sent
+    is signed and every message received must be signed with the same key: the others are
+    dropped and counted (``bad_signature``).  With ``tlog`` every message in and out is
+    written with an 8-byte big-endian microsecond timestamp, the format pymavlink's
+    ``mavlogdump.py`` reads.
     """
 
     def __init__(
@@ -276,17 +307,29 @@ class MavEndpoint:
         link: str | LinkSpec,
         system: int,
         component: int,
-        peer_system: int = 1,
+        peer_systems: Collection[int] | None = (1,),
         tlog: str | Path | None = None,
+        signing_key: bytes | None = None,
+        signing_link_id: int = 0,
     ) -> None:
         self.spec = link if isinstance(link, LinkSpec) else parse_link(link)
-        self.system, self.component, self.peer_system = system, component, peer_system
+        self.system, self.component = system, component
+        self.peer_systems = None if peer_systems is None else frozenset(peer_systems)
         self.tlog_path = Path(tlog) if tlog else None
         self.stats = LinkStats()
         self._transport: _Udp | _Tcp | _Serial | None = None
         self._sink = _Sink()
         self._mav = mavlink2.MAVLink(self._sink, srcSystem=system, srcComponent=component)
         self._mav.robust_parsing = True
+        if signing_key is not None:
+            if len(signing_key) != 32:
+                raise LinkError(f"a MAVLink 2 signing key has 32 bytes, got {len(signing_key)}")
+            sig = self._mav.signing
+            sig.secret_key = signing_key
+            sig.sign_outgoing = True
+            sig.link_id = signing_link_id
+            sig.timestamp = int((max(time.time(), 1420070400) - 1420070400) * 1e5)  # 10 us since 2015
+        self.signed = signing_key is not None
         self._tlog: BinaryIO | None = None
 
     # --- lifecycle ------------------------------------------------------------------------
@@ -331,13 +374,23 @@ class MavEndpoint:
     def send(self, msg: Any) -> bool:
         """Pack and send one message; False when there is no peer yet or the send failed."""
         assert self._transport is not None, "open() first"
-        self._sink.buf.clear()
-        data = bytes(msg.pack(self._mav))
+        data = bytes(msg.pack(self._mav))  # with the current sequence number (signed if signing)
         ok = self._transport.send(data)
         if ok:
+            # Numbered per message sent, as pymavlink's MAVLink.send does; a message that never
+            # left (no peer yet) does not use up a number, so receivers and the .tlog see no gap.
+            self._mav.seq = (self._mav.seq + 1) % 256
             self.stats.sent += 1
             self._log(data)
         return ok
+
+    def skip_sequence(self) -> None:
+        """Use up one sequence number without sending (a message "lost on the way")."""
+        self._mav.seq = (self._mav.seq + 1) % 256
+
+    def fileno(self) -> int:
+        assert self._transport is not None, "open() first"
+        return self._transport.fileno()
 
     def wait_readable(self, timeout_s: float) -> bool:
         assert self._transport is not None, "open() first"
@@ -363,9 +416,12 @@ class MavEndpoint:
                 continue
             for msg in msgs:
                 if msg.get_type() == "BAD_DATA":
-                    self.stats.bad_data += 1
+                    if self.signed and "signature" in str(getattr(msg, "reason", "")):
+                        self.stats.bad_signature += 1
+                    else:
+                        self.stats.bad_data += 1
                     continue
-                if msg.get_srcSystem() != self.peer_system:
+                if self.peer_systems is not None and msg.get_srcSystem() not in self.peer_systems:
                     self.stats.foreign += 1
                     continue
                 self.stats.received += 1
@@ -375,6 +431,11 @@ class MavEndpoint:
             if not msgs and chunk:
                 self.stats.bad_data += 1
         return out
+
+    @property
+    def sequence(self) -> int:
+        """The sequence number the next message sent will carry."""
+        return int(self._mav.seq)
 
 
 def free_udp_port(host: str = "127.0.0.1") -> int:

@@ -1,12 +1,21 @@
-"""The simulated vehicle: a process that owns the physics and speaks MAVLink like PX4 SITL.
+"""The simulated vehicle: a process that owns the physics and speaks MAVLink like PX4.
 
-It streams HEARTBEAT (1 Hz) and ODOMETRY (``rate_hz``) from the moment it starts, obeys
-arm/disarm, set-mode (OFFBOARD) and land commands with COMMAND_ACK, applies
-HIL_ACTUATOR_CONTROLS while armed (motor output is zero while disarmed), and when actuator
-commands stop for longer than ``command_timeout_s`` descends on its own and disarms on the
-ground.  In ``lockstep`` mode, once OFFBOARD is active, vehicle time advances by one control
-period per received command (deterministic, faster than real time); otherwise it runs on the
-wall clock.  Events go to stdout as JSON lines so that supervisors and tests can follow.
+Towards any MAVLink client it behaves as a PX4 multicopter does (SPEC §11, §11.1): HEARTBEAT
+at 1 Hz with a valid PX4 custom mode, the telemetry streams of :mod:`.px4.telemetry` at PX4's
+default rates (each changeable with MAV_CMD_SET_MESSAGE_INTERVAL, each obtainable with
+MAV_CMD_REQUEST_MESSAGE), the parameter protocol over the PX4 airframe of its URDF
+(:mod:`.px4.params`), "no mission" for the mission protocol, PING and TIMESYNC answered.
+Commands are obeyed from any system when addressed to system 1 (or 0) component 1 (or 0),
+answered to their sender, unknown ones with MAV_RESULT_UNSUPPORTED; an allow-list and MAVLink 2
+signing restrict who may command.  Arming, modes (OFFBOARD, AUTO.TAKEOFF, AUTO.LOITER,
+AUTO.LAND) and the offboard-loss failsafe follow :mod:`.px4.commander`; the auto modes fly the
+onboard position controller of :mod:`.px4.position_control` (a stand-in for PX4's).
+
+In OFFBOARD it applies HIL_ACTUATOR_CONTROLS from the offboard computer (its own system id)
+while armed.  In ``lockstep`` mode, once OFFBOARD is active, vehicle time advances by one
+control period per received command (deterministic, faster than real time); otherwise it
+runs on the wall clock.  Events go to stdout as JSON lines so that supervisors and tests can
+follow.  It may serve several links at once (``links``), like PX4's MAVLink instances.
 """
 
 from __future__ import annotations
@@ -15,9 +24,11 @@ import gc
 import json
 import math
 import resource
+import select
 import signal
 import sys
 import time
+import zlib
 from array import array
 from collections import deque
 from dataclasses import dataclass
@@ -27,8 +38,7 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from dynamics.allocation import Allocation
-from dynamics.frames import cross, quat_from_euler_zyx, quat_to_rot, rot_from_euler_zyx, vee
+from dynamics.frames import quat_from_euler_zyx
 from dynamics.motors import MotorConfig
 from dynamics.sensors import MeasurementNoise, NoiseConfig
 from dynamics.simulator import Simulator, SimulatorConfig
@@ -37,9 +47,26 @@ from dynamics.vehicle import VehicleModel, default_urdf_path, load_vehicle
 from dynamics.wind import WindConfig
 from mavlink_bridge import codec
 from mavlink_bridge.clock import GcWatch
-from mavlink_bridge.link import LinkError, MavEndpoint
+from mavlink_bridge.link import LinkError, MavEndpoint, load_signing_key
+from mavlink_bridge.px4 import telemetry as tm
+from mavlink_bridge.px4.airframe import airframe_values, mav_type
+from mavlink_bridge.px4.commander import COMMANDER_COMMANDS, Commander
+from mavlink_bridge.px4.modes import FlightMode
+from mavlink_bridge.px4.params import OBL_ACTIONS, ParamError, vehicle_params
+from mavlink_bridge.px4.position_control import PositionGains, position_command
 
-DESCENT_SPEED_M_S = 0.5
+m2 = mavlink2
+# Commands that only ask for information: answered even from outside --allow-systems.
+INFO_COMMANDS = frozenset(
+    {
+        m2.MAV_CMD_REQUEST_MESSAGE,
+        m2.MAV_CMD_GET_HOME_POSITION,
+        m2.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
+        m2.MAV_CMD_GET_MESSAGE_INTERVAL,
+    }
+)
+PARAMS_PER_TICK = 8  # PARAM_VALUE answers to a list request, paced per loop turn
+LOSS_ACTIONS = {v: k for k, v in OBL_ACTIONS.items()}
 
 
 @dataclass(frozen=True)
@@ -47,6 +74,7 @@ class VehicleConfig:
     """Options of the simulated vehicle (units in names)."""
 
     link: str = "udpout:127.0.0.1:14550"
+    extra_links: tuple[str, ...] = ()  # more MAVLink instances (a ground station's, say)
     urdf: str | None = None
     rate_hz: float = 100.0
     physics_hz: float = 1000.0
@@ -57,7 +85,8 @@ class VehicleConfig:
     loss: float = 0.0
     noise: bool = False
     seed: int = 0
-    command_timeout_s: float = 0.5
+    command_timeout_s: float = 0.5  # COM_OF_LOSS_T
+    loss_action: str = "land"  # COM_OBL_RC_ACT: land (4) or hold (5)
     velocity_frame: str = "body_frd"
     max_sim_s: float | None = None
     stats_interval_s: float = 0.0  # > 0: a "stats" event this often (wall clock)
@@ -66,6 +95,9 @@ class VehicleConfig:
     turbulence: str = "none"
     exit_when_landed: bool = False
     tlog: str | None = None
+    home: tuple[float, float, float] = tm.DEFAULT_HOME
+    allow_systems: tuple[int, ...] | None = None  # None: any system may command
+    signing_key: str | None = None  # a key file (see mavlink_bridge.link.load_signing_key)
 
     def __post_init__(self) -> None:
         if not (1.0 <= self.rate_hz <= 1000.0):
@@ -83,8 +115,12 @@ class VehicleConfig:
             raise ValueError(
                 "--loss needs real-time mode: in lockstep a lost ODOMETRY stalls vehicle time"
             )
-        if self.command_timeout_s <= 0:
-            raise ValueError("command_timeout_s must be positive")
+        if not (0.05 <= self.command_timeout_s <= 60.0):
+            raise ValueError(
+                f"command_timeout_s (COM_OF_LOSS_T) must be in [0.05, 60], got {self.command_timeout_s}"
+            )
+        if self.loss_action not in LOSS_ACTIONS:
+            raise ValueError(f"loss_action must be land or hold, got {self.loss_action!r}")
         if self.lockstep:
             periods = self.latency_ms * 1e-3 * self.rate_hz
             if abs(periods - round(periods)) > 1e-6:
@@ -97,25 +133,23 @@ class VehicleConfig:
             raise ValueError("wind and turbulence act through the rotor aerodynamics: aero on")
         if self.stats_interval_s < 0:
             raise ValueError(f"stats_interval_s must be >= 0, got {self.stats_interval_s}")
+        if self.allow_systems is not None:
+            bad = [s for s in self.allow_systems if not (1 <= s <= 255)]
+            if bad or not self.allow_systems:
+                raise ValueError(f"allow_systems must be system ids 1-255, got {self.allow_systems}")
 
 
-def descent_command(
-    state: State, alloc: Allocation, mass_kg: float, J: np.ndarray, g: float
-) -> np.ndarray:
-    """Rotor command of the safe descent: level, yaw held, 0.5 m/s down, no drift."""
-    v_des = np.array([0.0, 0.0, -DESCENT_SPEED_M_S])
-    f_W = mass_kg * (np.array([0.0, 0.0, g]) + 2.0 * (v_des - state.v_W))
-    R = quat_to_rot(state.q_WB)
-    yaw = math.atan2(R[1, 0], R[0, 0])
-    R_des = rot_from_euler_zyx(np.array([0.0, 0.0, yaw]))
-    e_R = 0.5 * vee(R_des.T @ R - R.T @ R_des)
-    w = state.w_B
-    tau = J @ (-25.0 * e_R - 10.0 * w) + cross(w, J @ w)
-    return np.maximum(alloc.wrench_to_u(R.T @ f_W, tau), 0.0)
+class _Link:
+    """One MAVLink instance of the vehicle: its endpoint, streams and pending answers."""
+
+    def __init__(self, ep: MavEndpoint, streams: tm.StreamSet) -> None:
+        self.ep = ep
+        self.streams = streams
+        self.param_queue: deque[str] = deque()
 
 
 class SimulatedVehicle:
-    """State machine and physics of the vehicle process (I/O through one :class:`MavEndpoint`)."""
+    """State machine and physics of the vehicle process (I/O through its links)."""
 
     def __init__(self, config: VehicleConfig, vehicle: VehicleModel | None = None) -> None:
         self.cfg = config
@@ -141,13 +175,28 @@ class SimulatedVehicle:
             else None
         )
         self.J = np.array(self.vehicle.inertia_kg_m2)
-        self.armed = False
-        self.custom_mode = 0
-        self.descending = False
+        self.mav_type = mav_type(self.vehicle.n_rotors)
+        self.params = vehicle_params(
+            airframe_values(self.vehicle),
+            rate_hz=config.rate_hz,
+            physics_hz=config.physics_hz,
+            offboard_loss_s=config.command_timeout_s,
+            loss_action=LOSS_ACTIONS[config.loss_action],
+            signing=config.signing_key is not None,
+        )
+        self.params.on_change = self._param_changed
+        self.gains = self._gains()
+        self.commander = Commander(self.params, home_z_m=float(start.p_W[2]), home_alt_amsl_m=config.home[2])
+        self.geo = tm.Geodetic(config.home, start.p_W)
+        self.uid = zlib.crc32(self.vehicle.source.encode()) if self.vehicle.source else 1
+        self.encoder = tm.Encoder(self.vehicle, self.geo, uid=self.uid)
+        self.battery = tm.Battery()
         self.u_cmd = np.zeros(self.vehicle.n_rotors)
+        self.u_applied = np.zeros(self.vehicle.n_rotors)
         self.last_command_wall: float | None = None
         self.got_command = False
         self.commanding = False
+        self.load = 0.0
         self.stats: dict[str, Any] = {
             "missed_cycles": 0,  # the stack had at least half a period and did not answer
             "longest_miss_run": 0,
@@ -155,7 +204,12 @@ class SimulatedVehicle:
             "late_ticks": 0,  # ticks that started more than half a period after their time
             "overrun_periods": 0,  # control periods the vehicle advanced in a catch-up tick
             "rejected_commands": 0,  # HIL_ACTUATOR_CONTROLS refused (non-finite, range, time)
-            "rejected_command_long": 0,  # COMMAND_LONG with parameters it cannot take
+            "rejected_command_long": 0,  # commands denied for their parameters or state
+            "commands_not_for_us": 0,  # addressed to another system or component
+            "commands_refused": 0,  # from a system outside allow_systems
+            "unsupported_commands": 0,
+            "param_sets": 0,
+            "param_refused": 0,
             "odometry_sent": 0,
             "odometry_lost": 0,
             "commands": 0,
@@ -174,122 +228,329 @@ class SimulatedVehicle:
         self.round_trip_s = array("d")  # 8 bytes a cycle: a 30-minute flight keeps ~1.4 MB
         self._stats_from = 0  # first round trip of the current stats interval
         self._stop = False
-        self.ep = MavEndpoint(
-            config.link,
-            codec.VEHICLE_SYSTEM,
-            codec.VEHICLE_COMPONENT,
-            peer_system=codec.STACK_SYSTEM,
-            tlog=config.tlog,
-        )
+        key = load_signing_key(config.signing_key) if config.signing_key else None
+        self.links: list[_Link] = []
+        for i, link in enumerate((config.link, *config.extra_links)):
+            tlog = config.tlog
+            if tlog and i > 0:
+                tlog = str(Path(tlog).with_suffix(f".{i}{Path(tlog).suffix or '.tlog'}"))
+            ep = MavEndpoint(
+                link,
+                codec.VEHICLE_SYSTEM,
+                codec.VEHICLE_COMPONENT,
+                peer_systems=None,  # PX4 listens to every system; commands are checked below
+                tlog=tlog,
+                signing_key=key,
+                signing_link_id=i,
+            )
+            self.links.append(_Link(ep, tm.StreamSet(1.0 / config.rate_hz)))
+        self.ep = self.links[0].ep
+        self._reply_to: _Link = self.links[0]
 
-    # --- events ---------------------------------------------------------------------------
+    # --- state seen from outside ----------------------------------------------------------
 
     @staticmethod
     def event(name: str, **data: Any) -> None:
         print(json.dumps({"event": name, **data}), flush=True)
 
     @property
+    def armed(self) -> bool:
+        return self.commander.armed
+
+    @property
     def offboard(self) -> bool:
-        return self.custom_mode == codec.PX4_CUSTOM_MODE_OFFBOARD
+        return self.commander.offboard
+
+    @property
+    def descending(self) -> bool:
+        """True while an armed vehicle flies itself (land, hold, take-off, failsafe)."""
+        return self.armed and not self.offboard
+
+    def _gains(self) -> PositionGains:
+        p = self.params
+        return PositionGains(
+            pos_p=p["HRV_POS_P"],
+            vel_p=p["HRV_VEL_P"],
+            att_p=p["HRV_ATT_P"],
+            rate_p=p["HRV_RATE_P"],
+            xy_vel_max_m_s=p["MPC_XY_VEL_MAX"],
+            climb_m_s=p["MPC_TKO_SPEED"],
+            descent_m_s=p["MPC_LAND_SPEED"],
+        )
+
+    def _param_changed(self, name: str, value: float) -> None:
+        self.gains = self._gains()
+        self.event("param", name=name, value=value)
+
+    def _snapshot(self) -> tm.Snapshot:
+        return tm.Snapshot(
+            self.sim.t_s,
+            self.sim.state,
+            self.armed,
+            self.commander.landed_state(self.sim.on_ground),
+            self.battery,
+            self.load,
+        )
+
+    def _drain_commander_events(self) -> None:
+        for name, data in self.commander.events:
+            self.event(name, **data)
+            if name == "mode" and data.get("mode") == FlightMode.OFFBOARD.px4_name:
+                self.event("offboard", t_s=data["t_s"])
+            if name == "disarmed":
+                self.commanding = False
+                self.u_cmd = np.zeros(self.vehicle.n_rotors)
+                if self.cfg.exit_when_landed and data.get("reason") == "landed":
+                    self._stop = True
+            if name in ("mode", "disarmed") and data.get("mode") != FlightMode.OFFBOARD.px4_name:
+                self.commanding = False
+        self.commander.events.clear()
 
     # --- message handling -----------------------------------------------------------------
 
-    def handle(self, msg: Any, now: float) -> bool:
+    def _send(self, msg: Any) -> bool:
+        return self._reply_to.ep.send(msg)
+
+    def _allowed(self, msg: Any) -> bool:
+        allow = self.cfg.allow_systems
+        return allow is None or msg.get_srcSystem() in allow
+
+    @staticmethod
+    def _for_us(target_system: int, target_component: int) -> bool:
+        return target_system in (0, codec.VEHICLE_SYSTEM) and target_component in (
+            0,
+            codec.VEHICLE_COMPONENT,
+        )
+
+    def handle(self, msg: Any, now: float, link: _Link | None = None) -> bool:
         """Process one message; True when it was an actuator command (a lockstep tick)."""
+        self._reply_to = link or self.links[0]
         kind = msg.get_type()
         if kind == "HIL_ACTUATOR_CONTROLS":
-            try:
-                u = codec.decode_actuators(msg, self.vehicle.max_speed_hz)
-            except codec.CodecError:
-                self.stats["rejected_commands"] += 1
-                return False
-            # A command answers a sample we sent: never from the future, never older than the
-            # command before it or than a second of vehicle time.
-            oldest = max(self._last_command_usec, self._last_odometry_usec - 1_000_000)
-            if not (oldest <= msg.time_usec <= self._last_odometry_usec):
-                self.stats["rejected_commands"] += 1
-                return False
-            self._last_command_usec = msg.time_usec
-            self.stats["commands"] += 1
-            taken = self._taken_at.pop(msg.time_usec, None)
-            if taken is not None:  # the round trip of the very sample this command answers
-                self.round_trip_s.append(now - taken)
-            self.last_command_wall = now
-            self.got_command = True
-            if self.armed and not self.descending and codec.actuators_armed(msg):
-                self.u_cmd = u
-                self.commanding = True
-            return self.commanding and not self.descending
-        if kind == "COMMAND_LONG":
+            return self._actuators(msg, now)
+        if kind in ("COMMAND_LONG", "COMMAND_INT"):
             self._command(msg)
+        elif kind == "PARAM_REQUEST_LIST":
+            if self._for_us(msg.target_system, msg.target_component):
+                self._reply_to.param_queue.extend(self.params.names)
+        elif kind == "PARAM_REQUEST_READ":
+            self._param_read(msg)
+        elif kind == "PARAM_SET":
+            self._param_set(msg)
+        elif kind == "MISSION_REQUEST_LIST":
+            if self._for_us(msg.target_system, msg.target_component):
+                self._send(
+                    m2.MAVLink_mission_count_message(
+                        msg.get_srcSystem(), msg.get_srcComponent(), 0, msg.mission_type, 0
+                    )
+                )
+        elif kind in ("MISSION_COUNT", "MISSION_CLEAR_ALL"):
+            if self._for_us(msg.target_system, msg.target_component):
+                result = (
+                    m2.MAV_MISSION_ACCEPTED if kind == "MISSION_CLEAR_ALL" else m2.MAV_MISSION_UNSUPPORTED
+                )
+                self._send(
+                    m2.MAVLink_mission_ack_message(
+                        msg.get_srcSystem(), msg.get_srcComponent(), result, msg.mission_type, 0
+                    )
+                )
+        elif kind == "PING":
+            if msg.target_system == 0 and msg.target_component == 0:  # a request, not an answer
+                self._send(
+                    m2.MAVLink_ping_message(
+                        msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent()
+                    )
+                )
+        elif kind == "TIMESYNC":
+            if msg.tc1 == 0:  # a request: answer with our clock (ns) and the sender's ts1
+                self._send(m2.MAVLink_timesync_message(time.monotonic_ns(), msg.ts1))
         return False
 
+    def _actuators(self, msg: Any, now: float) -> bool:
+        if msg.get_srcSystem() != codec.STACK_SYSTEM or not self._allowed(msg):
+            self._reply_to.ep.stats.foreign += 1  # motor commands come from our offboard computer
+            return False
+        try:
+            u = codec.decode_actuators(msg, self.vehicle.max_speed_hz)
+        except codec.CodecError:
+            self.stats["rejected_commands"] += 1
+            return False
+        # A command answers a sample we sent: never from the future, never older than the
+        # command before it or than a second of vehicle time.
+        oldest = max(self._last_command_usec, self._last_odometry_usec - 1_000_000)
+        if not (oldest <= msg.time_usec <= self._last_odometry_usec):
+            self.stats["rejected_commands"] += 1
+            return False
+        self._last_command_usec = msg.time_usec
+        self.stats["commands"] += 1
+        taken = self._taken_at.pop(msg.time_usec, None)
+        if taken is not None:  # the round trip of the very sample this command answers
+            self.round_trip_s.append(now - taken)
+        self.last_command_wall = now
+        self.got_command = True
+        if self.armed and self.offboard and codec.actuators_armed(msg):
+            self.u_cmd = u
+            self.commanding = True
+        return self.commanding and self.offboard
+
+    def _ack(self, msg: Any, result: int) -> None:
+        self._send(
+            m2.MAVLink_command_ack_message(
+                msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
+            )
+        )
+
     def _command(self, msg: Any) -> None:
+        if not self._for_us(msg.target_system, msg.target_component):
+            self.stats["commands_not_for_us"] += 1
+            return  # PX4 leaves commands for other systems and components alone
         cmd = msg.command
-        result = mavlink2.MAV_RESULT_ACCEPTED
-        problem = codec.command_problem(msg)
-        if problem is not None:
-            self.stats["rejected_command_long"] += 1
-            result = mavlink2.MAV_RESULT_DENIED
-        elif cmd == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM:
-            arm = round(msg.param1) == 1
-            if arm and not self.armed:
-                self.armed, self.descending = True, False
-                self.event("armed", t_s=self.sim.t_s)
-            elif not arm and self.armed:
-                self._disarm("commanded")
-        elif cmd == mavlink2.MAV_CMD_DO_SET_MODE:
-            if int(msg.param2) == codec.PX4_MAIN_MODE_OFFBOARD:
-                self.custom_mode = codec.PX4_CUSTOM_MODE_OFFBOARD
-                self.last_command_wall = time.monotonic()  # the command timeout runs from here
-                self.event("offboard", t_s=self.sim.t_s)
-            else:
-                result = mavlink2.MAV_RESULT_UNSUPPORTED
-        elif cmd == mavlink2.MAV_CMD_NAV_LAND:
-            self._start_descent("land commanded")
+        if not self._allowed(msg) and cmd not in INFO_COMMANDS:
+            self.stats["commands_refused"] += 1
+            self._ack(msg, m2.MAV_RESULT_DENIED)
+            return
+        if msg.get_type() == "COMMAND_INT":
+            # x, y are scaled integers (degE7), z a float: as floats they mean the same here
+            p = [msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z]
         else:
-            result = mavlink2.MAV_RESULT_UNSUPPORTED
-        self.ep.send(codec.command_ack(cmd, result))
-        if cmd == mavlink2.MAV_CMD_DO_SET_MODE and self.cfg.lockstep:
-            self._send_odometry(time.monotonic())  # lockstep: the first sample the stack answers
+            p = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7]
+        if cmd in COMMANDER_COMMANDS:
+            was_offboard = self.offboard
+            result = self.commander.command(cmd, p, self.sim.state, self.sim.on_ground, self.sim.t_s)
+            if result != m2.MAV_RESULT_ACCEPTED:
+                self.stats["rejected_command_long"] += 1
+            if result == m2.MAV_RESULT_ACCEPTED and self.offboard and not was_offboard:
+                self.last_command_wall = time.monotonic()  # the setpoint timeout runs from here
+            self._ack(msg, result)
+            self._drain_commander_events()
+            if self.offboard and not was_offboard and self.cfg.lockstep:
+                self._send_odometry(time.monotonic())  # lockstep: the first sample to answer
+            return
+        if cmd == m2.MAV_CMD_REQUEST_MESSAGE:
+            msg_id = int(p[0]) if math.isfinite(p[0]) else -1
+            if msg_id not in tm.ON_REQUEST:
+                self._ack(msg, m2.MAV_RESULT_UNSUPPORTED)
+                return
+            self._ack(msg, m2.MAV_RESULT_ACCEPTED)
+            self._send_telemetry(self._reply_to, msg_id)
+        elif cmd == m2.MAV_CMD_GET_HOME_POSITION:
+            self._ack(msg, m2.MAV_RESULT_ACCEPTED)
+            self._send_telemetry(self._reply_to, m2.MAVLINK_MSG_ID_HOME_POSITION)
+        elif cmd == m2.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            self._ack(msg, m2.MAV_RESULT_ACCEPTED)
+            self._send_telemetry(self._reply_to, m2.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+        elif cmd == m2.MAV_CMD_SET_MESSAGE_INTERVAL:
+            msg_id = int(p[0]) if math.isfinite(p[0]) else -1
+            ok = self._reply_to.streams.set_interval(msg_id, p[1])
+            self._ack(msg, m2.MAV_RESULT_ACCEPTED if ok else m2.MAV_RESULT_DENIED)
+        elif cmd == m2.MAV_CMD_GET_MESSAGE_INTERVAL:
+            msg_id = int(p[0]) if math.isfinite(p[0]) else -1
+            if msg_id not in tm.ON_REQUEST:
+                self._ack(msg, m2.MAV_RESULT_UNSUPPORTED)
+                return
+            self._ack(msg, m2.MAV_RESULT_ACCEPTED)
+            self._send(
+                m2.MAVLink_message_interval_message(msg_id, self._reply_to.streams.interval_us(msg_id))
+            )
+        else:
+            self.stats["unsupported_commands"] += 1
+            self._ack(msg, m2.MAV_RESULT_UNSUPPORTED)
 
-    def _disarm(self, why: str) -> None:
-        self.armed, self.commanding, self.descending = False, False, False
-        self.custom_mode = 0
-        self.u_cmd = np.zeros(self.vehicle.n_rotors)
-        self.event("disarmed", reason=why, t_s=self.sim.t_s)
-        if self.cfg.exit_when_landed:
-            self._stop = True
+    def _param_read(self, msg: Any) -> None:
+        if not self._for_us(msg.target_system, msg.target_component):
+            return
+        if 0 <= msg.param_index < len(self.params):
+            name = self.params.names[msg.param_index]
+        else:
+            name = _param_name(msg.param_id)
+            if name not in self.params:
+                self.stats["param_refused"] += 1
+                return  # PX4 stays silent about a parameter it does not have
+        self._send(self.params.value_message(name))
 
-    def _start_descent(self, why: str) -> None:
-        if self.armed and not self.descending:
-            self.descending, self.commanding = True, False
-            self.event("descent", reason=why, t_s=self.sim.t_s, z_m=float(self.sim.state.p_W[2]))
+    def _param_set(self, msg: Any) -> None:
+        if not self._for_us(msg.target_system, msg.target_component):
+            return
+        name = _param_name(msg.param_id)
+        if name not in self.params:
+            self.stats["param_refused"] += 1
+            return
+        if not self._allowed(msg):
+            self.stats["commands_refused"] += 1
+        else:
+            try:
+                self.params.set_from_wire(name, msg.param_value, msg.param_type)
+                self.stats["param_sets"] += 1
+            except ParamError as exc:
+                self.stats["param_refused"] += 1
+                self.event("param_refused", name=name, reason=str(exc))
+        self._send(self.params.value_message(name))  # the value now held, changed or not
+
+    # --- telemetry ------------------------------------------------------------------------
+
+    def _send_telemetry(self, link: _Link, msg_id: int) -> None:
+        if msg_id == tm.ODOMETRY:
+            t_us = int(round(self.sim.t_s * 1e6))
+            link.ep.send(self._odometry_message(t_us))
+            return
+        msg = self.encoder.message(msg_id, self._snapshot())
+        if msg is not None:
+            link.ep.send(msg)
+
+    def _heartbeat(self) -> None:
+        c = self.commander
+        hb = m2.MAVLink_heartbeat_message(
+            self.mav_type, m2.MAV_AUTOPILOT_PX4, c.base_mode, c.custom_mode, c.system_status, 3
+        )
+        for link in self.links:
+            link.ep.send(hb)
+
+    def _streams(self) -> None:
+        """Telemetry due at this vehicle time, and paced parameter answers, on every link."""
+        t = self.sim.t_s
+        for link in self.links:
+            if not link.ep.has_peer:
+                continue
+            for msg_id in link.streams.due(t):
+                self._send_telemetry(link, msg_id)
+            for _ in range(min(PARAMS_PER_TICK, len(link.param_queue))):
+                link.ep.send(self.params.value_message(link.param_queue.popleft()))
 
     # --- physics and odometry ---------------------------------------------------------------
 
+    def _rotor_command(self) -> np.ndarray:
+        c = self.commander
+        if not c.armed:
+            return np.zeros(self.vehicle.n_rotors)
+        if c.offboard:
+            return self.u_cmd if self.commanding else np.zeros(self.vehicle.n_rotors)
+        if c.auto_flying(self.sim.on_ground) and c.setpoint is not None:
+            return position_command(
+                self.sim.state,
+                c.setpoint,
+                self.sim.allocation,
+                self.vehicle.mass_kg,
+                self.J,
+                self.sim.config.g_m_s2,
+                self.gains,
+            )
+        return np.zeros(self.vehicle.n_rotors)
+
     def tick(self) -> None:
         """Advance one control period."""
-        if self.descending and self.sim.on_ground:
-            self._disarm("landed")
+        t0 = time.perf_counter()
         for _ in range(self.sub):
-            if self.descending:
-                u = descent_command(
-                    self.sim.state,
-                    self.sim.allocation,
-                    self.vehicle.mass_kg,
-                    self.J,
-                    self.sim.config.g_m_s2,
-                )
-            else:
-                u = self.u_cmd if self.armed else np.zeros(self.vehicle.n_rotors)
+            u = self._rotor_command()
             was_flying = not self.sim.on_ground
             self.sim.step(u)
+            self.u_applied = u
             if was_flying and self.sim.on_ground:
                 self.event("touchdown", speed_m_s=self.sim.touchdown_speed_m_s, t_s=self.sim.t_s)
-                if self.descending:
-                    self._disarm("landed")
-                    break
+        period = 1.0 / self.cfg.rate_hz
+        self.battery.update(period, self.vehicle, self.u_applied)
+        self.commander.update(self.sim.t_s, self.sim.state, self.sim.on_ground, None)
+        self._drain_commander_events()
+        self.load = 0.9 * self.load + 0.1 * min(1.0, (time.perf_counter() - t0) / period)
 
     def _send_odometry(self, now: float) -> None:
         time_usec = int(round(self.sim.t_s * 1e6))
@@ -305,6 +566,8 @@ class SimulatedVehicle:
             msg = self._odometry_message(time_usec)
             if self.cfg.loss > 0 and self.rng.random() < self.cfg.loss:
                 self.stats["odometry_lost"] += 1
+                for link in self.links:  # lost on the way: its sequence number is used up
+                    link.ep.skip_sequence()
                 return
             self._outbox.append((now + self.cfg.latency_ms / 1000.0, msg))
             taken = time.monotonic()  # the sample is taken now, after this tick's physics
@@ -335,16 +598,24 @@ class SimulatedVehicle:
     def _flush(self, now: float) -> None:
         while self._outbox and self._outbox[0][0] <= now:
             _, msg = self._outbox.popleft()
-            if self.ep.send(msg):
+            sent = False
+            for link in self.links:
+                if link.streams.odometry_every_tick():
+                    sent = link.ep.send(msg) or sent
+            if sent:
                 self.stats["odometry_sent"] += 1
 
     # --- main loop ------------------------------------------------------------------------
 
     def run(self) -> int:
         signal.signal(signal.SIGTERM, lambda *_: setattr(self, "_stop", True))
+        opened: list[MavEndpoint] = []
         try:
-            self.ep.open()
+            for link in self.links:
+                opened.append(link.ep.open())
         except LinkError as exc:
+            for ep in opened:
+                ep.close()
             print(f"flightstack vehicle: error: {exc}", file=sys.stderr)
             return 2
         # Real-time loop: move the start-up heap out of the collector's way (gc.freeze) so that a
@@ -357,8 +628,11 @@ class SimulatedVehicle:
             "started",
             link=str(self.ep.spec),
             local_port=self.ep.local_port,
+            links=[{"link": str(k.ep.spec), "local_port": k.ep.local_port} for k in self.links],
             lockstep=self.cfg.lockstep,
             rate_hz=self.cfg.rate_hz,
+            mode=self.commander.mode.px4_name,
+            signing=self.cfg.signing_key is not None,
         )
         try:
             self._loop()
@@ -378,15 +652,19 @@ class SimulatedVehicle:
                 "max": float(rt.max()),
                 "n": int(rt.size),
             }
+            link_stats = [k.ep.stats.as_dict() for k in self.links]
             self.event(
                 "exit",
                 t_s=self.sim.t_s,
                 stats=self.stats,
-                link=self.ep.stats.as_dict(),
+                link=link_stats[0],
+                links=link_stats,
                 armed=self.armed,
+                mode=self.commander.mode.px4_name,
                 z_m=float(self.sim.state.p_W[2]),
             )
-            self.ep.close()
+            for link in self.links:
+                link.ep.close()
         return 0
 
     def _interval_stats(self) -> None:
@@ -413,30 +691,34 @@ class SimulatedVehicle:
         next_heartbeat = next_tick
         interval = self.cfg.stats_interval_s
         next_stats = next_tick + interval
+        eps = [k.ep for k in self.links]
         while not self._stop:
             now = time.monotonic()
             if now >= next_heartbeat:
-                self.ep.send(codec.vehicle_heartbeat(self.armed, self.custom_mode))
+                self._heartbeat()
                 next_heartbeat = now + 1.0
             if interval > 0 and now >= next_stats:
                 self._interval_stats()
                 next_stats = now + interval
             self._check_command_timeout(now)
-            lock = self.cfg.lockstep and self.offboard and self.armed and not self.descending
+            lock = self.cfg.lockstep and self.offboard and self.armed
             timeout = min(next_heartbeat, next_tick if not lock else now + 0.05) - now
-            if self.cfg.lockstep and self.descending:
+            # lockstep and flying itself (landing, say): nobody to wait for, run fast
+            free_run = self.cfg.lockstep and self.descending and self.commander.mode is FlightMode.LAND
+            if free_run:
                 timeout = 0.0
             if self._outbox:
                 timeout = min(timeout, self._outbox[0][0] - now)
             ticked = False
-            for msg in self.ep.poll(max(0.0, timeout)):
-                if self.handle(msg, time.monotonic()) and lock:
+            msgs = _poll_all(self.links, eps, max(0.0, timeout))
+            for link, msg in msgs:
+                if self.handle(msg, time.monotonic(), link) and lock:
                     self.tick()
                     self._send_odometry(time.monotonic())
+                    self._streams()
                     ticked = True
             now = time.monotonic()
             self._flush(now)
-            free_run = self.cfg.lockstep and self.descending  # nobody to wait for: run fast
             if free_run:
                 next_tick = min(next_tick, now)
             if not lock and not ticked and now >= next_tick:
@@ -449,6 +731,8 @@ class SimulatedVehicle:
                 due = 1 + int(late // period)
                 self._wall_tick(now, due, late > 0.5 * period)
                 next_tick += due * period
+            elif lock and not ticked and any(k.param_queue for k in self.links):
+                self._streams()  # parameter answers while lockstep waits for the stack
             if self.cfg.max_sim_s is not None and self.sim.t_s >= self.cfg.max_sim_s:
                 self._stop = True
 
@@ -460,7 +744,7 @@ class SimulatedVehicle:
         itself (``short_cycles``).
         """
         period = 1.0 / self.cfg.rate_hz
-        if self.commanding and not self.descending and not self.got_command:
+        if self.commanding and self.offboard and not self.got_command:
             sent = self._odometry_sent_at
             if sent is not None and now - sent < 0.5 * period:
                 self.stats["short_cycles"] += 1
@@ -479,16 +763,34 @@ class SimulatedVehicle:
         for _ in range(periods):
             self.tick()
         self._send_odometry(now)
+        self._streams()
 
     def _check_command_timeout(self, now: float) -> None:
-        if (
-            self.armed
-            and self.offboard
-            and not self.descending
-            and self.last_command_wall is not None
-        ):
-            if now - self.last_command_wall > self.cfg.command_timeout_s:
-                self._start_descent(f"no actuator command for {self.cfg.command_timeout_s} s")
+        """The offboard-loss failsafe: COM_OF_LOSS_T without a setpoint (wall clock, so that a
+        stalled stack trips it in lockstep too, where vehicle time stands still)."""
+        if self.armed and self.offboard and self.last_command_wall is not None:
+            age = now - self.last_command_wall
+            if age > self.params["COM_OF_LOSS_T"]:
+                self.commander.update(self.sim.t_s, self.sim.state, self.sim.on_ground, age)
+                self._drain_commander_events()
+
+
+def _param_name(param_id: Any) -> str:
+    if isinstance(param_id, bytes):
+        param_id = param_id.decode("ascii", errors="replace")
+    return str(param_id).split("\x00", 1)[0]
+
+
+def _poll_all(links: list[_Link], eps: list[MavEndpoint], timeout_s: float) -> list[tuple[_Link, Any]]:
+    """Messages from every link that arrived within ``timeout_s`` (one select over all)."""
+    if len(links) == 1:
+        return [(links[0], m) for m in eps[0].poll(timeout_s)]
+    if timeout_s > 0:
+        select.select(eps, [], [], timeout_s)
+    out: list[tuple[_Link, Any]] = []
+    for link, ep in zip(links, eps):
+        out.extend((link, m) for m in ep.poll(0.0))
+    return out
 
 
 def run_vehicle(config: VehicleConfig) -> int:

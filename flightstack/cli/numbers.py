@@ -101,6 +101,50 @@ class Triple:
         return ["abc", "1,2", "1,2,3,4", "nan,0,0", "0,inf,0", ""]
 
 
+@dataclass(frozen=True)
+class GeoPoint:
+    """``LAT,LON,ALT_M``: a home position (degrees, degrees, metres AMSL), checked."""
+
+    @property
+    def __name__(self) -> str:
+        return "LAT,LON,ALT_M"
+
+    def __call__(self, text: str) -> tuple[float, float, float]:
+        from mavlink_bridge.px4.telemetry import parse_home
+
+        try:
+            return parse_home(text)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+
+    def invalid_examples(self) -> list[str]:
+        return ["abc", "47,8", "91,8,400", "47,181,400", "nan,8,400", "0,0,0", ""]
+
+
+@dataclass(frozen=True)
+class SystemIds:
+    """``ID[,ID...]``: MAVLink system ids (1-255)."""
+
+    @property
+    def __name__(self) -> str:
+        return "ID,ID,..."
+
+    def __call__(self, text: str) -> tuple[int, ...]:
+        try:
+            ids = tuple(int(v) for v in text.split(","))
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"expected system ids like 1,255, got {text!r}"
+            ) from None
+        bad = [i for i in ids if not (1 <= i <= 255)]
+        if bad:
+            raise argparse.ArgumentTypeError(f"system ids are 1-255, got {bad}")
+        return ids
+
+    def invalid_examples(self) -> list[str]:
+        return ["abc", "1,,2", "0", "256", "1.5", ""]
+
+
 FINITE = Number(float)
 POSITIVE = Number(float, low=0.0, low_open=True)
 NON_NEGATIVE = Number(float, low=0.0)

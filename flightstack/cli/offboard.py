@@ -41,6 +41,13 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "--odometry-timeout-s", type=POSITIVE, default=0.2, help="stop when odometry is older"
     )
     p.add_argument("--no-land", action="store_true", help="do not command a landing at the end")
+    p.add_argument(
+        "--signing-key",
+        type=Path,
+        default=None,
+        help="MAVLink 2 signing: sign every message, accept only signed ones (a file of 32 "
+        "bytes, 64 hex digits or a passphrase)",
+    )
     add_realtime_args(p)
     p.set_defaults(task="nt03")
     return p
@@ -53,6 +60,10 @@ def run(args: argparse.Namespace) -> int:
     from mavlink_bridge.link import LinkError, parse_link
 
     parse_link(args.link)
+    if args.signing_key is not None:
+        from mavlink_bridge.link import load_signing_key
+
+        load_signing_key(args.signing_key)  # a missing or empty key file: exit 2 now
     with options_checked():
         cfg = OffboardConfig(
             link=args.link,
@@ -63,6 +74,7 @@ def run(args: argparse.Namespace) -> int:
             odometry_timeout_s=args.odometry_timeout_s,
             land_at_end=not args.no_land,
             urdf=str(args.urdf),
+            signing_key=str(args.signing_key) if args.signing_key else None,
         )
         session = OffboardSession(
             cfg,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from flightstack.cli.common import (
     add_air_args,
@@ -19,6 +20,9 @@ from flightstack.cli.numbers import (
     RATE_HZ,
     SEED,
     SIM_RATE_HZ,
+    GeoPoint,
+    Number,
+    SystemIds,
     Triple,
 )
 
@@ -28,6 +32,37 @@ NAME = "vehicle"
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = sub.add_parser(NAME, help="run the simulated vehicle (physics + MAVLink, like PX4 SITL)")
     p.add_argument("--link", default="udpout:127.0.0.1:14550", help="MAVLink link string")
+    p.add_argument(
+        "--gcs-link",
+        action="append",
+        default=[],
+        metavar="LINK",
+        help="one more MAVLink link (a ground station's, e.g. udpout:127.0.0.1:14551); repeatable",
+    )
+    p.add_argument(
+        "--home",
+        type=GeoPoint(),
+        default=None,
+        help="geodetic home LAT,LON,ALT_M of the start position (default PX4 SITL's, Zurich)",
+    )
+    p.add_argument(
+        "--allow-systems",
+        type=SystemIds(),
+        default=None,
+        help="only these MAVLink systems may command (e.g. 1,255); default: any",
+    )
+    p.add_argument(
+        "--signing-key",
+        type=Path,
+        default=None,
+        help="MAVLink 2 signing on every link: a file of 32 bytes, 64 hex digits or a passphrase",
+    )
+    p.add_argument(
+        "--loss-action",
+        choices=("land", "hold"),
+        default="land",
+        help="what the vehicle does when offboard commands stop (PX4's COM_OBL_RC_ACT 4/5)",
+    )
     add_vehicle_args(p)
     p.add_argument("--rate-hz", type=RATE_HZ, default=100.0, help="odometry/control rate")
     p.add_argument("--physics-hz", type=SIM_RATE_HZ, default=1000.0)
@@ -49,7 +84,10 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--noise", action="store_true", help="odometry noise (thesis Table 4.12)")
     p.add_argument("--seed", type=SEED, default=0)
     p.add_argument(
-        "--command-timeout-s", type=POSITIVE, default=0.5, help="failsafe after this command gap"
+        "--command-timeout-s",
+        type=Number(float, low=0.05, high=60.0),
+        default=0.5,
+        help="offboard-loss failsafe after this command gap (PX4's COM_OF_LOSS_T)",
     )
     p.add_argument("--velocity-frame", choices=("body_frd", "local_ned"), default="body_frd")
     p.add_argument(
@@ -71,13 +109,22 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     from dynamics.vehicle import load_vehicle
-    from mavlink_bridge.link import parse_link
+    from mavlink_bridge.link import load_signing_key, parse_link
+    from mavlink_bridge.px4.telemetry import DEFAULT_HOME
     from mavlink_bridge.vehicle import SimulatedVehicle, VehicleConfig
 
-    parse_link(args.link)
+    for link in (args.link, *args.gcs_link):
+        parse_link(link)
+    if args.signing_key is not None:
+        load_signing_key(args.signing_key)  # a missing or empty key file: exit 2 now
     with options_checked():
         cfg = VehicleConfig(
             link=args.link,
+            extra_links=tuple(args.gcs_link),
+            home=args.home or DEFAULT_HOME,
+            allow_systems=args.allow_systems,
+            signing_key=str(args.signing_key) if args.signing_key else None,
+            loss_action=args.loss_action,
             urdf=str(args.urdf),
             rate_hz=args.rate_hz,
             physics_hz=args.physics_hz,

@@ -4,7 +4,10 @@ Sequence: open the link, wait for the vehicle's HEARTBEAT, arm, enter OFFBOARD, 
 every ODOMETRY with one HIL_ACTUATOR_CONTROLS computed by the controller, until the task ends
 (then it commands a landing).  The time base is the vehicle's: ``t = time_usec - t0`` of the
 first ODOMETRY after OFFBOARD was accepted, so lockstep runs are reproducible.  Stale or
-non-finite odometry stops commanding with a message and a non-zero exit; Ctrl-C disarms.
+non-finite odometry stops commanding with a message and a non-zero exit, and so does a
+vehicle that leaves OFFBOARD on its own (its failsafe, a ground station, a pilot) or
+disarms: its HEARTBEAT says so.  Ctrl-C commands a landing (PX4 refuses a disarm in the air).
+Only COMMAND_ACKs addressed to the stack (1:191) count as answers.
 Logs: the MAVLink traffic as ``offboard.tlog`` and the controller's time series as
 ``offboard.csv`` (written on every exit path).
 """
@@ -29,13 +32,15 @@ from flightstack.runtime.runner import RunConfig, RunResult, build_controller
 from flightstack.tasks import ReferenceSampler, make_task, reference_row
 from mavlink_bridge import codec
 from mavlink_bridge.clock import GcWatch
-from mavlink_bridge.link import MavEndpoint
+from mavlink_bridge.link import MavEndpoint, load_signing_key
+from mavlink_bridge.px4.modes import FlightMode, mode_name, split_custom_mode
 
 MAX_ODOMETRY_STEP_US = 1_000_000  # a later sample more than 1 s ahead is refused
 
 EXIT_STALE = 3
 EXIT_NO_VEHICLE = 4
 EXIT_REFUSED = 5
+EXIT_MODE_LOST = 6
 
 
 class OffboardError(RuntimeError):
@@ -71,6 +76,7 @@ class OffboardConfig:
     command_timeout_s: float = 2.0
     land_at_end: bool = True
     urdf: str | None = None
+    signing_key: str | None = None  # a key file: sign everything sent, accept only signed
 
     def run_config(self) -> RunConfig:
         return RunConfig(
@@ -112,8 +118,9 @@ class OffboardSession:
             cfg.link,
             codec.STACK_SYSTEM,
             codec.STACK_COMPONENT,
-            peer_system=codec.VEHICLE_SYSTEM,
+            peer_systems=(codec.VEHICLE_SYSTEM,),
             tlog=log_dir / "offboard.tlog" if log_dir else None,
+            signing_key=load_signing_key(cfg.signing_key) if cfg.signing_key else None,
         )
         self.announce = announce
         nrot = self.vehicle.n_rotors
@@ -179,9 +186,18 @@ class OffboardSession:
                     self._pending = msgs[i + 1 :] + self._pending  # keep what came after
                     return got
 
+    @staticmethod
+    def _for_us(m: Any) -> bool:
+        """A reply addressed to the stack (or broadcast), from the vehicle's autopilot."""
+        return (
+            m.get_srcComponent() == codec.VEHICLE_COMPONENT
+            and m.target_system in (0, codec.STACK_SYSTEM)
+            and m.target_component in (0, codec.STACK_COMPONENT)
+        )
+
     def _command(self, msg: Any, name: str) -> None:
         def accept(m: Any) -> bool | None:
-            if m.get_type() == "COMMAND_ACK" and m.command == msg.command:
+            if m.get_type() == "COMMAND_ACK" and m.command == msg.command and self._for_us(m):
                 if m.result != mavlink2.MAV_RESULT_ACCEPTED:
                     raise OffboardError(
                         f"the vehicle refused {name} (MAV_RESULT {m.result})", EXIT_REFUSED
@@ -219,7 +235,9 @@ class OffboardSession:
             self._wait(
                 "HEARTBEAT from the vehicle (system 1)",
                 self.cfg.heartbeat_timeout_s,
-                lambda m: True if m.get_type() == "HEARTBEAT" else None,
+                lambda m: True
+                if m.get_type() == "HEARTBEAT" and m.get_srcComponent() == codec.VEHICLE_COMPONENT
+                else None,
             )
         except OffboardError as exc:
             raise OffboardError(
@@ -241,8 +259,9 @@ class OffboardSession:
             if self.cfg.land_at_end:
                 self.ep.send(codec.land_command())
         except (KeyboardInterrupt, _TerminateError):
-            self.announce(json.dumps({"event": "interrupted", "action": "disarm"}))
-            self._safe_send(codec.arm_command(False))
+            # PX4 refuses a disarm in the air: hand the vehicle to its own landing instead
+            self.announce(json.dumps({"event": "interrupted", "action": "land"}))
+            self._safe_send(codec.land_command())
             raise KeyboardInterrupt from None
         finally:
             signal.signal(signal.SIGTERM, previous)
@@ -284,6 +303,9 @@ class OffboardSession:
                         EXIT_STALE,
                     )
             for msg in msgs:
+                if msg.get_type() == "HEARTBEAT":
+                    self._check_heartbeat(msg)
+                    continue
                 if msg.get_type() != "ODOMETRY":
                     continue
                 try:
@@ -330,6 +352,21 @@ class OffboardSession:
                 self.log["u"][k] = u
                 self.filled[k] = True
                 self.cycles += 1
+
+    def _check_heartbeat(self, msg: Any) -> None:
+        """Stop commanding when the vehicle left OFFBOARD or disarmed on its own."""
+        if msg.get_srcComponent() != codec.VEHICLE_COMPONENT:
+            return
+        armed = codec.heartbeat_armed(msg)
+        main, sub = split_custom_mode(msg.custom_mode)
+        if armed and FlightMode.from_px4(main, sub) is FlightMode.OFFBOARD:
+            return
+        now = mode_name(main, sub) + ("" if armed else ", disarmed")
+        raise OffboardError(
+            f"the vehicle left OFFBOARD (now {now}): its failsafe, a ground station or a pilot "
+            "took over; stopped commanding",
+            EXIT_MODE_LOST,
+        )
 
     # --- results ----------------------------------------------------------------------------
 

@@ -11,7 +11,7 @@ import argparse
 import pytest
 
 from flightstack.cli import build_parser, main
-from flightstack.cli.numbers import POSITIVE, PROBABILITY, Number, Triple
+from flightstack.cli.numbers import POSITIVE, PROBABILITY, GeoPoint, Number, SystemIds, Triple
 
 
 def _subparsers() -> dict[str, argparse.ArgumentParser]:
@@ -37,7 +37,7 @@ def _numeric_options() -> list[tuple[str, str, Number | Triple, list[str]]]:
     cases = []
     for name, p in _subparsers().items():
         for a in p._actions:
-            if isinstance(a.type, (Number, Triple)):
+            if isinstance(a.type, (Number, Triple, GeoPoint, SystemIds)):
                 cases.append((name, a.option_strings[0], a.type, _required(p)))
     return cases
 

@@ -9,7 +9,8 @@ from pymavlink.dialects.v20 import common as mavlink2
 from dynamics.allocation import Allocation
 from mavlink_bridge import codec
 from mavlink_bridge.link import free_udp_port
-from mavlink_bridge.vehicle import SimulatedVehicle, VehicleConfig, descent_command
+from mavlink_bridge.px4.position_control import PositionGains, Setpoint, position_command
+from mavlink_bridge.vehicle import SimulatedVehicle, VehicleConfig
 
 
 def _vehicle(hr01, **kw):
@@ -18,9 +19,15 @@ def _vehicle(hr01, **kw):
     return v
 
 
+def _from(msg, system=1, component=191):
+    """``msg`` as the vehicle receives it from ``system:component`` (packed and parsed)."""
+    mav = mavlink2.MAVLink(None, srcSystem=system, srcComponent=component)
+    return mav.parse_buffer(bytes(msg.pack(mav)))[0]
+
+
 def _hover_cmd(hr01, scale=1.3):
     u = Allocation(hr01).hover_u(hr01.mass_kg, 9.81) * scale
-    return codec.encode_actuators(u, hr01.max_speed_hz, 0, armed=True)
+    return _from(codec.encode_actuators(u, hr01.max_speed_hz, 0, armed=True))
 
 
 def test_motor_output_is_refused_while_disarmed(hr01, capsys):
@@ -30,14 +37,17 @@ def test_motor_output_is_refused_while_disarmed(hr01, capsys):
         for _ in range(50):
             v.tick()
         assert v.sim.on_ground and v.sim.state.p_W[2] == 0.0
-        v.handle(codec.arm_command(True), 0.0)
-        v.handle(codec.offboard_mode_command(), 0.0)
+        v.handle(_from(codec.arm_command(True)), 0.0)
+        v.handle(_from(codec.offboard_mode_command()), 0.0)
         assert v.armed and v.offboard
         assert v.handle(_hover_cmd(hr01), 0.0) is True
         for _ in range(100):  # 1 s at 100 Hz with 30 % more than hover thrust
             v.tick()
         assert not v.sim.on_ground and v.sim.state.p_W[2] > 0.3
-        v.handle(codec.arm_command(False), 0.0)
+        v.handle(_from(codec.arm_command(False)), 0.0)
+        assert v.armed  # PX4 refuses a disarm in the air ...
+        force = codec.command_long(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0.0, 21196.0)
+        v.handle(_from(force), 0.0)  # ... unless forced with its magic number
         assert not v.armed and np.all(v.u_cmd == 0)
     finally:
         v.ep.close()
@@ -47,9 +57,11 @@ def test_motor_output_is_refused_while_disarmed(hr01, capsys):
 def test_non_finite_commands_are_rejected_and_counted(hr01):
     v = _vehicle(hr01)
     try:
-        v.handle(codec.arm_command(True), 0.0)
-        bad = _hover_cmd(hr01)
+        v.handle(_from(codec.arm_command(True)), 0.0)
+        u = Allocation(hr01).hover_u(hr01.mass_kg, 9.81)
+        bad = codec.encode_actuators(u, hr01.max_speed_hz, 0, armed=True)
         bad.controls = [float("nan")] * 16
+        bad = _from(bad)
         assert v.handle(bad, 0.0) is False and v.stats["rejected_commands"] == 1
     finally:
         v.ep.close()
@@ -69,11 +81,15 @@ def test_safe_descent_law_holds_level_and_sinks_slowly(hr01):
         )
     )
     J = np.array(hr01.inertia_kg_m2)
+    sp = Setpoint(np.array([0.0, 0.0, 2.0]), 0.0, descend=True)
     for _ in range(8000):
         if sim.on_ground:
             break
-        sim.step(descent_command(sim.state, sim.allocation, hr01.mass_kg, J, 9.81))
-    assert sim.on_ground and sim.touchdown_speed_m_s < 0.6
+        u = position_command(sim.state, sp, sim.allocation, hr01.mass_kg, J, 9.81, PositionGains())
+        sim.step(u)
+    # MPC_LAND_SPEED 0.7 m/s, reached from a drifting, tilted start without overshoot
+    assert sim.on_ground and sim.touchdown_speed_m_s < 0.8
+    assert np.linalg.norm(sim.state.p_W[:2]) < 0.3  # the horizontal position was held
 
 
 def test_lockstep_with_loss_and_bad_rates_are_refused():
@@ -90,7 +106,7 @@ def test_unsupported_commands_are_acknowledged_as_such(hr01):
     sent = []
     v.ep.send = lambda msg: sent.append(msg) or True  # capture instead of the socket
     try:
-        v.handle(codec.command_long(mavlink2.MAV_CMD_NAV_TAKEOFF), 0.0)
+        v.handle(_from(codec.command_long(mavlink2.MAV_CMD_USER_1)), 0.0)
     finally:
         v.ep.close()
     assert sent[-1].result == mavlink2.MAV_RESULT_UNSUPPORTED

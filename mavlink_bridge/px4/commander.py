@@ -1,0 +1,234 @@
+"""Arming, flight modes and failsafes of the simulated vehicle, as PX4's commander shows them.
+
+Pure state (no sockets, no clock of its own): the vehicle calls :meth:`Commander.command` for
+each COMMAND_LONG/COMMAND_INT addressed to it and :meth:`Commander.update` once per control
+period with the vehicle time, the state, whether it is on the ground and how long ago the last
+offboard setpoint arrived.  What it decides is readable as ``armed``, ``mode``, ``setpoint``
+(the onboard position controller's target in the auto modes), ``landed_state`` and
+``system_status``; what happened is queued in ``events`` for the vehicle to print.
+
+Rules (PX4's where PX4 has one):
+* arm in any mode; disarm on the ground, or anywhere with param2 = 21196 (PX4's force magic);
+  a disarm in the air without it is denied;
+* DO_SET_MODE to OFFBOARD, AUTO.TAKEOFF, AUTO.LOITER (Hold) or AUTO.LAND; other PX4 modes are
+  unsupported here (this vehicle has no pilot sticks); MAV_CMD_NAV_TAKEOFF climbs to param7
+  (AMSL, as PX4 reads it; NaN: MIS_TAKEOFF_ALT above home), then holds; MAV_CMD_NAV_LAND lands;
+* offboard loss: armed in OFFBOARD with no setpoint for COM_OF_LOSS_T, the action
+  COM_OBL_RC_ACT names (4 Land, 5 Hold);
+* after landing (on the ground for COM_DISARM_LAND in a flight that left the ground, or in
+  AUTO.LAND) the vehicle disarms itself.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink2
+
+from dynamics.state import State
+from mavlink_bridge.px4.modes import FlightMode, split_custom_mode
+from mavlink_bridge.px4.params import ParamTable
+from mavlink_bridge.px4.position_control import Setpoint, yaw_of
+
+FORCE_DISARM_MAGIC = 21196
+TAKEOFF_REACHED_M = 0.1
+
+ACCEPTED = mavlink2.MAV_RESULT_ACCEPTED
+DENIED = mavlink2.MAV_RESULT_DENIED
+UNSUPPORTED = mavlink2.MAV_RESULT_UNSUPPORTED
+TEMPORARILY_REJECTED = mavlink2.MAV_RESULT_TEMPORARILY_REJECTED
+
+COMMANDER_COMMANDS = frozenset(
+    {
+        mavlink2.MAV_CMD_COMPONENT_ARM_DISARM,
+        mavlink2.MAV_CMD_DO_SET_MODE,
+        mavlink2.MAV_CMD_NAV_TAKEOFF,
+        mavlink2.MAV_CMD_NAV_LAND,
+    }
+)
+
+
+def _finite(*values: float) -> bool:
+    return all(math.isfinite(v) for v in values)
+
+
+class Commander:
+    """The vehicle's arming state, mode and failsafe (see the module docstring)."""
+
+    def __init__(self, params: ParamTable, home_z_m: float = 0.0, home_alt_amsl_m: float = 0.0):
+        self.params = params
+        self.home_z_m = home_z_m  # ENU height of home in the simulation
+        self.home_alt_amsl_m = home_alt_amsl_m
+        self.armed = False
+        self.mode = FlightMode.HOLD
+        self.setpoint: Setpoint | None = None
+        self.in_failsafe = False
+        self.flew = False  # left the ground since arming
+        self._ground_since: float | None = None
+        self._t = 0.0
+        self.events: list[tuple[str, dict[str, Any]]] = []
+
+    # --- what the vehicle reads -------------------------------------------------------------
+
+    @property
+    def custom_mode(self) -> int:
+        return self.mode.custom_mode
+
+    @property
+    def base_mode(self) -> int:
+        flags = mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        if self.mode is not FlightMode.OFFBOARD:
+            flags |= mavlink2.MAV_MODE_FLAG_AUTO_ENABLED | mavlink2.MAV_MODE_FLAG_GUIDED_ENABLED
+        flags |= mavlink2.MAV_MODE_FLAG_STABILIZE_ENABLED
+        if self.armed:
+            flags |= mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
+        return flags
+
+    @property
+    def system_status(self) -> int:
+        if self.in_failsafe and self.armed:
+            return mavlink2.MAV_STATE_CRITICAL
+        return mavlink2.MAV_STATE_ACTIVE if self.armed else mavlink2.MAV_STATE_STANDBY
+
+    def landed_state(self, on_ground: bool) -> int:
+        if not self.armed or (on_ground and self.mode is not FlightMode.TAKEOFF):
+            return mavlink2.MAV_LANDED_STATE_ON_GROUND
+        if self.mode is FlightMode.TAKEOFF:
+            return mavlink2.MAV_LANDED_STATE_TAKEOFF
+        if self.mode is FlightMode.LAND:
+            return mavlink2.MAV_LANDED_STATE_LANDING
+        return mavlink2.MAV_LANDED_STATE_IN_AIR
+
+    @property
+    def offboard(self) -> bool:
+        return self.mode is FlightMode.OFFBOARD
+
+    def auto_flying(self, on_ground: bool) -> bool:
+        """True when the onboard position controller drives the rotors."""
+        if not self.armed or self.mode is FlightMode.OFFBOARD or self.setpoint is None:
+            return False
+        return not (on_ground and self.mode is FlightMode.HOLD and not self.flew)
+
+    # --- changes ---------------------------------------------------------------------------
+
+    def _event(self, name: str, **data: Any) -> None:
+        self.events.append((name, {"t_s": round(self._t, 4), **data}))
+
+    def _set_mode(self, mode: FlightMode, state: State, why: str, target_z: float | None = None):
+        p = np.array(state.p_W, dtype=float)
+        yaw = yaw_of(state)
+        if mode is FlightMode.TAKEOFF:
+            p[2] = target_z if target_z is not None else p[2]
+            self.setpoint = Setpoint(p, yaw)
+        elif mode is FlightMode.HOLD:
+            self.setpoint = Setpoint(p, yaw)
+        elif mode is FlightMode.LAND:
+            self.setpoint = Setpoint(p, yaw, descend=True)
+        else:
+            self.setpoint = None
+        changed = mode is not self.mode
+        self.mode = mode
+        if changed:
+            self._event("mode", mode=mode.px4_name, reason=why)
+        if mode is FlightMode.LAND and self.armed and changed:
+            self._event("descent", reason=why, z_m=float(state.p_W[2]))
+
+    def _disarm(self, why: str) -> None:
+        self.armed, self.flew, self.in_failsafe = False, False, False
+        self._ground_since = None
+        self._event("disarmed", reason=why)
+
+    def command(
+        self, command: int, p: list[float], state: State, on_ground: bool, t_s: float
+    ) -> int:
+        """Obey one commander command (``p``: param1..param7); returns its MAV_RESULT."""
+        self._t = t_s
+        if command == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM:
+            if not (_finite(p[0]) and round(p[0]) in (0, 1)):
+                return DENIED
+            if round(p[0]) == 1:
+                if not self.armed:
+                    self.armed, self.flew, self._ground_since = True, not on_ground, None
+                    self.in_failsafe = False
+                    if self.mode in (FlightMode.HOLD, FlightMode.LAND):
+                        self.mode = FlightMode.HOLD
+                        self.setpoint = Setpoint(np.array(state.p_W, dtype=float), yaw_of(state))
+                    self._event("armed")
+                return ACCEPTED
+            forced = _finite(p[1]) and round(p[1]) == FORCE_DISARM_MAGIC
+            if self.armed and not on_ground and not forced:
+                return DENIED  # PX4 refuses a disarm in the air unless forced
+            if self.armed:
+                self._disarm("forced" if forced and not on_ground else "commanded")
+            return ACCEPTED
+        if command == mavlink2.MAV_CMD_DO_SET_MODE:
+            if not _finite(p[0], p[1], p[2]) or not (int(p[0]) & 1):
+                return DENIED  # param1 must carry MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+            if p[1] != int(p[1]) or p[2] != int(p[2]):
+                return DENIED
+            mode = FlightMode.from_px4(int(p[1]), int(p[2]))
+            if mode is None:
+                return UNSUPPORTED
+            if mode is FlightMode.TAKEOFF:
+                return self._takeoff(math.nan, state, on_ground)
+            self._set_mode(mode, state, "commanded")
+            self.in_failsafe = False
+            return ACCEPTED
+        if command == mavlink2.MAV_CMD_NAV_TAKEOFF:
+            return self._takeoff(p[6], state, on_ground)
+        if command == mavlink2.MAV_CMD_NAV_LAND:
+            if not self.armed:
+                return DENIED
+            self._set_mode(FlightMode.LAND, state, "land commanded")
+            return ACCEPTED
+        return UNSUPPORTED
+
+    def _takeoff(self, alt_amsl_m: float, state: State, on_ground: bool) -> int:
+        if not self.armed:
+            return DENIED  # PX4: arm first
+        if math.isfinite(alt_amsl_m):
+            target = self.home_z_m + (alt_amsl_m - self.home_alt_amsl_m)
+        else:
+            target = self.home_z_m + self.params["MIS_TAKEOFF_ALT"]
+        if target <= float(state.p_W[2]) + TAKEOFF_REACHED_M and not on_ground:
+            self._set_mode(FlightMode.HOLD, state, "already above the take-off altitude")
+            return ACCEPTED
+        if target < self.home_z_m + 0.5:
+            return DENIED
+        self._set_mode(FlightMode.TAKEOFF, state, "take-off commanded", target_z=target)
+        return ACCEPTED
+
+    def update(self, t_s: float, state: State, on_ground: bool, setpoint_age_s: float | None):
+        """Once per control period: failsafe, end of take-off, auto-disarm after landing."""
+        self._t = t_s
+        if not self.armed:
+            return
+        if not on_ground:
+            self.flew = True
+            self._ground_since = None
+        if (
+            self.mode is FlightMode.OFFBOARD
+            and setpoint_age_s is not None
+            and setpoint_age_s > self.params["COM_OF_LOSS_T"]
+        ):
+            action = int(self.params["COM_OBL_RC_ACT"])
+            mode = FlightMode.HOLD if action == 5 else FlightMode.LAND
+            why = f"no actuator command for {self.params['COM_OF_LOSS_T']:g} s"
+            self.in_failsafe = True
+            self._event("failsafe", reason=why, action=mode.px4_name)
+            self._set_mode(mode, state, why)
+        if self.mode is FlightMode.TAKEOFF and self.setpoint is not None:
+            if abs(float(state.p_W[2]) - float(self.setpoint.p_W[2])) < TAKEOFF_REACHED_M:
+                self._set_mode(FlightMode.HOLD, state, "take-off altitude reached")
+        if on_ground and (self.flew or self.mode is FlightMode.LAND):
+            if self._ground_since is None:
+                self._ground_since = t_s
+            if t_s - self._ground_since >= self.params["COM_DISARM_LAND"]:
+                self._disarm("landed")
+
+
+def mode_of_heartbeat(custom_mode: int) -> FlightMode | None:
+    """The FlightMode a heartbeat's custom_mode reports (None for modes we do not fly)."""
+    return FlightMode.from_px4(*split_custom_mode(custom_mode))
