@@ -210,6 +210,7 @@ class SimulatedVehicle:
             "unsupported_commands": 0,
             "param_sets": 0,
             "param_refused": 0,
+            "handler_errors": 0,  # a message whose handling raised (a bug; reported on stderr)
             "odometry_sent": 0,
             "odometry_lost": 0,
             "commands": 0,
@@ -280,7 +281,7 @@ class SimulatedVehicle:
 
     def _param_changed(self, name: str, value: float) -> None:
         self.gains = self._gains()
-        self.event("param", name=name, value=value)
+        self.event("param", param=name, value=value)
 
     def _snapshot(self) -> tm.Snapshot:
         return tm.Snapshot(
@@ -361,6 +362,9 @@ class SimulatedVehicle:
                         msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent()
                     )
                 )
+        elif kind == "FILE_TRANSFER_PROTOCOL":
+            if self._for_us(msg.target_system, msg.target_component):
+                self._send(_ftp_nak(msg))
         elif kind == "TIMESYNC":
             if msg.tc1 == 0:  # a request: answer with our clock (ns) and the sender's ts1
                 self._send(m2.MAVLink_timesync_message(time.monotonic_ns(), msg.ts1))
@@ -483,7 +487,7 @@ class SimulatedVehicle:
                 self.stats["param_sets"] += 1
             except ParamError as exc:
                 self.stats["param_refused"] += 1
-                self.event("param_refused", name=name, reason=str(exc))
+                self.event("param_refused", param=name, reason=str(exc))
         self._send(self.params.value_message(name))  # the value now held, changed or not
 
     # --- telemetry ------------------------------------------------------------------------
@@ -712,7 +716,13 @@ class SimulatedVehicle:
             ticked = False
             msgs = _poll_all(self.links, eps, max(0.0, timeout))
             for link, msg in msgs:
-                if self.handle(msg, time.monotonic(), link) and lock:
+                try:
+                    command = self.handle(msg, time.monotonic(), link)
+                except Exception as exc:  # noqa: BLE001 - no message may stop the vehicle
+                    self.stats["handler_errors"] += 1
+                    print(f"flightstack vehicle: {msg.get_type()} not handled: {exc!r}", file=sys.stderr)
+                    continue
+                if command and lock:
                     self.tick()
                     self._send_odometry(time.monotonic())
                     self._streams()
@@ -773,6 +783,25 @@ class SimulatedVehicle:
             if age > self.params["COM_OF_LOSS_T"]:
                 self.commander.update(self.sim.t_s, self.sim.state, self.sim.on_ground, age)
                 self._drain_commander_events()
+
+
+FTP_NAK, FTP_ERR_UNKNOWN_COMMAND = 129, 7
+
+
+def _ftp_nak(msg: Any) -> Any:
+    """MAVLink FTP answered "unknown command": this vehicle has no file system to serve, and
+    clients (MAVProxy's parameter download, say) fall back to the parameter protocol."""
+    payload = bytes(msg.payload)
+    seq = (payload[0] | payload[1] << 8) if len(payload) >= 2 else 0
+    session = payload[2] if len(payload) > 2 else 0
+    opcode = payload[3] if len(payload) > 3 else 0
+    reply = bytearray(251)
+    reply[0:2] = ((seq + 1) & 0xFFFF).to_bytes(2, "little")
+    reply[2], reply[3], reply[4], reply[5] = session, FTP_NAK, 1, opcode
+    reply[12] = FTP_ERR_UNKNOWN_COMMAND
+    return m2.MAVLink_file_transfer_protocol_message(
+        0, msg.get_srcSystem(), msg.get_srcComponent(), list(reply)
+    )
 
 
 def _param_name(param_id: Any) -> str:

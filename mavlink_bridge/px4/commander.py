@@ -12,7 +12,8 @@ Rules (PX4's where PX4 has one):
   a disarm in the air without it is denied;
 * DO_SET_MODE to OFFBOARD, AUTO.TAKEOFF, AUTO.LOITER (Hold) or AUTO.LAND; other PX4 modes are
   unsupported here (this vehicle has no pilot sticks); MAV_CMD_NAV_TAKEOFF climbs to param7
-  (AMSL, as PX4 reads it; NaN: MIS_TAKEOFF_ALT above home), then holds; MAV_CMD_NAV_LAND lands;
+  (AMSL, as PX4 reads it; NaN or lower: MIS_TAKEOFF_ALT above home), then holds;
+  MAV_CMD_NAV_LAND lands; MAV_CMD_NAV_LOITER_UNLIM holds (what MAVProxy's ``loiter`` sends);
 * offboard loss: armed in OFFBOARD with no setpoint for COM_OF_LOSS_T, the action
   COM_OBL_RC_ACT names (4 Land, 5 Hold);
 * after landing (on the ground for COM_DISARM_LAND in a flight that left the ground, or in
@@ -46,6 +47,7 @@ COMMANDER_COMMANDS = frozenset(
         mavlink2.MAV_CMD_DO_SET_MODE,
         mavlink2.MAV_CMD_NAV_TAKEOFF,
         mavlink2.MAV_CMD_NAV_LAND,
+        mavlink2.MAV_CMD_NAV_LOITER_UNLIM,
     }
 )
 
@@ -176,6 +178,9 @@ class Commander:
             self._set_mode(mode, state, "commanded")
             self.in_failsafe = False
             return ACCEPTED
+        if command == mavlink2.MAV_CMD_NAV_LOITER_UNLIM:  # Hold where it is (MAVProxy's `loiter`)
+            self._set_mode(FlightMode.HOLD, state, "commanded")
+            return ACCEPTED
         if command == mavlink2.MAV_CMD_NAV_TAKEOFF:
             return self._takeoff(p[6], state, on_ground)
         if command == mavlink2.MAV_CMD_NAV_LAND:
@@ -188,15 +193,15 @@ class Commander:
     def _takeoff(self, alt_amsl_m: float, state: State, on_ground: bool) -> int:
         if not self.armed:
             return DENIED  # PX4: arm first
+        # PX4's navigator (takeoff.cpp): an altitude below home + MIS_TAKEOFF_ALT, or none,
+        # becomes home + MIS_TAKEOFF_ALT ("Using minimum takeoff altitude")
+        lowest = self.home_z_m + self.params["MIS_TAKEOFF_ALT"]
+        target = lowest
         if math.isfinite(alt_amsl_m):
-            target = self.home_z_m + (alt_amsl_m - self.home_alt_amsl_m)
-        else:
-            target = self.home_z_m + self.params["MIS_TAKEOFF_ALT"]
+            target = max(lowest, self.home_z_m + (alt_amsl_m - self.home_alt_amsl_m))
         if target <= float(state.p_W[2]) + TAKEOFF_REACHED_M and not on_ground:
             self._set_mode(FlightMode.HOLD, state, "already above the take-off altitude")
             return ACCEPTED
-        if target < self.home_z_m + 0.5:
-            return DENIED
         self._set_mode(FlightMode.TAKEOFF, state, "take-off commanded", target_z=target)
         return ACCEPTED
 

@@ -63,6 +63,9 @@ SENSORS = (
     | m2.MAV_SYS_STATUS_SENSOR_BATTERY
     | m2.MAV_SYS_STATUS_PREARM_CHECK
 )
+# No geofence is present or enabled, and none is breached: the bit is set in health only
+# (ground stations report a breach when a fence's health bit is clear).
+HEALTH = SENSORS | m2.MAV_SYS_STATUS_GEOFENCE
 
 # Honest capabilities: what this vehicle answers (no missions, no FTP, no offboard setpoint
 # messages other than HIL_ACTUATOR_CONTROLS yet).
@@ -194,7 +197,7 @@ class Encoder:
     def sys_status(self, s: Snapshot) -> Any:
         b = s.battery
         return m2.MAVLink_sys_status_message(
-            SENSORS, SENSORS, SENSORS,
+            SENSORS, SENSORS, HEALTH,
             int(min(1000, max(0, s.load * 1000))),
             int(b.voltage_v * 1000), int(b.current_a * 100), int(round(b.remaining * 100)),
             0, 0, 0, 0, 0, 0,
