@@ -93,6 +93,7 @@ def run(args: argparse.Namespace) -> int:
     extra = {
         "cycles": session.cycles,
         "rejected_odometry": session.rejected_odometry,
+        "rejected_heartbeats": session.rejected_heartbeats,
         "link": session.ep.stats.as_dict(),
         "gc": session.gc_stats,
     }

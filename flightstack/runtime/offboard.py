@@ -130,6 +130,7 @@ class OffboardSession:
         }
         self.filled = np.zeros(self.n, dtype=bool)
         self.rejected_odometry = 0
+        self.rejected_heartbeats = 0
         self.cycles = 0
         self._next_heartbeat = 0.0
         self._pending: list[Any] = []
@@ -357,8 +358,15 @@ class OffboardSession:
         """Stop commanding when the vehicle left OFFBOARD or disarmed on its own."""
         if msg.get_srcComponent() != codec.VEHICLE_COMPONENT:
             return
-        armed = codec.heartbeat_armed(msg)
         main, sub = split_custom_mode(msg.custom_mode)
+        if (
+            msg.autopilot != mavlink2.MAV_AUTOPILOT_PX4
+            or not msg.base_mode & mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+            or mode_name(main, sub) == "UNKNOWN"
+        ):
+            self.rejected_heartbeats += 1  # no PX4 autopilot sends this: corrupt or hostile
+            return
+        armed = codec.heartbeat_armed(msg)
         if armed and FlightMode.from_px4(main, sub) is FlightMode.OFFBOARD:
             return
         now = mode_name(main, sub) + ("" if armed else ", disarmed")
@@ -409,6 +417,7 @@ class OffboardSession:
         summary = {
             "cycles": self.cycles,
             "rejected_odometry": self.rejected_odometry,
+            "rejected_heartbeats": self.rejected_heartbeats,
             "link": self.ep.stats.as_dict(),
             "gc": self.gc_stats,
             "kpi": None if result.kpi is None else result.kpi.as_dict(),

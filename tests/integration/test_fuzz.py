@@ -190,6 +190,8 @@ def test_hostile_frames_during_a_flight_are_counted_and_change_nothing(tmp_path)
     assert counts.get("flood_s", 9.9) < 2.0 and counts["odometry"] > 1000  # the fuzzer did run
     # every hostile sample was refused and counted (loopback drops nothing of this volume)
     assert 0.99 * counts["odometry"] <= result["rejected_odometry"] <= counts["odometry"] + 2
+    # heartbeats "from the vehicle" with a mode no PX4 has are not believed (nor obeyed)
+    assert result["rejected_heartbeats"] > 0
     assert 0.99 * counts["actuators"] <= stats["rejected_commands"] <= counts["actuators"]
     assert 0.99 * counts["commands"] <= stats["rejected_command_long"] <= counts["commands"]
     # none reached the rotors: the vehicle took exactly the stack's commands

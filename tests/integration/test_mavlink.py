@@ -225,11 +225,14 @@ def test_random_datagrams_and_foreign_systems_do_not_disturb_the_flight(tmp_path
         veh.kill()
     result = off.stdout_json()
     assert result["kpi"]["ep_norm_m"] < 0.2  # still flew the task
-    # 5000 foreign messages and 5000 random datagrams went to each side: all counted
+    # 5000 messages from system 42 and 5000 random datagrams went to each side: all counted.
+    # The stack hears only the vehicle (system 1); the vehicle, like PX4, hears every system
+    # but takes motor commands only from its offboard computer: the 2500 HIL_ACTUATOR_CONTROLS
+    # of system 42 are its foreign traffic, its 2500 heartbeats ordinary traffic.
     assert result["link"]["foreign"] >= 4900 and result["link"]["bad_data"] > 2500
     assert result["rejected_odometry"] == 5
     vstats = veh.wait_event("exit", 1)["link"]
-    assert vstats["foreign"] >= 4900 and vstats["bad_data"] > 2500
+    assert vstats["foreign"] >= 2450 and vstats["bad_data"] > 2500
 
 
 def test_bad_link_busy_port_and_no_peer_errors(tmp_path):
@@ -272,7 +275,7 @@ def test_latency_loss_and_noise_options(tmp_path):
 
 
 @pytest.mark.realtime
-def test_ctrl_c_on_the_stack_disarms_and_keeps_the_logs(tmp_path):
+def test_ctrl_c_on_the_stack_lands_and_keeps_the_logs(tmp_path):
     off, veh = fly(tmp_path, ["--task", "nt03"], [], "ctrl_c")
     try:
         veh.wait_event("armed", 20)
@@ -284,11 +287,14 @@ def test_ctrl_c_on_the_stack_disarms_and_keeps_the_logs(tmp_path):
             raise AssertionError(
                 f"the stack did not exit on SIGINT; stderr: {''.join(off.err)}"
             ) from None
-        disarmed = veh.wait_event("disarmed", 10)
+        # PX4 refuses a disarm in the air: the stack hands over to the vehicle's landing
+        descent = veh.wait_event("descent", 10)
+        disarmed = veh.wait_event("disarmed", 30)
     finally:
         off.kill()
         veh.kill()
-    assert rc == 130 and disarmed["reason"] == "commanded"
+    assert rc == 130 and descent["reason"] == "land commanded"
+    assert disarmed["reason"] == "landed"
     log = tmp_path / "ctrl_c"
     assert len((log / "offboard.csv").read_text().splitlines()) > 100
     assert (log / "offboard.tlog").stat().st_size > 10_000 and (log / "summary.json").exists()
