@@ -1,0 +1,111 @@
+"""MAVLink endpoints over real UDP sockets: sequence numbers, peer filtering, signing."""
+
+from __future__ import annotations
+
+import hashlib
+import time
+
+import pytest
+from pymavlink.dialects.v20 import common as mavlink2
+
+from mavlink_bridge import codec
+from mavlink_bridge.link import LinkError, MavEndpoint, load_signing_key
+
+
+def _pair(key_a=None, key_b=None, peers_b=(1,)):
+    a = MavEndpoint("udp:127.0.0.1:0", 1, 191, peer_systems=None, signing_key=key_a).open()
+    b = MavEndpoint(
+        f"udpout:127.0.0.1:{a.local_port}", 1, 1, peer_systems=peers_b, signing_key=key_b
+    ).open()
+    return a, b
+
+
+def _receive(ep, n, timeout_s=2.0):
+    out, deadline = [], time.monotonic() + timeout_s
+    while len(out) < n and time.monotonic() < deadline:
+        out += ep.poll(0.05)
+    return out
+
+
+def test_every_message_sent_carries_the_next_sequence_number():
+    a, b = _pair()
+    try:
+        for _ in range(300):  # wraps past 255
+            assert b.send(codec.stack_heartbeat())
+        got = _receive(a, 300)
+        seqs = [m.get_seq() for m in got]
+        assert len(seqs) == 300 and seqs == [i % 256 for i in range(300)]
+        assert b.sequence == 300 % 256
+    finally:
+        a.close()
+        b.close()
+
+
+def test_a_message_that_never_left_uses_no_number():
+    ep = MavEndpoint("udp:127.0.0.1:0", 1, 1).open()  # listening, no peer yet
+    try:
+        assert not ep.send(codec.stack_heartbeat()) and ep.sequence == 0
+        ep.skip_sequence()  # a message "lost on the way" does use one
+        assert ep.sequence == 1
+    finally:
+        ep.close()
+
+
+def test_signed_links_accept_signed_and_count_the_rest(tmp_path):
+    key = hashlib.sha256(b"hr01").digest()
+    a, b = _pair(key_a=key, key_b=key)
+    unsigned = MavEndpoint(f"udpout:127.0.0.1:{a.local_port}", 1, 1).open()
+    wrong = MavEndpoint(
+        f"udpout:127.0.0.1:{a.local_port}", 1, 1, signing_key=hashlib.sha256(b"x").digest()
+    ).open()
+    try:
+        for ep in (b, unsigned, wrong):
+            for _ in range(5):
+                ep.send(codec.arm_command(True))
+        got = _receive(a, 5)
+        time.sleep(0.2)
+        got += a.poll(0.0)
+        assert len(got) == 5 and all(m.get_type() == "COMMAND_LONG" for m in got)
+        assert a.stats.bad_signature == 10 and a.stats.bad_data == 0
+    finally:
+        for ep in (a, b, unsigned, wrong):
+            ep.close()
+
+
+def test_messages_from_other_systems_are_dropped_and_counted():
+    a, b = _pair()
+    other = MavEndpoint(f"udpout:127.0.0.1:{a.local_port}", 42, 1).open()
+    try:
+        # b hears only system 1: a's replies from 1 pass, a stranger's do not
+        other.send(mavlink2.MAVLink_heartbeat_message(2, 12, 0, 0, 0, 3))
+        got = _receive(a, 1)
+        assert got and got[0].get_srcSystem() == 42  # a listens to everyone
+        to_b = MavEndpoint("udp:127.0.0.1:0", 42, 1, peer_systems=None).open()
+        b2 = MavEndpoint(f"udpout:127.0.0.1:{to_b.local_port}", 1, 1).open()
+        b2.send(codec.stack_heartbeat())
+        _receive(to_b, 1)
+        to_b.send(codec.stack_heartbeat())  # system 42 -> b2, which hears only system 1
+        time.sleep(0.2)
+        assert b2.poll(0.0) == [] and b2.stats.foreign == 1
+        to_b.close()
+        b2.close()
+    finally:
+        for ep in (a, b, other):
+            ep.close()
+
+
+def test_signing_key_files(tmp_path):
+    raw = tmp_path / "raw.key"
+    raw.write_bytes(bytes(range(32)))
+    hexkey = tmp_path / "hex.key"
+    hexkey.write_text(bytes(range(32)).hex() + "\n")
+    phrase = tmp_path / "phrase.key"
+    phrase.write_text("correct horse\n")
+    assert load_signing_key(raw) == load_signing_key(hexkey) == bytes(range(32))
+    assert load_signing_key(phrase) == hashlib.sha256(b"correct horse").digest()
+    empty = tmp_path / "empty.key"
+    empty.write_text("  \n")
+    with pytest.raises(LinkError, match="empty"):
+        load_signing_key(empty)
+    with pytest.raises(LinkError, match="cannot read"):
+        load_signing_key(tmp_path / "missing.key")
