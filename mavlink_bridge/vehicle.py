@@ -342,7 +342,7 @@ class SimulatedVehicle:
             if self._for_us(msg.target_system, msg.target_component):
                 self._send(
                     m2.MAVLink_mission_count_message(
-                        msg.get_srcSystem(), msg.get_srcComponent(), 0, msg.mission_type, 0
+                        msg.get_srcSystem(), msg.get_srcComponent(), 0, msg.mission_type
                     )
                 )
         elif kind in ("MISSION_COUNT", "MISSION_CLEAR_ALL"):
@@ -352,7 +352,7 @@ class SimulatedVehicle:
                 )
                 self._send(
                     m2.MAVLink_mission_ack_message(
-                        msg.get_srcSystem(), msg.get_srcComponent(), result, msg.mission_type, 0
+                        msg.get_srcSystem(), msg.get_srcComponent(), result, msg.mission_type
                     )
                 )
         elif kind == "PING":
@@ -707,8 +707,14 @@ class SimulatedVehicle:
             self._check_command_timeout(now)
             lock = self.cfg.lockstep and self.offboard and self.armed
             timeout = min(next_heartbeat, next_tick if not lock else now + 0.05) - now
-            # lockstep and flying itself (landing, say): nobody to wait for, run fast
-            free_run = self.cfg.lockstep and self.descending and self.commander.mode is FlightMode.LAND
+            # lockstep, landing on its own and told to exit when landed: nobody to wait for,
+            # run fast (a vehicle that stays up for a ground station lands in real time)
+            free_run = (
+                self.cfg.lockstep
+                and self.cfg.exit_when_landed
+                and self.descending
+                and self.commander.mode is FlightMode.LAND
+            )
             if free_run:
                 timeout = 0.0
             if self._outbox:

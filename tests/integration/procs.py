@@ -65,6 +65,12 @@ class Proc:
             f"no {name!r} event from {self.args[0]} in {timeout_s} s; stderr: {''.join(self.err)[-2000:]}"
         )
 
+    def all_events(self) -> list[dict[str, Any]]:
+        """Every event printed so far (waited for or not)."""
+        while not self.events.empty():
+            self.seen.append(self.events.get())
+        return self.seen
+
     def wait(self, timeout_s: float = 120.0) -> int:
         rc = self.popen.wait(timeout=timeout_s)
         time.sleep(0.05)  # let the drain threads finish

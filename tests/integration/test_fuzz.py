@@ -194,6 +194,7 @@ def test_hostile_frames_during_a_flight_are_counted_and_change_nothing(tmp_path)
     assert result["rejected_heartbeats"] > 0
     assert 0.99 * counts["actuators"] <= stats["rejected_commands"] <= counts["actuators"]
     assert 0.99 * counts["commands"] <= stats["rejected_command_long"] <= counts["commands"]
+    assert stats["handler_errors"] == 0  # no frame made a handler raise
     # none reached the rotors: the vehicle took exactly the stack's commands
     assert stats["commands"] <= result["cycles"] + 5
     # the flight went on: every cycle flown, tracking as without the fuzzer, landed on command

@@ -1,0 +1,148 @@
+"""A MAVSDK session against the simulated vehicle, run inside its own network namespace.
+
+Started by ``test_ground_stations.py`` as ``unshare -n python mavsdk_session.py DIR``: brings
+the namespace's loopback up, starts ``flightstack vehicle`` sending to 127.0.0.1:14540 and
+MAVSDK-Python (which starts its bundled gRPC ``mavsdk_server``, listening on all interfaces
+of this namespace only), exercises telemetry, info, param and action, and prints one JSON
+line with what it saw.  Exit code 0 unless the session itself broke.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import fcntl
+import json
+import socket
+import struct
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+SIOCGIFFLAGS, SIOCSIFFLAGS, IFF_UP = 0x8913, 0x8914, 0x1
+
+
+def loopback_up() -> None:
+    """A new network namespace's lo is down: bring it up (what ``ip link set lo up`` does)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        ifr = struct.pack("16sH14s", b"lo", 0, b"")
+        flags = struct.unpack("16sH14s", fcntl.ioctl(s, SIOCGIFFLAGS, ifr))[1]
+        fcntl.ioctl(s, SIOCSIFFLAGS, struct.pack("16sH14s", b"lo", flags | IFF_UP, b""))
+
+
+async def first(gen, timeout_s: float):
+    async def get():
+        async for v in gen:
+            return v
+
+    return await asyncio.wait_for(get(), timeout_s)
+
+
+async def session(out: dict) -> None:
+    from mavsdk_grpc import System
+
+    drone = System()
+    await drone.connect(system_address="udpin://127.0.0.1:14540")
+    await first(_connected(drone), 30)
+    tel = drone.telemetry
+    out["first_s"] = {}
+    for name, gen in (
+        ("attitude", tel.attitude_euler()),
+        ("position", tel.position()),
+        ("home", tel.home()),
+        ("flight_mode", tel.flight_mode()),
+        ("armed", tel.armed()),
+        ("landed_state", tel.landed_state()),
+        ("health", tel.health()),
+    ):
+        t0 = time.monotonic()
+        value = await first(gen, 10)
+        out["first_s"][name] = round(time.monotonic() - t0, 3)
+        if name == "home":
+            out["home_lat"] = value.latitude_deg
+        elif name == "flight_mode":
+            out["flight_mode"] = value.name
+        elif name == "health":
+            out["health_all_ok"] = all(
+                getattr(value, f)
+                for f in (
+                    "is_gyrometer_calibration_ok",
+                    "is_accelerometer_calibration_ok",
+                    "is_magnetometer_calibration_ok",
+                    "is_local_position_ok",
+                    "is_global_position_ok",
+                    "is_home_position_ok",
+                    "is_armable",
+                )
+            )
+    version = await asyncio.wait_for(drone.info.get_version(), 10)
+    out["version"] = {
+        "flight_sw_major": version.flight_sw_major,
+        "flight_sw_minor": version.flight_sw_minor,
+        "flight_sw_patch": version.flight_sw_patch,
+    }
+    out["version_type"] = version.flight_sw_version_type.name
+    params = await asyncio.wait_for(drone.param.get_all_params(), 30)
+    out["params"] = len(params.float_params) + len(params.int_params)
+    out["actions"] = {}
+    alt = [0.0]
+
+    async def watch_altitude():
+        async for p in tel.position():
+            alt[0] = max(alt[0], p.relative_altitude_m)
+
+    watcher = asyncio.ensure_future(watch_altitude())
+    for step, call, settle in (
+        ("arm", drone.action.arm, 0.5),
+        ("takeoff", drone.action.takeoff, 6.0),
+        ("hold", drone.action.hold, 1.0),
+        ("land", drone.action.land, 0.0),
+    ):
+        try:
+            await asyncio.wait_for(call(), 10)
+            out["actions"][step] = "ok"
+        except Exception as exc:  # noqa: BLE001 - reported, the test judges
+            out["actions"][step] = repr(exc)
+        await asyncio.sleep(settle)
+    t0 = time.monotonic()
+    async for state in tel.landed_state():
+        if state.name == "ON_GROUND" or time.monotonic() - t0 > 30:
+            out["landed"] = state.name
+            break
+    try:
+        await asyncio.wait_for(drone.action.disarm(), 10)
+        out["actions"]["disarm"] = "ok"
+    except Exception as exc:  # noqa: BLE001 - auto-disarm may have come first: PX4 accepts
+        out["actions"]["disarm"] = repr(exc)
+    out["max_rel_alt_m"] = alt[0]
+    watcher.cancel()
+
+
+async def _connected(drone):
+    async for state in drone.core.connection_state():
+        if state.is_connected:
+            yield state
+
+
+def main() -> int:
+    work = Path(sys.argv[1])
+    loopback_up()
+    veh = subprocess.Popen(
+        [sys.executable, "-m", "flightstack", "vehicle", "--link", "udpout:127.0.0.1:14540"],
+        stdout=(work / "mavsdk_vehicle.log").open("w"),
+        stderr=subprocess.STDOUT,
+    )
+    out: dict = {}
+    try:
+        asyncio.run(asyncio.wait_for(session(out), 180))
+    except Exception as exc:  # noqa: BLE001 - the JSON says where it stopped
+        out["error"] = repr(exc)
+    finally:
+        veh.terminate()
+        veh.wait(10)
+    print(json.dumps(out))
+    return 0 if "error" not in out else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,354 @@
+"""Real ground stations against the simulated vehicle: MAVProxy as system 255 beside our stack,
+MAVSDK (its gRPC mavsdk_server) in a network namespace of its own, and the command rules
+(addressing, allow-list, signing) checked from a raw client.  All traffic is on 127.0.0.1."""
+
+from __future__ import annotations
+
+import json
+import re
+import struct
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from pymavlink.dialects.v20 import common as mavlink2
+
+from dynamics.vehicle import default_urdf_path, load_vehicle
+from mavlink_bridge.link import MavEndpoint, free_udp_port
+from mavlink_bridge.px4.airframe import airframe_values
+from mavlink_bridge.px4.params import vehicle_params
+from tests.integration.ground import MavProxy
+from tests.integration.procs import Proc, fly
+
+STATUS_MESSAGES = (
+    "SYS_STATUS",
+    "EXTENDED_SYS_STATE",
+    "ATTITUDE",
+    "ATTITUDE_QUATERNION",
+    "LOCAL_POSITION_NED",
+    "GLOBAL_POSITION_INT",
+    "HOME_POSITION",
+    "BATTERY_STATUS",
+    "ODOMETRY",
+    "HEARTBEAT",
+)
+
+
+def _loss_lines(tlog: Path) -> list[str]:
+    """The losses pymavlink's ``mavlogdump.py --show-loss`` reports in ``tlog``.
+
+    pymavlink 2.4.50 reads a .tlog through its mmap reader, which scans the whole file once and
+    rewinds without resetting its sequence tracking: it prints one spurious "lost N" at the
+    first message of each source even for a perfect log (an ideal 600-message file shows
+    "lost 254").  Those lines are left out; every other "lost" line is a real gap.
+    """
+    out = subprocess.run(
+        [sys.executable, "-m", "pymavlink.tools.mavlogdump", "--show-loss", "--show-source", str(tlog)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=True,
+    ).stdout.splitlines()
+    assert len(out) > 1000, "mavlogdump read (almost) nothing"
+    seen: set[str] = set()
+    lost, first = [], False
+    for line in out:
+        if line.startswith("lost "):
+            if not first:
+                lost.append(line)
+            continue
+        source = line[line.rfind("srcSystem=") :]
+        first = source not in seen
+        seen.add(source)
+    return lost
+
+
+def test_the_loss_check_sees_a_real_gap_and_only_that(tmp_path):
+    mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+
+    def tlog(path: Path, skip_at: int | None) -> Path:
+        with path.open("wb") as f:
+            for i in range(1200):
+                data = mavlink2.MAVLink_attitude_message(i, 0, 0, 0, 0, 0, 0).pack(mav)
+                mav.seq = (mav.seq + (3 if i == skip_at else 1)) % 256
+                f.write(struct.pack(">Q", 1_700_000_000_000_000 + i * 1000) + data)
+        return path
+
+    assert _loss_lines(tlog(tmp_path / "ideal.tlog", None)) == []
+    assert _loss_lines(tlog(tmp_path / "gap.tlog", 700)) == ["lost 2 messages"]
+
+
+def test_mavproxy_follows_a_flight_and_flies_the_vehicle(tmp_path):
+    gcs_port = free_udp_port()
+    mp = MavProxy(gcs_port, tmp_path)
+    off, veh = fly(
+        tmp_path,
+        ["--task", "nt03", "--rate-hz", "100"],
+        [
+            "--lockstep",
+            "--rate-hz",
+            "100",
+            "--gcs-link",
+            f"udpout:127.0.0.1:{gcs_port}",
+            "--tlog",
+            str(tmp_path / "vehicle.tlog"),
+        ],
+        "stack",
+    )
+    try:
+        mp.expect("Detected vehicle 1:1", 30)
+        table = vehicle_params(
+            airframe_values(load_vehicle(default_urdf_path())), rate_hz=100, physics_hz=1000
+        )
+        mp.expect(f"Received {len(table)} parameters", 60)  # the download completes
+        mp.expect("Mode OFFBOARD", 60)
+        assert off.wait(300) == 0, "".join(off.err)[-2000:]
+        mp.expect("Mode LAND", 30)
+        veh.wait_event("disarmed", 60)
+        mp.expect("DISARMED", 10)  # from the next 1 Hz heartbeat
+        # the whole flight: not one message lost on the ground station's link
+        line = mp.command("link", "% loss")
+        assert re.search(r"\b0 lost, 0\.0% loss", line), line
+        expected = airframe_values(load_vehicle(default_urdf_path()))["CA_ROTOR0_PX"]
+        shown = mp.command("param show CA_ROTOR0_PX", "CA_ROTOR0_PX")
+        assert float(shown.split()[-1]) == pytest.approx(expected, abs=1e-6)
+        mark = len(mp.lines)
+        mp.send("status")
+        for name in STATUS_MESSAGES:
+            mp.expect(f": {name} {{", 10, since=mark)
+        # MAVProxy flies it: arm and disarm on the ground, take off, Hold, land
+        mp.command("arm throttle", "ARMED")
+        mp.command("disarm", "DISARMED")
+        mp.command("arm throttle", "ARMED")
+        mp.command("takeoff 3", "Mode TAKEOFF")
+        mp.expect("Mode LOITER", 30, since=len(mp.lines) - 1)  # Hold at the take-off altitude
+        mp.command("long NAV_LAND", "Mode LAND")
+        mp.command("long DO_SET_MODE 1 4 3", "Mode LOITER")  # Hold interrupts the landing
+        mp.command("long NAV_LAND", "Mode LAND")
+        mp.expect("DISARMED", 30, since=len(mp.lines) - 1)  # auto-disarm on the ground
+        line = mp.command("link", "% loss")
+        assert re.search(r"\b0 lost, 0\.0% loss", line), line
+    finally:
+        mp.close()
+        off.kill()
+        veh.kill()
+    events = [e["event"] for e in veh.all_events()]
+    assert events.count("armed") == 3 and events.count("disarmed") == 3
+    # neither side's own log shows a gap in anyone's sequence numbers
+    assert _loss_lines(tmp_path / "vehicle.tlog") == []
+    assert _loss_lines(tmp_path / "stack" / "offboard.tlog") == []
+
+
+class _Client:
+    """A raw pymavlink client (a ground station) listening for the vehicle."""
+
+    def __init__(self, system: int = 255, component: int = 190, key: bytes | None = None):
+        self.ep = MavEndpoint(
+            "udp:127.0.0.1:0", system, component, peer_systems=(1,), signing_key=key
+        ).open()
+
+    def vehicle(self, *args: str) -> Proc:
+        veh = Proc("vehicle", "--link", f"udpout:127.0.0.1:{self.ep.local_port}", *args)
+        self.wait("HEARTBEAT", 20)
+        return veh
+
+    def wait(self, kind: str, timeout_s: float = 3.0, **match):
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            for m in self.ep.poll(0.05):
+                if m.get_type() == kind and all(getattr(m, k) == v for k, v in match.items()):
+                    return m
+        return None
+
+    def command(self, command: int, *params: float, target=(1, 1)):
+        p = [float(x) for x in params] + [0.0] * (7 - len(params))
+        self.ep.send(mavlink2.MAVLink_command_long_message(*target, command, 0, *p))
+        return self.wait("COMMAND_ACK", 2.0, command=command)
+
+    def armed(self) -> bool:
+        hb = self.wait("HEARTBEAT", 3.0)
+        assert hb is not None
+        return bool(hb.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
+
+
+ARM = mavlink2.MAV_CMD_COMPONENT_ARM_DISARM
+
+
+def test_commands_are_obeyed_from_any_system_only_when_addressed_to_the_vehicle(tmp_path):
+    gcs = _Client(255, 190)
+    veh = gcs.vehicle()
+    try:
+        assert gcs.command(ARM, 1, target=(42, 99)) is None  # for someone else: ignored
+        assert not gcs.armed()
+        ack = gcs.command(ARM, 1, target=(1, 1))
+        assert ack.result == mavlink2.MAV_RESULT_ACCEPTED
+        assert (ack.target_system, ack.target_component) == (255, 190)  # answered to the sender
+        assert gcs.armed()
+        assert gcs.command(ARM, 0, target=(0, 0)).result == mavlink2.MAV_RESULT_ACCEPTED
+        assert gcs.command(mavlink2.MAV_CMD_USER_1).result == mavlink2.MAV_RESULT_UNSUPPORTED
+        # PING and TIMESYNC are answered to the asker
+        gcs.ep.send(mavlink2.MAVLink_ping_message(123, 7, 0, 0))
+        pong = gcs.wait("PING", 2.0, seq=7)
+        assert pong is not None and (pong.target_system, pong.target_component) == (255, 190)
+        gcs.ep.send(mavlink2.MAVLink_timesync_message(0, 555))
+        assert gcs.wait("TIMESYNC", 2.0, ts1=555) is not None
+        # the mission protocol says "no mission"
+        gcs.ep.send(mavlink2.MAVLink_mission_request_list_message(1, 1, 0))
+        count = gcs.wait("MISSION_COUNT", 2.0)
+        assert count is not None and count.count == 0 and count.target_system == 255
+        gcs.ep.send(mavlink2.MAVLink_mission_count_message(1, 1, 3, 0))  # an upload: refused
+        ack = gcs.wait("MISSION_ACK", 2.0)
+        assert ack is not None and ack.type == mavlink2.MAV_MISSION_UNSUPPORTED
+        # parameters: read one by name, set one, refuse a read-only one with the old value
+        gcs.ep.send(mavlink2.MAVLink_param_request_read_message(1, 1, b"COM_OF_LOSS_T", -1))
+        assert gcs.wait("PARAM_VALUE", 2.0).param_value == pytest.approx(0.5)
+        gcs.ep.send(mavlink2.MAVLink_param_set_message(1, 1, b"COM_OF_LOSS_T", 0.9, 9))
+        assert gcs.wait("PARAM_VALUE", 2.0).param_value == pytest.approx(0.9)
+        gcs.ep.send(mavlink2.MAVLink_param_set_message(1, 1, b"CA_ROTOR0_PX", 9.0, 9))
+        assert gcs.wait("PARAM_VALUE", 2.0).param_value == pytest.approx(0.358)
+        # one message on request; a stream's rate changed
+        ack = gcs.command(mavlink2.MAV_CMD_REQUEST_MESSAGE, mavlink2.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+        assert ack.result == mavlink2.MAV_RESULT_ACCEPTED and gcs.wait("AUTOPILOT_VERSION", 2.0)
+        ack = gcs.command(mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, 30, 20_000)  # ATTITUDE 50 Hz
+        assert ack.result == mavlink2.MAV_RESULT_ACCEPTED
+        time.sleep(0.3)
+        gcs.ep.poll(0.0)
+        t0, n = time.monotonic(), 0
+        while time.monotonic() - t0 < 2.0:
+            n += sum(m.get_type() == "ATTITUDE" for m in gcs.ep.poll(0.05))
+        assert 80 <= n <= 110, n  # 50 Hz for 2 s (the default is 15 Hz)
+    finally:
+        veh.popen.terminate()
+        exit_event = veh.wait_event("exit", 10)
+        veh.kill()
+        gcs.ep.close()
+    assert exit_event["stats"]["commands_not_for_us"] == 1
+    assert exit_event["stats"]["handler_errors"] == 0
+
+
+def test_only_allowed_systems_command(tmp_path):
+    gcs = _Client(255, 190)
+    veh = gcs.vehicle("--allow-systems", "1,254")
+    try:
+        ack = gcs.command(ARM, 1)
+        assert ack.result == mavlink2.MAV_RESULT_DENIED and not gcs.armed()
+        ack = gcs.command(mavlink2.MAV_CMD_REQUEST_MESSAGE, mavlink2.MAVLINK_MSG_ID_HOME_POSITION)
+        assert ack.result == mavlink2.MAV_RESULT_ACCEPTED  # asking is allowed, commanding is not
+    finally:
+        veh.popen.terminate()
+        exit_event = veh.wait_event("exit", 10)
+        veh.kill()
+        gcs.ep.close()
+    assert exit_event["stats"]["commands_refused"] == 1 and not exit_event["armed"]
+
+
+def test_with_signing_unsigned_commands_are_ignored_and_counted(tmp_path):
+    key_file = tmp_path / "hr01.key"
+    key_file.write_text("a passphrase only the lab knows\n")
+    from mavlink_bridge.link import load_signing_key
+
+    key = load_signing_key(key_file)
+    signed = _Client(255, 190, key=key)
+    veh = signed.vehicle("--signing-key", str(key_file))
+    stranger = MavEndpoint(f"udpout:127.0.0.1:{veh_port(veh)}", 255, 191).open()
+    try:
+        for _ in range(5):  # unsigned ARM from a ground station without the key
+            stranger.send(mavlink2.MAVLink_command_long_message(1, 1, ARM, 0, 1, 0, 0, 0, 0, 0, 0))
+        time.sleep(0.5)
+        assert not signed.armed()
+        assert signed.command(ARM, 1).result == mavlink2.MAV_RESULT_ACCEPTED and signed.armed()
+        assert signed.command(ARM, 0).result == mavlink2.MAV_RESULT_ACCEPTED
+    finally:
+        stranger.close()
+        veh.popen.terminate()
+        exit_event = veh.wait_event("exit", 10)
+        veh.kill()
+        signed.ep.close()
+    assert exit_event["link"]["bad_signature"] >= 5
+
+
+def veh_port(veh: Proc) -> int:
+    return int(veh.wait_event("started", 20)["local_port"])
+
+
+def test_a_signed_flight_flies(tmp_path):
+    key_file = tmp_path / "k"
+    key_file.write_text("hr01 lab key\n")
+    off, veh = fly(
+        tmp_path,
+        ["--task", "nt03", "--duration-s", "8", "--signing-key", str(key_file)],
+        ["--lockstep", "--exit-when-landed", "--signing-key", str(key_file)],
+        "signed",
+    )
+    try:
+        assert off.wait(120) == 0, "".join(off.err)[-2000:]
+        veh.wait(60)
+    finally:
+        off.kill()
+        veh.kill()
+    result = off.stdout_json()
+    assert result["cycles"] == 800 and result["link"]["bad_signature"] == 0
+    assert veh.wait_event("exit", 1)["link"]["bad_signature"] == 0
+
+
+@pytest.mark.realtime
+def test_offboard_loss_holds_and_the_stack_says_why(tmp_path):
+    off, veh = fly(
+        tmp_path,
+        ["--task", "nt03", "--rate-hz", "100"],
+        ["--rate-hz", "100", "--loss-action", "hold"],
+        "hold",
+    )
+    try:
+        veh.wait_event("offboard", 30)
+        time.sleep(8.0)  # airborne at 2 m
+        off.popen.send_signal(19)  # SIGSTOP: the stack stalls, setpoints stop
+        failsafe = veh.wait_event("failsafe", 5)
+        time.sleep(1.0)
+        off.popen.send_signal(18)  # SIGCONT: it wakes to a vehicle in Hold
+        rc = off.wait(30)
+    finally:
+        off.kill()
+        veh.popen.terminate()
+        exit_event = veh.wait_event("exit", 10)
+        veh.kill()
+    assert failsafe["action"] == "AUTO.LOITER" and "no actuator command" in failsafe["reason"]
+    assert rc == 6, "".join(off.err)
+    assert "left OFFBOARD (now AUTO.LOITER)" in "".join(off.err)
+    assert exit_event["armed"] and exit_event["mode"] == "AUTO.LOITER"
+    assert exit_event["z_m"] > 1.5  # it held its height instead of landing
+
+
+MAVSDK_SESSION = Path(__file__).with_name("mavsdk_session.py")
+
+
+def test_mavsdk_connects_reads_telemetry_and_flies(tmp_path):
+    """MAVSDK-Python's gRPC server listens on all interfaces, so the whole session (vehicle,
+    mavsdk_server, client) runs in a network namespace of its own: nothing is reachable from
+    outside the machine, and the namespace's loopback is the only network it has."""
+    cmd = ["unshare", "-n", sys.executable, str(MAVSDK_SESSION), str(tmp_path)]
+    if not _is_root():
+        cmd.insert(1, "-r")  # a user namespace maps us to root inside, for the network one
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=240)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    result = json.loads(proc.stdout.strip().splitlines()[-1])
+    for name in ("attitude", "position", "home", "flight_mode", "armed", "landed_state", "health"):
+        assert result["first_s"][name] < 5.0, (name, result["first_s"])
+    assert result["flight_mode"] == "HOLD" and result["health_all_ok"]
+    assert result["home_lat"] == pytest.approx(47.397742, abs=1e-6)
+    for step in ("arm", "takeoff", "hold", "land", "disarm"):
+        assert result["actions"][step] == "ok", result["actions"]
+    assert result["max_rel_alt_m"] > 2.0 and result["landed"] == "ON_GROUND"
+    table = vehicle_params(
+        airframe_values(load_vehicle(default_urdf_path())), rate_hz=100, physics_hz=1000
+    )
+    assert result["params"] == len(table)  # every parameter, floats and ints
+    assert result["version"]["flight_sw_minor"] >= 0 and result["version_type"] == "DEV"
+
+
+def _is_root() -> bool:
+    import os
+
+    return os.geteuid() == 0
