@@ -8,7 +8,12 @@ run, is the host's wake-up latency: a process that only sleeps 1 ms in ``select`
 same scheduling class, for as long as one flight; every gap above ``3 ms`` is a stall that no
 code of ours causes.
 
+With ``--compare-telemetry`` the runs alternate between the vehicle's PX4 telemetry (SYS_STATUS,
+ATTITUDE, positions, home, battery at PX4's default rates) and ``--telemetry minimal`` (ODOMETRY
+and HEARTBEAT only): the cost of the ground-station streams, with its baseline in the same run.
+
 Run: ``.venv/bin/python bench/bench_realtime.py --runs 20 --rate-hz 250``
+or ``.venv/bin/python bench/bench_realtime.py --runs 6 --rate-hz 100 --compare-telemetry``
 """
 
 from __future__ import annotations
@@ -57,12 +62,12 @@ def wakeup_latency_ms(seconds: float) -> np.ndarray:
     return np.array([float(x) for x in out.split()])
 
 
-def flight(tmp: Path, name: str, rate_hz: int) -> dict:
+def flight(tmp: Path, name: str, rate_hz: int, telemetry: str = "px4") -> dict:
     rt = ["--rt-priority", "10"]
     off, veh, rc = fly_to_end(
         tmp,
         ["--task", "nt03", "--rate-hz", str(rate_hz), *rt],
-        ["--rate-hz", str(rate_hz), "--exit-when-landed", *rt],
+        ["--rate-hz", str(rate_hz), "--exit-when-landed", "--telemetry", telemetry, *rt],
         name,
     )
     if rc != 0:
@@ -75,7 +80,15 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=20)
     parser.add_argument("--rate-hz", type=int, default=250)
     parser.add_argument("--json", type=Path, default=None, help="write every run's stats here")
+    parser.add_argument(
+        "--compare-telemetry",
+        action="store_true",
+        help="alternate PX4 telemetry and --telemetry minimal runs, and compare them",
+    )
     args = parser.parse_args()
+    if args.compare_telemetry:
+        compare_telemetry(args)
+        return
     runs = []
     t0 = time.perf_counter()
     with TemporaryDirectory() as d:
@@ -117,6 +130,37 @@ def main() -> None:
     )
     if args.json:
         args.json.write_text(json.dumps({"runs": runs, "rate_hz": args.rate_hz}, indent=1))
+
+
+def compare_telemetry(args: argparse.Namespace) -> None:
+    by: dict[str, list[dict]] = {"px4": [], "minimal": []}
+    t0 = time.perf_counter()
+    with TemporaryDirectory() as d:
+        for i in range(args.runs):
+            kind = "px4" if i % 2 == 0 else "minimal"
+            stats = flight(Path(d), f"r{i}", args.rate_hz, kind)
+            by[kind].append(stats)
+            rt = stats["round_trip_ms"]
+            print(
+                f"run {i + 1:>2}/{args.runs} ({kind:>7}): missed {stats['missed_cycles']:>3} of "
+                f"{stats['commands']}, round trip p50 {rt['median']:.3f} p99 {rt['p99']:.3f} "
+                f"max {rt['max']:.2f} ms [{time.perf_counter() - t0:.0f} s]",
+                flush=True,
+            )
+    print(f"\nNT03 at {args.rate_hz} Hz, {args.runs} real-time flights alternating:")
+    print("| telemetry | flights | missed cycles (total) | round trip p50 | p99 | p99.9 | max |")
+    print("|---|---|---|---|---|---|---|")
+    for kind, runs in by.items():
+        if not runs:
+            continue
+        med = {k: statistics.median(r["round_trip_ms"][k] for r in runs) for k in ("median", "p99", "p99_9")}
+        print(
+            f"| {kind} | {len(runs)} | {sum(r['missed_cycles'] for r in runs)} of "
+            f"{sum(r['commands'] for r in runs)} | {med['median']:.3f} ms | {med['p99']:.3f} ms | "
+            f"{med['p99_9']:.3f} ms | {max(r['round_trip_ms']['max'] for r in runs):.2f} ms |"
+        )
+    if args.json:
+        args.json.write_text(json.dumps({"rate_hz": args.rate_hz, **by}, indent=1))
 
 
 if __name__ == "__main__":

@@ -98,6 +98,7 @@ class VehicleConfig:
     home: tuple[float, float, float] = tm.DEFAULT_HOME
     allow_systems: tuple[int, ...] | None = None  # None: any system may command
     signing_key: str | None = None  # a key file (see mavlink_bridge.link.load_signing_key)
+    telemetry: str = "px4"  # "px4": PX4's default streams; "minimal": ODOMETRY and HEARTBEAT
 
     def __post_init__(self) -> None:
         if not (1.0 <= self.rate_hz <= 1000.0):
@@ -133,6 +134,8 @@ class VehicleConfig:
             raise ValueError("wind and turbulence act through the rotor aerodynamics: aero on")
         if self.stats_interval_s < 0:
             raise ValueError(f"stats_interval_s must be >= 0, got {self.stats_interval_s}")
+        if self.telemetry not in ("px4", "minimal"):
+            raise ValueError(f"telemetry must be px4 or minimal, got {self.telemetry!r}")
         if self.allow_systems is not None:
             bad = [s for s in self.allow_systems if not (1 <= s <= 255)]
             if bad or not self.allow_systems:
@@ -244,7 +247,8 @@ class SimulatedVehicle:
                 signing_key=key,
                 signing_link_id=i,
             )
-            self.links.append(_Link(ep, tm.StreamSet(1.0 / config.rate_hz)))
+            streams = tm.StreamSet(1.0 / config.rate_hz, minimal=config.telemetry == "minimal")
+            self.links.append(_Link(ep, streams))
         self.ep = self.links[0].ep
         self._reply_to: _Link = self.links[0]
 

@@ -58,6 +58,13 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help="MAVLink 2 signing on every link: a file of 32 bytes, 64 hex digits or a passphrase",
     )
     p.add_argument(
+        "--telemetry",
+        choices=("px4", "minimal"),
+        default="px4",
+        help="px4: PX4's default streams (SYS_STATUS, ATTITUDE, positions, home, battery ...); "
+        "minimal: ODOMETRY and HEARTBEAT only (clients may still ask for more)",
+    )
+    p.add_argument(
         "--loss-action",
         choices=("land", "hold"),
         default="land",
@@ -125,6 +132,7 @@ def run(args: argparse.Namespace) -> int:
             allow_systems=args.allow_systems,
             signing_key=str(args.signing_key) if args.signing_key else None,
             loss_action=args.loss_action,
+            telemetry=args.telemetry,
             urdf=str(args.urdf),
             rate_hz=args.rate_hz,
             physics_hz=args.physics_hz,

@@ -277,10 +277,11 @@ class StreamSet:
     is sent by the control loop itself, so it only appears here when a client changed it.
     """
 
-    def __init__(self, control_period_s: float) -> None:
+    def __init__(self, control_period_s: float, minimal: bool = False) -> None:
+        """``minimal``: only ODOMETRY (and the heartbeat) until a client asks for more."""
         self.control_period_s = control_period_s
         self.interval_s: dict[int, float | None] = {
-            k: 1.0 / hz for k, hz in DEFAULT_RATES_HZ.items()
+            k: None if minimal else 1.0 / hz for k, hz in DEFAULT_RATES_HZ.items()
         }
         self.interval_s[ODOMETRY] = control_period_s
         self._next: dict[int, float] = {}

@@ -18,7 +18,14 @@ from mavlink_bridge.px4 import telemetry as tm
 from mavlink_bridge.px4.airframe import airframe_values, mav_type
 from mavlink_bridge.px4.commander import Commander
 from mavlink_bridge.px4.modes import FlightMode, custom_mode, mode_name, split_custom_mode
-from mavlink_bridge.px4.params import INT32, REAL32, ParamError, decode_value, encode_value, vehicle_params
+from mavlink_bridge.px4.params import (
+    INT32,
+    REAL32,
+    ParamError,
+    decode_value,
+    encode_value,
+    vehicle_params,
+)
 from tests.helpers import multirotor_urdf, write
 
 m2 = mavlink2
