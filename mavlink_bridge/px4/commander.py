@@ -13,7 +13,7 @@ Rules (PX4's where PX4 has one):
 * DO_SET_MODE to OFFBOARD, AUTO.TAKEOFF, AUTO.LOITER (Hold) or AUTO.LAND; other PX4 modes are
   unsupported here (this vehicle has no pilot sticks); MAV_CMD_NAV_TAKEOFF climbs to param7
   (AMSL, as PX4 reads it; NaN or lower: MIS_TAKEOFF_ALT above home), then holds;
-  MAV_CMD_NAV_LAND lands; MAV_CMD_NAV_LOITER_UNLIM holds (what MAVProxy's ``loiter`` sends);
+  MAV_CMD_NAV_LAND lands; MAV_CMD_NAV_LOITER_UNLIM holds (what pymavlink's ``set_mode_loiter()`` sends);
 * offboard loss: armed in OFFBOARD with no setpoint for COM_OF_LOSS_T, the action
   COM_OBL_RC_ACT names (4 Land, 5 Hold);
 * after landing (on the ground for COM_DISARM_LAND in a flight that left the ground, or in
@@ -178,7 +178,7 @@ class Commander:
             self._set_mode(mode, state, "commanded")
             self.in_failsafe = False
             return ACCEPTED
-        if command == mavlink2.MAV_CMD_NAV_LOITER_UNLIM:  # Hold where it is (MAVProxy's `loiter`)
+        if command == mavlink2.MAV_CMD_NAV_LOITER_UNLIM:  # Hold where it is (pymavlink's set_mode_loiter)
             self._set_mode(FlightMode.HOLD, state, "commanded")
             return ACCEPTED
         if command == mavlink2.MAV_CMD_NAV_TAKEOFF:

@@ -253,6 +253,13 @@ def test_streams_run_at_px4_default_rates_and_obey_set_message_interval():
     assert s.set_interval(m2.MAVLINK_MSG_ID_ATTITUDE, 0) and s.interval_us(30) == round(1e6 / 15)
 
 
+def test_minimal_telemetry_streams_nothing_until_asked():
+    s = tm.StreamSet(0.01, minimal=True)
+    assert all(s.due(k * 0.01) == [] for k in range(500)) and s.odometry_every_tick()
+    assert s.set_interval(m2.MAVLINK_MSG_ID_SYS_STATUS, 0)  # back to PX4's default: 1 Hz
+    assert sum(len(s.due(k * 0.01)) for k in range(500, 1000)) in (5, 6)
+
+
 def test_encoded_telemetry_is_the_state_in_ned_and_frd(hr01_path):
     from dynamics.frames import quat_from_euler_zyx
 
