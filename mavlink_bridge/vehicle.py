@@ -52,6 +52,7 @@ from mavlink_bridge.px4 import telemetry as tm
 from mavlink_bridge.px4.airframe import airframe_values, mav_type
 from mavlink_bridge.px4.commander import COMMANDER_COMMANDS, Commander
 from mavlink_bridge.px4.modes import FlightMode
+from mavlink_bridge.px4.param_files import apply_param_file, read_param_file
 from mavlink_bridge.px4.params import OBL_ACTIONS, ParamError, vehicle_params
 from mavlink_bridge.px4.position_control import PositionGains, position_command
 
@@ -85,8 +86,10 @@ class VehicleConfig:
     loss: float = 0.0
     noise: bool = False
     seed: int = 0
-    command_timeout_s: float = 0.5  # COM_OF_LOSS_T
-    loss_action: str = "land"  # COM_OBL_RC_ACT: land (4) or hold (5)
+    # COM_OF_LOSS_T [s] and COM_OBL_RC_ACT ("land" 4, "hold" 5); None: the parameter file's
+    # value, else 0.5 s and land.  Given here, they win over the file.
+    command_timeout_s: float | None = None
+    loss_action: str | None = None
     velocity_frame: str = "body_frd"
     max_sim_s: float | None = None
     stats_interval_s: float = 0.0  # > 0: a "stats" event this often (wall clock)
@@ -99,6 +102,7 @@ class VehicleConfig:
     allow_systems: tuple[int, ...] | None = None  # None: any system may command
     signing_key: str | None = None  # a key file (see mavlink_bridge.link.load_signing_key)
     telemetry: str = "px4"  # "px4": PX4's default streams; "minimal": ODOMETRY and HEARTBEAT
+    params_file: str | None = None  # a px4-params file (qgc or airframe format)
 
     def __post_init__(self) -> None:
         if not (1.0 <= self.rate_hz <= 1000.0):
@@ -116,11 +120,11 @@ class VehicleConfig:
             raise ValueError(
                 "--loss needs real-time mode: in lockstep a lost ODOMETRY stalls vehicle time"
             )
-        if not (0.05 <= self.command_timeout_s <= 60.0):
+        if self.command_timeout_s is not None and not (0.05 <= self.command_timeout_s <= 60.0):
             raise ValueError(
                 f"command_timeout_s (COM_OF_LOSS_T) must be in [0.05, 60], got {self.command_timeout_s}"
             )
-        if self.loss_action not in LOSS_ACTIONS:
+        if self.loss_action is not None and self.loss_action not in LOSS_ACTIONS:
             raise ValueError(f"loss_action must be land or hold, got {self.loss_action!r}")
         if self.lockstep:
             periods = self.latency_ms * 1e-3 * self.rate_hz
@@ -183,10 +187,14 @@ class SimulatedVehicle:
             airframe_values(self.vehicle),
             rate_hz=config.rate_hz,
             physics_hz=config.physics_hz,
-            offboard_loss_s=config.command_timeout_s,
-            loss_action=LOSS_ACTIONS[config.loss_action],
             signing=config.signing_key is not None,
         )
+        if config.params_file:
+            apply_param_file(self.params, read_param_file(config.params_file), config.params_file)
+        if config.command_timeout_s is not None:
+            self.params.set("COM_OF_LOSS_T", config.command_timeout_s)
+        if config.loss_action is not None:
+            self.params.set("COM_OBL_RC_ACT", LOSS_ACTIONS[config.loss_action])
         self.params.on_change = self._param_changed
         self.gains = self._gains()
         self.commander = Commander(self.params, home_z_m=float(start.p_W[2]), home_alt_amsl_m=config.home[2])

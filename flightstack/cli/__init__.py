@@ -10,10 +10,20 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from flightstack.cli import demo, experiments, inspect, offboard, results, sim, tune, vehicle
+from flightstack.cli import (
+    demo,
+    experiments,
+    inspect,
+    offboard,
+    px4_params,
+    results,
+    sim,
+    tune,
+    vehicle,
+)
 from flightstack.cli.common import EXIT_USAGE, UsageError
 
-SUBCOMMANDS = (inspect, sim, vehicle, offboard, demo, experiments, tune, results)
+SUBCOMMANDS = (inspect, sim, vehicle, offboard, px4_params, demo, experiments, tune, results)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -34,10 +44,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     from flightstack.runtime.runner import RunError
     from flightstack.tasks import TaskError
     from mavlink_bridge.link import LinkError
+    from mavlink_bridge.px4.param_files import ParamFileError
 
     try:
         return int(args._run(args))
-    except (VehicleModelError, ControllerError, TaskError, RunError, LinkError, UsageError) as exc:
+    except (
+        VehicleModelError,
+        ControllerError,
+        TaskError,
+        RunError,
+        LinkError,
+        UsageError,
+        ParamFileError,
+    ) as exc:
         print(f"flightstack {args._name}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:

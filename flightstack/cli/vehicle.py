@@ -58,6 +58,13 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help="MAVLink 2 signing on every link: a file of 32 bytes, 64 hex digits or a passphrase",
     )
     p.add_argument(
+        "--params",
+        type=Path,
+        default=None,
+        help="a parameter file of `flightstack px4-params` (qgc or airframe): its failsafe and "
+        "offboard values are flown; its geometry must match the URDF",
+    )
+    p.add_argument(
         "--telemetry",
         choices=("px4", "minimal"),
         default="px4",
@@ -67,8 +74,9 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument(
         "--loss-action",
         choices=("land", "hold"),
-        default="land",
-        help="what the vehicle does when offboard commands stop (PX4's COM_OBL_RC_ACT 4/5)",
+        default=None,
+        help="what the vehicle does when offboard commands stop (PX4's COM_OBL_RC_ACT 4/5; "
+        "default land, or the --params file's)",
     )
     add_vehicle_args(p)
     p.add_argument("--rate-hz", type=RATE_HZ, default=100.0, help="odometry/control rate")
@@ -93,8 +101,9 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument(
         "--command-timeout-s",
         type=Number(float, low=0.05, high=60.0),
-        default=0.5,
-        help="offboard-loss failsafe after this command gap (PX4's COM_OF_LOSS_T)",
+        default=None,
+        help="offboard-loss failsafe after this command gap (PX4's COM_OF_LOSS_T; default "
+        "0.5, or the --params file's)",
     )
     p.add_argument("--velocity-frame", choices=("body_frd", "local_ned"), default="body_frd")
     p.add_argument(
@@ -133,6 +142,7 @@ def run(args: argparse.Namespace) -> int:
             signing_key=str(args.signing_key) if args.signing_key else None,
             loss_action=args.loss_action,
             telemetry=args.telemetry,
+            params_file=str(args.params) if args.params else None,
             urdf=str(args.urdf),
             rate_hz=args.rate_hz,
             physics_hz=args.physics_hz,

@@ -1,0 +1,53 @@
+"""``flightstack px4-params``: the PX4 parameters of a fully-actuated URDF, as a file to upload."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from flightstack.cli.common import add_vehicle_args
+
+NAME = "px4-params"
+
+
+def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    p = sub.add_parser(
+        NAME,
+        help="write the PX4 airframe (CA_* geometry, failsafe and offboard parameters) of a URDF",
+        description="The PX4 parameters of a fully-actuated URDF: MAV_TYPE, CA_AIRFRAME 0, "
+        "CA_METHOD 0, CA_ROTOR_COUNT, CA_ROTORn_PX/PY/PZ/AX/AY/AZ/CT/KM in PX4's FRD body frame, "
+        "THR_MDL_FAC, and the offboard/failsafe parameters the simulated vehicle honours. "
+        "`flightstack vehicle --params FILE` flies the same file.",
+    )
+    add_vehicle_args(p, positional=True)
+    p.add_argument(
+        "--format",
+        choices=("qgc", "airframe"),
+        default="qgc",
+        help="qgc: QGroundControl's parameter file; airframe: a PX4 init.d airframe script",
+    )
+    p.add_argument("--out", type=Path, default=None, help="write here (default: stdout)")
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    from dynamics.vehicle import load_vehicle
+    from mavlink_bridge.px4.airframe import airframe_values
+    from mavlink_bridge.px4.param_files import airframe_file, qgc_file
+    from mavlink_bridge.px4.params import vehicle_params
+
+    vehicle = load_vehicle(args.urdf, args.rotor_params)  # refuses an under-actuated URDF
+    table = vehicle_params(airframe_values(vehicle), rate_hz=100.0, physics_hz=1000.0)
+    write = qgc_file if args.format == "qgc" else airframe_file
+    text = write(table, vehicle.name, Path(args.urdf).name)
+    if args.out is None:
+        sys.stdout.write(text)
+    else:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = args.out.with_name(args.out.name + ".tmp")
+        tmp.write_text(text)
+        tmp.replace(args.out)  # never a half-written file where the user expects one
+        n = sum(1 for line in text.splitlines() if line and not line.startswith(("#", ".")))
+        print(f"flightstack px4-params: wrote {n} parameters to {args.out}", file=sys.stderr)
+    return 0
