@@ -72,6 +72,10 @@ class RunConfig:
     turbulence: str = "none"
     delay_ms: float = 0.0
     command_delay_ms: float = 0.0
+    # "motors": the controller commands the rotors; "attitude": through PX4's inner loop
+    # (attitude and rate control, allocator, thrust model; SPEC §13) at inner_hz
+    setpoint: str = "motors"
+    inner_hz: float = 500.0
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
@@ -102,6 +106,14 @@ class RunConfig:
             raise RunError("wind and turbulence act through the rotor aerodynamics: add --aero on")
         for name in ("delay_ms", "command_delay_ms"):
             self.delay_periods(name)
+        if self.setpoint not in ("motors", "attitude"):
+            raise RunError(f"setpoint must be motors or attitude, got {self.setpoint!r}")
+        if self.setpoint == "attitude":
+            ratio = self.physics_hz / self.inner_hz
+            if self.inner_hz > self.physics_hz or abs(ratio - round(ratio)) > 1e-9:
+                raise RunError(
+                    f"inner_hz ({self.inner_hz:g}) must divide physics_hz ({self.physics_hz:g})"
+                )
 
     def delay_periods(self, name: str = "delay_ms") -> int:
         """A delay as a whole number of control periods (refused when it is not one)."""
@@ -230,6 +242,7 @@ def run_closed_loop(
     d_meas, d_cmd = cfg.delay_periods("delay_ms"), cfg.delay_periods("command_delay_ms")
     samples: deque[State] = deque(maxlen=d_meas + 1)
     commands: deque[Vec] = deque([sim.motors_command0()] * d_cmd, maxlen=d_cmd + 1)
+    px4 = _Px4Path(cfg, vehicle, sim) if cfg.setpoint == "attitude" else None
     for k in range(n):
         state = sim.state
         log["p"][k], log["v"][k], log["q"][k], log["w"][k] = (
@@ -239,18 +252,22 @@ def run_closed_loop(
             state.w_B,
         )
         samples.append(noise.apply(state) if noise else state)
-        u = controller.update(t_grid[k], samples[0], reference_row(table, k))
+        ref_k = reference_row(table, k)
+        u = controller.update(t_grid[k], samples[0], ref_k)
         log["u"][k] = u
-        commands.append(u)
+        commands.append(px4.setpoint(controller, u, ref_k) if px4 is not None else u)
         # NaN in the state reaches u through every controller, so u is checked every cycle and
         # the full state and the error bound every tenth.
         if not math.isfinite(float(u.sum())) or k % 10 == 0:
             diverged = _divergence(state, u, table["p"][k], cfg.divergence_bound_m, t_grid[k])
             if diverged:
                 break
-        u_rotors = commands[0]
-        for _ in range(sub):
-            sim.step(u_rotors)
+        if px4 is not None:
+            px4.fly(commands[0], sub)
+        else:
+            u_rotors = commands[0]
+            for _ in range(sub):
+                sim.step(u_rotors)
         if progress is not None and k % 1000 == 0:
             progress(t_grid[k])
     wall = time.perf_counter() - wall0
@@ -297,6 +314,46 @@ def _divergence(state: State, u: Vec, p_r: Vec, bound_m: float, t: float) -> str
             f"position error {err:.2f} m exceeds the divergence bound {bound_m} m at t = {t:.3f} s"
         )
     return None
+
+
+class _Px4Path:
+    """The controller flies through PX4's offboard interface: its output becomes an attitude
+    setpoint (:mod:`flightstack.runtime.setpoints`) that PX4's inner loop
+    (:mod:`mavlink_bridge.px4.inner_loop`, HR01-tuned gains) turns into rotor commands at
+    ``inner_hz`` between the physics steps, as the simulated vehicle does."""
+
+    def __init__(self, cfg: RunConfig, vehicle: VehicleModel, sim: Simulator) -> None:
+        from mavlink_bridge.px4.airframe import airframe_values
+        from mavlink_bridge.px4.inner_loop import InnerLoop, tuned_gains
+
+        from flightstack.runtime.setpoints import AttitudePath
+
+        values = airframe_values(vehicle)
+        att, rate = tuned_gains(values, vehicle.inertia_kg_m2)
+        self.loop = InnerLoop(values, vehicle.max_speed_hz, att, rate)
+        self.path = AttitudePath(vehicle, sim.allocation)
+        self.sim = sim
+        self.every = int(round(cfg.physics_hz / cfg.inner_hz))
+        self.dt = 1.0 / cfg.inner_hz
+        self._i = 0
+        self._u = np.zeros(vehicle.n_rotors)
+
+    def setpoint(self, controller: Any, u: Vec, ref: Any) -> Any:
+        return self.path.setpoint(controller, u, ref)
+
+    def fly(self, sp: Any, sub: int) -> None:
+        from dynamics.frames import flu_to_frd, q_enu_flu_to_ned_frd
+
+        if not isinstance(sp, np.ndarray):  # the start-up command of a delay line is a u
+            self.loop.set_attitude(sp.q_ned_frd, sp.thrust_body)
+        for _ in range(sub):
+            if self._i % self.every == 0:
+                s = self.sim.state
+                self._u = self.loop.update(
+                    q_enu_flu_to_ned_frd(s.q_WB), flu_to_frd(s.w_B), self.dt, self.sim.on_ground
+                )
+            self._i += 1
+            self.sim.step(self._u)
 
 
 def physics_nt03(controller: str = "hc", rate_hz: float = 100.0, aero: bool = True) -> RunConfig:
