@@ -28,6 +28,7 @@ from dynamics.frames import (
     quat_to_rot,
 )
 from dynamics.state import State
+from mavlink_bridge import dialect  # noqa: F401 - SET_ATTITUDE_TARGET with thrust_body
 
 Vec = NDArray[Any]  # float arrays; shapes are given in the docstrings
 
@@ -252,3 +253,125 @@ def command_ack(command: int, result: int) -> mavlink2.MAVLink_command_ack_messa
     return mavlink2.MAVLink_command_ack_message(
         command, result, 0, 0, STACK_SYSTEM, STACK_COMPONENT
     )
+
+
+# --- PX4's offboard setpoints (SPEC §13) ----------------------------------------------------
+
+ATT_IGNORE_ROLL_RATE, ATT_IGNORE_PITCH_RATE, ATT_IGNORE_YAW_RATE = 1, 2, 4
+ATT_THRUST_BODY_SET, ATT_IGNORE_THRUST, ATT_IGNORE_ATTITUDE = 32, 64, 128
+
+
+@dataclass(frozen=True)
+class AttitudeTarget:
+    """A decoded SET_ATTITUDE_TARGET, as PX4's mavlink_receiver.cpp reads it.
+
+    ``q_ned_frd`` is None in the body-rate branch (then ``rates_frd`` holds the rates); the
+    thrust is a normalised FRD vector: ``thrust_body`` when bit 32 is set (attitude branch
+    only), else ``(0, 0, -thrust)``.
+    """
+
+    time_boot_ms: int
+    q_ned_frd: Vec | None
+    rates_frd: Vec | None
+    yaw_rate_rad_s: float
+    thrust_frd: Vec
+
+
+def encode_attitude_target(
+    q_ned_frd: Vec, thrust_body: Vec, time_boot_ms: int
+) -> mavlink2.MAVLink_set_attitude_target_message:
+    """Attitude + 3-D normalised thrust (type_mask: body rates ignored, bit 32 set)."""
+    q = np.asarray(q_ned_frd, dtype=float)
+    t = np.asarray(thrust_body, dtype=float)
+    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(t))):
+        raise CodecError("attitude setpoint has non-finite values; not sent")
+    mask = ATT_IGNORE_ROLL_RATE | ATT_IGNORE_PITCH_RATE | ATT_IGNORE_YAW_RATE | ATT_THRUST_BODY_SET
+    return mavlink2.MAVLink_set_attitude_target_message(
+        int(time_boot_ms) & 0xFFFFFFFF,
+        VEHICLE_SYSTEM,
+        VEHICLE_COMPONENT,
+        mask,
+        [float(x) for x in q],
+        0.0,
+        0.0,
+        0.0,
+        float(min(1.0, max(0.0, -t[2]))),  # the scalar thrust, for readers without bit 32
+        [float(x) for x in t],
+    )
+
+
+def decode_attitude_target(msg: mavlink2.MAVLink_set_attitude_target_message) -> AttitudeTarget:
+    """SET_ATTITUDE_TARGET -> :class:`AttitudeTarget`; refuses what PX4 would not fly."""
+    mask = int(msg.type_mask)
+    thrust_body = list(getattr(msg, "thrust_body", [0.0, 0.0, 0.0]))
+    vals = [*msg.q, msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate, msg.thrust, *thrust_body]
+    if not all(math.isfinite(v) for v in vals):
+        raise CodecError("SET_ATTITUDE_TARGET has non-finite values")
+    if mask & ATT_IGNORE_THRUST:
+        raise CodecError("SET_ATTITUDE_TARGET without thrust is not flown")
+    if not mask & ATT_IGNORE_ATTITUDE:
+        q = np.array(msg.q, dtype=float)
+        n = float(np.linalg.norm(q))
+        if abs(n - 1.0) > 1e-3:
+            raise CodecError(f"SET_ATTITUDE_TARGET quaternion norm {n:.4f} is not 1")
+        if mask & ATT_THRUST_BODY_SET:
+            thrust = np.array(thrust_body, dtype=float)
+        else:
+            thrust = np.array([0.0, 0.0, -float(msg.thrust)])
+        if np.any(np.abs(thrust) > 1.0 + 1e-6):
+            raise CodecError("SET_ATTITUDE_TARGET thrust outside [-1, 1]")
+        yaw_rate = 0.0 if mask & ATT_IGNORE_YAW_RATE else float(msg.body_yaw_rate)
+        return AttitudeTarget(int(msg.time_boot_ms), q / n, None, yaw_rate, thrust)
+    # body-rate branch: the scalar thrust alone (PX4 ignores thrust_body here)
+    if not (0.0 <= msg.thrust <= 1.0 + 1e-6):
+        raise CodecError("SET_ATTITUDE_TARGET thrust outside [0, 1]")
+    rates = np.array(
+        [
+            0.0 if mask & ATT_IGNORE_ROLL_RATE else msg.body_roll_rate,
+            0.0 if mask & ATT_IGNORE_PITCH_RATE else msg.body_pitch_rate,
+            0.0 if mask & ATT_IGNORE_YAW_RATE else msg.body_yaw_rate,
+        ],
+        dtype=float,
+    )
+    return AttitudeTarget(int(msg.time_boot_ms), None, rates, 0.0, np.array([0.0, 0.0, -float(msg.thrust)]))
+
+
+POS_IGNORE_POSITION, POS_IGNORE_VELOCITY, POS_IGNORE_YAW = 0b111, 0b111000, 1024
+
+
+@dataclass(frozen=True)
+class PositionTarget:
+    """A decoded SET_POSITION_TARGET_LOCAL_NED in our frames (ENU): position and/or velocity."""
+
+    p_W: Vec | None
+    v_W: Vec | None
+    yaw_enu_rad: float | None
+
+
+def decode_position_target(
+    msg: mavlink2.MAVLink_set_position_target_local_ned_message,
+) -> PositionTarget:
+    if msg.coordinate_frame != mavlink2.MAV_FRAME_LOCAL_NED:
+        raise CodecError(
+            f"SET_POSITION_TARGET_LOCAL_NED frame {msg.coordinate_frame} is not MAV_FRAME_LOCAL_NED"
+        )
+    mask = int(msg.type_mask)
+    p = v = None
+    yaw = None
+    if not mask & POS_IGNORE_POSITION:
+        raw = [msg.x, msg.y, msg.z]
+        if not all(math.isfinite(x) and abs(x) < MAX_ODOMETRY_POSITION_M for x in raw):
+            raise CodecError("position setpoint not finite or out of range")
+        p = ned_to_enu(np.array(raw, dtype=float))
+    if not mask & POS_IGNORE_VELOCITY:
+        raw = [msg.vx, msg.vy, msg.vz]
+        if not all(math.isfinite(x) and abs(x) < MAX_ODOMETRY_SPEED_M_S for x in raw):
+            raise CodecError("velocity setpoint not finite or out of range")
+        v = ned_to_enu(np.array(raw, dtype=float))
+    if p is None and v is None:
+        raise CodecError("SET_POSITION_TARGET_LOCAL_NED with neither position nor velocity")
+    if not mask & POS_IGNORE_YAW:
+        if not math.isfinite(msg.yaw):
+            raise CodecError("yaw setpoint not finite")
+        yaw = math.pi / 2.0 - float(msg.yaw)  # NED heading -> ENU yaw
+    return PositionTarget(p, v, yaw)

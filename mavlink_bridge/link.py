@@ -33,6 +33,8 @@ from typing import Any, BinaryIO
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from mavlink_bridge import dialect  # noqa: F401 - SET_ATTITUDE_TARGET with thrust_body
+
 LINK_FORMS = "udp:HOST:PORT, udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT or serial:DEVICE:BAUD"
 
 

@@ -747,6 +747,9 @@ class SimulatedVehicle:
                     ticked = True
             now = time.monotonic()
             self._flush(now)
+            # a message just handled may have started lockstep (OFFBOARD): no wall tick then,
+            # or a second sample would be in flight and the run would depend on timing
+            lock = self.cfg.lockstep and self.offboard and self.armed
             if free_run:
                 next_tick = min(next_tick, now)
             if not lock and not ticked and now >= next_tick:

@@ -20,6 +20,7 @@ import math
 import struct
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
+from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
 
@@ -141,8 +142,13 @@ def vehicle_params(
     offboard_loss_s: float = 0.5,
     loss_action: int = 4,
     signing: bool = False,
+    inner: tuple[Any, Any] | None = None,
 ) -> ParamTable:
-    """The parameter table of the simulated vehicle (PX4 names where PX4 has the parameter)."""
+    """The parameter table of the simulated vehicle (PX4 names where PX4 has the parameter).
+
+    ``inner``: the (AttitudeGains, RateGains) of PX4's inner loop the vehicle runs on the
+    attitude path (:func:`~.inner_loop.tuned_gains`); PX4's defaults when None.
+    """
     int_names = {"MAV_TYPE", "CA_AIRFRAME", "CA_METHOD", "CA_ROTOR_COUNT"}
     params = [
         Param(n, float(v), INT32 if n in int_names else REAL32, doc="from the URDF")
@@ -174,4 +180,58 @@ def vehicle_params(
         Param("HRV_PHYS_HZ", physics_hz, REAL32, doc="physics rate [Hz], --physics-hz"),
         Param("HRV_SIGNING", 1 if signing else 0, INT32, doc="MAVLink 2 signing, --signing-key"),
     ]
+    params += inner_loop_params(*(inner or (None, None)))
     return ParamTable(params)
+
+
+def inner_loop_params(att: Any = None, rate: Any = None) -> list[Param]:
+    """MC_* gains and limits of PX4's attitude and rate controllers, IMU_GYRO_RATEMAX."""
+    from mavlink_bridge.px4.inner_loop import AttitudeGains, RateGains
+
+    att = att or AttitudeGains()
+    rate = rate or RateGains()
+    out = [
+        Param("MC_ROLL_P", att.roll_p, REAL32, True, 0.0, 50.0, doc="roll attitude gain [1/s]"),
+        Param("MC_PITCH_P", att.pitch_p, REAL32, True, 0.0, 50.0, doc="pitch attitude gain"),
+        Param("MC_YAW_P", att.yaw_p, REAL32, True, 0.0, 50.0, doc="yaw attitude gain"),
+        Param("MC_YAW_WEIGHT", att.yaw_weight, REAL32, True, 0.0, 1.0, doc="yaw weight"),
+        Param("IMU_GYRO_RATEMAX", 500, INT32, True, allowed=(100, 200, 250, 500, 1000),
+              doc="inner-loop rate [Hz] (must divide the physics rate)"),
+        Param("IMU_DGYRO_CUTOFF", rate.d_cutoff_hz, REAL32, True, 1.0, 200.0,
+              doc="rate derivative low-pass [Hz]"),
+    ]
+    for axis, name, lim_name in ((0, "ROLL", "RR"), (1, "PITCH", "PR"), (2, "YAW", "YR")):
+        out += [
+            Param(f"MC_{name}RATE_P", rate.p[axis], REAL32, True, 0.0, 5.0, doc="rate P"),
+            Param(f"MC_{name}RATE_I", rate.i[axis], REAL32, True, 0.0, 20.0, doc="rate I"),
+            Param(f"MC_{name}RATE_D", rate.d[axis], REAL32, True, 0.0, 1.0, doc="rate D"),
+            Param(f"MC_{name}RATE_FF", rate.ff[axis], REAL32, True, 0.0, 5.0, doc="rate FF"),
+            Param(f"MC_{lim_name}_INT_LIM", rate.int_lim[axis], REAL32, True, 0.0, 1.0,
+                  doc="rate integral limit"),
+            Param(f"MC_{name}RATE_MAX", math.degrees(att.rate_max_rad_s[axis]), REAL32, True,
+                  0.0, 1800.0, doc="body-rate limit [deg/s]"),
+        ]
+    return out
+
+
+def inner_loop_gains(table: ParamTable) -> tuple[Any, Any]:
+    """(AttitudeGains, RateGains) from the table's MC_* values."""
+    from mavlink_bridge.px4.inner_loop import AttitudeGains, RateGains
+
+    names = ("ROLL", "PITCH", "YAW")
+    att = AttitudeGains(
+        roll_p=table["MC_ROLL_P"],
+        pitch_p=table["MC_PITCH_P"],
+        yaw_p=table["MC_YAW_P"],
+        yaw_weight=table["MC_YAW_WEIGHT"],
+        rate_max_rad_s=tuple(math.radians(table[f"MC_{n}RATE_MAX"]) for n in names),  # type: ignore[arg-type]
+    )
+    rate = RateGains(
+        p=tuple(table[f"MC_{n}RATE_P"] for n in names),  # type: ignore[arg-type]
+        i=tuple(table[f"MC_{n}RATE_I"] for n in names),  # type: ignore[arg-type]
+        d=tuple(table[f"MC_{n}RATE_D"] for n in names),  # type: ignore[arg-type]
+        ff=tuple(table[f"MC_{n}RATE_FF"] for n in names),  # type: ignore[arg-type]
+        int_lim=tuple(table[f"MC_{k}_INT_LIM"] for k in ("RR", "PR", "YR")),  # type: ignore[arg-type]
+        d_cutoff_hz=table["IMU_DGYRO_CUTOFF"],
+    )
+    return att, rate

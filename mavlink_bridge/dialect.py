@@ -1,0 +1,110 @@
+"""MAVLink 2 ``common`` as pymavlink ships it, plus the one field it lacks that PX4 needs.
+
+SET_ATTITUDE_TARGET gained the extension field ``thrust_body`` (float[3], normalised thrust
+in the body frame) in mavlink/mavlink PR #1600 (2021), for PX4's 3-D thrust setpoints
+(PX4-Autopilot PR #16994, the fully-actuated offboard path of SPEC §13).  The ``common``
+dialect bundled with pymavlink 2.4.50 does not carry it, so a message packed by pymavlink
+would lose the field and one received would drop it.  This module replaces that one message
+class with the upstream definition: the same id, CRC extra (extensions do not enter it) and
+base payload, the three floats appended as MAVLink 2 extensions are; a sender that omits
+them is read with zeros, as MAVLink 2 prescribes.  Importing it is enough
+(:mod:`mavlink_bridge.link` and :mod:`mavlink_bridge.codec` do).
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Sequence
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+_Base = mavlink2.MAVLink_message
+
+
+class MAVLink_set_attitude_target_message(_Base):  # noqa: N801 - pymavlink's naming
+    """SET_ATTITUDE_TARGET (#82) with the ``thrust_body`` extension (upstream common.xml)."""
+
+    id = mavlink2.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET
+    msgname = "SET_ATTITUDE_TARGET"
+    fieldnames = [
+        "time_boot_ms",
+        "target_system",
+        "target_component",
+        "type_mask",
+        "q",
+        "body_roll_rate",
+        "body_pitch_rate",
+        "body_yaw_rate",
+        "thrust",
+        "thrust_body",
+    ]
+    ordered_fieldnames = [
+        "time_boot_ms",
+        "q",
+        "body_roll_rate",
+        "body_pitch_rate",
+        "body_yaw_rate",
+        "thrust",
+        "target_system",
+        "target_component",
+        "type_mask",
+        "thrust_body",
+    ]
+    fieldtypes = ["uint32_t", "uint8_t", "uint8_t", "uint8_t"] + ["float"] * 6
+    fielddisplays_by_name = {"type_mask": "bitmask"}
+    fieldenums_by_name = {"type_mask": "ATTITUDE_TARGET_TYPEMASK"}
+    fieldunits_by_name = {
+        "time_boot_ms": "ms",
+        "body_roll_rate": "rad/s",
+        "body_pitch_rate": "rad/s",
+        "body_yaw_rate": "rad/s",
+    }
+    native_format = bytearray(b"<IfffffBBBf")
+    orders = [0, 6, 7, 8, 1, 2, 3, 4, 5, 9]
+    lengths = [1, 4, 1, 1, 1, 1, 1, 1, 1, 3]
+    array_lengths = [0, 4, 0, 0, 0, 0, 0, 0, 0, 3]
+    crc_extra = 49
+    unpacker = struct.Struct("<I4fffffBBB3f")
+    instance_field = None
+    instance_offset = -1
+
+    def __init__(
+        self,
+        time_boot_ms: int,
+        target_system: int,
+        target_component: int,
+        type_mask: int,
+        q: Sequence[float],
+        body_roll_rate: float,
+        body_pitch_rate: float,
+        body_yaw_rate: float,
+        thrust: float,
+        thrust_body: Sequence[float] = (0.0, 0.0, 0.0),
+    ) -> None:
+        _Base.__init__(self, self.id, self.msgname)
+        self._fieldnames = self.fieldnames
+        self._instance_field = self.instance_field
+        self._instance_offset = self.instance_offset
+        self.time_boot_ms = time_boot_ms
+        self.target_system = target_system
+        self.target_component = target_component
+        self.type_mask = type_mask
+        self.q = q
+        self.body_roll_rate = body_roll_rate
+        self.body_pitch_rate = body_pitch_rate
+        self.body_yaw_rate = body_yaw_rate
+        self.thrust = thrust
+        self.thrust_body = list(thrust_body)
+
+    def pack(self, mav: mavlink2.MAVLink, force_mavlink1: bool = False) -> bytes:
+        q, tb = self.q, self.thrust_body
+        payload = self.unpacker.pack(
+            self.time_boot_ms, q[0], q[1], q[2], q[3], self.body_roll_rate,
+            self.body_pitch_rate, self.body_yaw_rate, self.thrust, self.target_system,
+            self.target_component, self.type_mask, tb[0], tb[1], tb[2],
+        )  # fmt: skip
+        return self._pack(mav, self.crc_extra, payload, force_mavlink1=force_mavlink1)
+
+
+mavlink2.MAVLink_set_attitude_target_message = MAVLink_set_attitude_target_message  # type: ignore[misc]
+mavlink2.mavlink_map[mavlink2.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET] = MAVLink_set_attitude_target_message
