@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from dynamics.frames import quat_from_euler_zyx
+from dynamics.frames import flu_to_frd, q_enu_flu_to_ned_frd, quat_from_euler_zyx
 from dynamics.motors import MotorConfig
 from dynamics.sensors import MeasurementNoise, NoiseConfig
 from dynamics.simulator import Simulator, SimulatorConfig
@@ -51,10 +51,11 @@ from mavlink_bridge.link import LinkError, MavEndpoint, load_signing_key
 from mavlink_bridge.px4 import telemetry as tm
 from mavlink_bridge.px4.airframe import airframe_values, mav_type
 from mavlink_bridge.px4.commander import COMMANDER_COMMANDS, Commander
+from mavlink_bridge.px4.inner_loop import InnerLoop, tuned_gains
 from mavlink_bridge.px4.modes import FlightMode
 from mavlink_bridge.px4.param_files import apply_param_file, read_param_file
-from mavlink_bridge.px4.params import OBL_ACTIONS, ParamError, vehicle_params
-from mavlink_bridge.px4.position_control import PositionGains, position_command
+from mavlink_bridge.px4.params import OBL_ACTIONS, ParamError, inner_loop_gains, vehicle_params
+from mavlink_bridge.px4.position_control import PositionGains, Setpoint, position_command, yaw_of
 
 m2 = mavlink2
 # Commands that only ask for information: answered even from outside --allow-systems.
@@ -183,8 +184,10 @@ class SimulatedVehicle:
         )
         self.J = np.array(self.vehicle.inertia_kg_m2)
         self.mav_type = mav_type(self.vehicle.n_rotors)
+        self.airframe = airframe_values(self.vehicle)
         self.params = vehicle_params(
-            airframe_values(self.vehicle),
+            self.airframe,
+            inner=tuned_gains(self.airframe, self.vehicle.inertia_kg_m2),
             rate_hz=config.rate_hz,
             physics_hz=config.physics_hz,
             signing=config.signing_key is not None,
@@ -197,6 +200,13 @@ class SimulatedVehicle:
             self.params.set("COM_OBL_RC_ACT", LOSS_ACTIONS[config.loss_action])
         self.params.on_change = self._param_changed
         self.gains = self._gains()
+        self.inner = self._inner_loop()
+        self.sp_kind = "motors"  # what drives the rotors in OFFBOARD: motors, attitude, position
+        self.answering = False  # setpoints answer our samples one by one (the stack does)
+        self.position_sp: Setpoint | None = None
+        self._setpoint_wall: deque[float] = deque(maxlen=2)  # the last two setpoint arrivals
+        self._inner_i = 0
+        self._u_inner = np.zeros(self.vehicle.n_rotors)
         self.commander = Commander(self.params, home_z_m=float(start.p_W[2]), home_alt_amsl_m=config.home[2])
         self.geo = tm.Geodetic(config.home, start.p_W)
         self.uid = zlib.crc32(self.vehicle.source.encode()) if self.vehicle.source else 1
@@ -291,8 +301,26 @@ class SimulatedVehicle:
             descent_m_s=p["MPC_LAND_SPEED"],
         )
 
+    def _inner_loop(self) -> InnerLoop:
+        if self.cfg.physics_hz % self.params["IMU_GYRO_RATEMAX"]:
+            raise ValueError(
+                f"IMU_GYRO_RATEMAX ({self.params['IMU_GYRO_RATEMAX']:g} Hz) must divide the "
+                f"physics rate ({self.cfg.physics_hz:g} Hz)"
+            )
+        att, rate = inner_loop_gains(self.params)
+        return InnerLoop(self.airframe, self.vehicle.max_speed_hz, att, rate)
+
     def _param_changed(self, name: str, value: float) -> None:
         self.gains = self._gains()
+        if name.startswith(("MC_", "IMU_")):
+            old = self.inner
+            try:
+                self.inner = self._inner_loop()
+            except ValueError as exc:
+                self.event("param_refused", param=name, reason=str(exc))
+                return
+            self.inner.q_sp, self.inner.thrust_n = old.q_sp, old.thrust_n
+            self.inner.rates_sp = old.rates_sp
         self.event("param", param=name, value=value)
 
     def _snapshot(self) -> tm.Snapshot:
@@ -341,6 +369,11 @@ class SimulatedVehicle:
         kind = msg.get_type()
         if kind == "HIL_ACTUATOR_CONTROLS":
             return self._actuators(msg, now)
+        if kind == "SET_ATTITUDE_TARGET":
+            return self._attitude_target(msg, now)
+        if kind == "SET_POSITION_TARGET_LOCAL_NED":
+            self._position_target(msg)
+            return False
         if kind in ("COMMAND_LONG", "COMMAND_INT"):
             self._command(msg)
         elif kind == "PARAM_REQUEST_LIST":
@@ -403,11 +436,88 @@ class SimulatedVehicle:
         if taken is not None:  # the round trip of the very sample this command answers
             self.round_trip_s.append(now - taken)
         self.last_command_wall = now
+        self._setpoint_wall.append(time.monotonic())
         self.got_command = True
+        self.answering = True
+        self.sp_kind = "motors"
         if self.armed and self.offboard and codec.actuators_armed(msg):
             self.u_cmd = u
             self.commanding = True
         return self.commanding and self.offboard
+
+    def _setpoint_allowed(self, msg: Any) -> bool:
+        if not self._for_us(msg.target_system, msg.target_component):
+            self.stats["commands_not_for_us"] += 1
+            return False
+        if not self._allowed(msg):
+            self._reply_to.ep.stats.foreign += 1
+            return False
+        return True
+
+    def _attitude_target(self, msg: Any, now: float) -> bool:
+        """SET_ATTITUDE_TARGET as PX4 takes it; a lockstep tick when it answers the last
+        sample sent (its time_boot_ms is that sample's time)."""
+        if not self._setpoint_allowed(msg):
+            return False
+        try:
+            target = codec.decode_attitude_target(msg)
+        except codec.CodecError:
+            self.stats["rejected_commands"] += 1
+            return False
+        if target.q_ned_frd is not None:
+            self.inner.set_attitude(target.q_ned_frd, target.thrust_frd, target.yaw_rate_rad_s)
+        else:
+            assert target.rates_frd is not None
+            self.inner.set_rates(target.rates_frd, target.thrust_frd)
+        self.sp_kind = "attitude"
+        self.last_command_wall = now
+        self._setpoint_wall.append(time.monotonic())
+        answer_ms = self._last_odometry_usec // 1000
+        answers = target.time_boot_ms == (answer_ms & 0xFFFFFFFF) and self._last_odometry_usec > 0
+        if answers and self._last_command_usec <= self._last_odometry_usec:
+            self._last_command_usec = self._last_odometry_usec
+            self.stats["commands"] += 1
+            taken = self._taken_at.pop(self._last_odometry_usec, None)
+            if taken is not None:
+                self.round_trip_s.append(now - taken)
+            self.got_command = True
+        else:
+            answers = False
+        self.answering = answers
+        if self.armed and self.offboard:
+            self.commanding = True
+        return answers and self.commanding and self.offboard
+
+    def _position_target(self, msg: Any) -> None:
+        """SET_POSITION_TARGET_LOCAL_NED: a position and/or velocity for the onboard position
+        controller (the stand-in for PX4's), flown while the vehicle is in OFFBOARD."""
+        if not self._setpoint_allowed(msg):
+            return
+        try:
+            target = codec.decode_position_target(msg)
+        except codec.CodecError:
+            self.stats["rejected_commands"] += 1
+            return
+        state = self.sim.state
+        yaw = target.yaw_enu_rad if target.yaw_enu_rad is not None else yaw_of(state)
+        self.position_sp = Setpoint(
+            target.p_W if target.p_W is not None else np.array(state.p_W, dtype=float),
+            yaw,
+            v_W=target.v_W,
+            hold_position=target.p_W is not None,
+        )
+        self.sp_kind = "position"
+        self.answering = False
+        self.last_command_wall = time.monotonic()
+        self._setpoint_wall.append(self.last_command_wall)
+        if self.armed and self.offboard:
+            self.commanding = True
+
+    def _offboard_signal(self, now: float) -> bool:
+        """PX4's rule: OFFBOARD only while setpoints already stream (> 2 Hz, the last one
+        fresh): the last two arrived within 0.5 s of each other and of now."""
+        w = self._setpoint_wall
+        return len(w) == 2 and now - w[1] < 0.5 and w[1] - w[0] < 0.5
 
     def _ack(self, msg: Any, result: int) -> None:
         self._send(
@@ -432,6 +542,7 @@ class SimulatedVehicle:
             p = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7]
         if cmd in COMMANDER_COMMANDS:
             was_offboard = self.offboard
+            self.commander.offboard_signal = self._offboard_signal(time.monotonic())
             result = self.commander.command(cmd, p, self.sim.state, self.sim.on_ground, self.sim.t_s)
             if result != m2.MAV_RESULT_ACCEPTED:
                 self.stats["rejected_command_long"] += 1
@@ -539,7 +650,21 @@ class SimulatedVehicle:
         if not c.armed:
             return np.zeros(self.vehicle.n_rotors)
         if c.offboard:
-            return self.u_cmd if self.commanding else np.zeros(self.vehicle.n_rotors)
+            if not self.commanding:
+                return np.zeros(self.vehicle.n_rotors)
+            if self.sp_kind == "attitude":
+                return self._inner_command()
+            if self.sp_kind == "position" and self.position_sp is not None:
+                return position_command(
+                    self.sim.state,
+                    self.position_sp,
+                    self.sim.allocation,
+                    self.vehicle.mass_kg,
+                    self.J,
+                    self.sim.config.g_m_s2,
+                    self.gains,
+                )
+            return self.u_cmd
         if c.auto_flying(self.sim.on_ground) and c.setpoint is not None:
             return position_command(
                 self.sim.state,
@@ -551,6 +676,20 @@ class SimulatedVehicle:
                 self.gains,
             )
         return np.zeros(self.vehicle.n_rotors)
+
+    def _inner_command(self) -> np.ndarray:
+        """PX4's inner loop (attitude, rates, allocator) at IMU_GYRO_RATEMAX, held between."""
+        every = int(round(self.cfg.physics_hz / self.params["IMU_GYRO_RATEMAX"]))
+        if self._inner_i % every == 0:
+            s = self.sim.state
+            self._u_inner = self.inner.update(
+                q_enu_flu_to_ned_frd(s.q_WB),
+                flu_to_frd(s.w_B),
+                every / self.cfg.physics_hz,
+                landed=self.sim.on_ground,
+            )
+        self._inner_i += 1
+        return self._u_inner
 
     def tick(self) -> None:
         """Advance one control period."""
@@ -775,7 +914,7 @@ class SimulatedVehicle:
         itself (``short_cycles``).
         """
         period = 1.0 / self.cfg.rate_hz
-        if self.commanding and self.offboard and not self.got_command:
+        if self.commanding and self.offboard and self.answering and not self.got_command:
             sent = self._odometry_sent_at
             if sent is not None and now - sent < 0.5 * period:
                 self.stats["short_cycles"] += 1

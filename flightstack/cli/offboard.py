@@ -42,6 +42,13 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     )
     p.add_argument("--no-land", action="store_true", help="do not command a landing at the end")
     p.add_argument(
+        "--setpoint",
+        choices=("motors", "attitude"),
+        default="motors",
+        help="motors: HIL_ACTUATOR_CONTROLS per rotor (our simulated vehicle, PX4 SITL's "
+        "interface); attitude: SET_ATTITUDE_TARGET with a 3-D thrust, what stock PX4 takes",
+    )
+    p.add_argument(
         "--signing-key",
         type=Path,
         default=None,
@@ -75,6 +82,7 @@ def run(args: argparse.Namespace) -> int:
             land_at_end=not args.no_land,
             urdf=str(args.urdf),
             signing_key=str(args.signing_key) if args.signing_key else None,
+            setpoint=args.setpoint,
         )
         session = OffboardSession(
             cfg,

@@ -29,6 +29,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from dynamics.vehicle import VehicleModel, default_urdf_path, load_vehicle
 from flightstack.kpi import compute_kpis
 from flightstack.runtime.runner import RunConfig, RunResult, build_controller
+from flightstack.runtime.setpoints import AttitudePath
 from flightstack.tasks import ReferenceSampler, make_task, reference_row
 from mavlink_bridge import codec
 from mavlink_bridge.clock import GcWatch
@@ -77,6 +78,14 @@ class OffboardConfig:
     land_at_end: bool = True
     urdf: str | None = None
     signing_key: str | None = None  # a key file: sign everything sent, accept only signed
+    # "motors": HIL_ACTUATOR_CONTROLS (per rotor); "attitude": SET_ATTITUDE_TARGET with a 3-D
+    # thrust (PX4's offboard interface, SPEC §13)
+    setpoint: str = "motors"
+    prestream_s: float = 1.0  # setpoints streamed before OFFBOARD is asked for (PX4's rule)
+
+    def __post_init__(self) -> None:
+        if self.setpoint not in ("motors", "attitude"):
+            raise ValueError(f"setpoint must be motors or attitude, got {self.setpoint!r}")
 
     def run_config(self) -> RunConfig:
         return RunConfig(
@@ -106,6 +115,11 @@ class OffboardSession:
         self.run_cfg = cfg.run_config()
         self.task = make_task(cfg.task, cfg.duration_s, cfg.nt02_attitude)
         self.controller = build_controller(self.run_cfg, self.vehicle)
+        self.attitude_path = (
+            AttitudePath(self.vehicle, getattr(self.controller, "alloc", None))
+            if cfg.setpoint == "attitude"
+            else None
+        )
         dt = 1.0 / cfg.rate_hz
         self.n = int(round(self.task.duration_s * cfg.rate_hz))
         self.t_grid = np.arange(self.n) * dt
@@ -251,6 +265,7 @@ class OffboardSession:
         previous = signal.signal(signal.SIGTERM, self._sigterm)
         try:
             self.connect()
+            self._prestream(self.cfg.prestream_s)
             self._command(codec.arm_command(True), "arm")
             self._command(codec.offboard_mode_command(), "OFFBOARD mode")
             gc.collect()
@@ -272,6 +287,43 @@ class OffboardSession:
             self.write_logs(result)
             self.ep.close()
         return result
+
+    def _idle_setpoint(self, odo: codec.Odometry) -> Any:
+        """What the stack streams before the flight: no thrust, the attitude it has."""
+        if self.cfg.setpoint == "attitude":
+            from dynamics.frames import q_enu_flu_to_ned_frd
+
+            return codec.encode_attitude_target(
+                q_enu_flu_to_ned_frd(odo.state.q_WB), np.zeros(3), odo.time_usec // 1000
+            )
+        return codec.encode_actuators(
+            np.zeros(self.vehicle.n_rotors), self.vehicle.max_speed_hz, odo.time_usec, armed=False
+        )
+
+    def _prestream(self, seconds: float) -> None:
+        """PX4 enters OFFBOARD only while setpoints already stream (> 2 Hz): answer the
+        vehicle's odometry with idle setpoints for ``seconds`` before asking."""
+        deadline = time.monotonic() + seconds
+        sent = 0
+        while time.monotonic() < deadline or sent < 3:
+            now = time.monotonic()
+            if now > deadline + self.cfg.heartbeat_timeout_s:
+                raise OffboardError(
+                    f"no ODOMETRY to answer within {self.cfg.heartbeat_timeout_s:g} s on "
+                    f"{self.ep.spec}: the vehicle streams none?",
+                    EXIT_NO_VEHICLE,
+                )
+            self._heartbeat(now)
+            for msg in self._poll(0.05):
+                if msg.get_type() != "ODOMETRY":
+                    continue
+                try:
+                    odo = codec.decode_odometry(msg)
+                except codec.CodecError:
+                    self.rejected_odometry += 1
+                    continue
+                self.ep.send(self._idle_setpoint(odo))
+                sent += 1
 
     def _sigterm(self, *_: object) -> None:
         raise _TerminateError()
@@ -340,9 +392,19 @@ class OffboardSession:
                         "stopped commanding",
                         1,
                     )
-                self.ep.send(
-                    codec.encode_actuators(u, self.vehicle.max_speed_hz, odo.time_usec, armed=True)
-                )
+                if self.attitude_path is not None:
+                    sp = self.attitude_path.setpoint(self.controller, u, ref)
+                    self.ep.send(
+                        codec.encode_attitude_target(
+                            sp.q_ned_frd, sp.thrust_body, odo.time_usec // 1000
+                        )
+                    )
+                else:
+                    self.ep.send(
+                        codec.encode_actuators(
+                            u, self.vehicle.max_speed_hz, odo.time_usec, armed=True
+                        )
+                    )
                 s = odo.state
                 self.log["p"][k], self.log["v"][k], self.log["q"][k], self.log["w"][k] = (
                     s.p_W,

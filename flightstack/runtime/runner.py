@@ -323,10 +323,9 @@ class _Px4Path:
     ``inner_hz`` between the physics steps, as the simulated vehicle does."""
 
     def __init__(self, cfg: RunConfig, vehicle: VehicleModel, sim: Simulator) -> None:
+        from flightstack.runtime.setpoints import AttitudePath
         from mavlink_bridge.px4.airframe import airframe_values
         from mavlink_bridge.px4.inner_loop import InnerLoop, tuned_gains
-
-        from flightstack.runtime.setpoints import AttitudePath
 
         values = airframe_values(vehicle)
         att, rate = tuned_gains(values, vehicle.inertia_kg_m2)

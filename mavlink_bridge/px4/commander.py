@@ -10,6 +10,8 @@ offboard setpoint arrived.  What it decides is readable as ``armed``, ``mode``, 
 Rules (PX4's where PX4 has one):
 * arm in any mode; disarm on the ground, or anywhere with param2 = 21196 (PX4's force magic);
   a disarm in the air without it is denied;
+* OFFBOARD is refused (TEMPORARILY_REJECTED) unless setpoints already stream (the vehicle
+  sets ``offboard_signal``), as PX4's commander refuses it without an offboard signal;
 * DO_SET_MODE to OFFBOARD, AUTO.TAKEOFF, AUTO.LOITER (Hold) or AUTO.LAND; other PX4 modes are
   unsupported here (this vehicle has no pilot sticks); MAV_CMD_NAV_TAKEOFF climbs to param7
   (AMSL, as PX4 reads it; NaN or lower: MIS_TAKEOFF_ALT above home), then holds;
@@ -71,6 +73,8 @@ class Commander:
         self._ground_since: float | None = None
         self._t = 0.0
         self.events: list[tuple[str, dict[str, Any]]] = []
+        # PX4 enters OFFBOARD only while setpoints stream; the vehicle says whether they do
+        self.offboard_signal = True
 
     # --- what the vehicle reads -------------------------------------------------------------
 
@@ -175,6 +179,9 @@ class Commander:
                 return UNSUPPORTED
             if mode is FlightMode.TAKEOFF:
                 return self._takeoff(math.nan, state, on_ground)
+            if mode is FlightMode.OFFBOARD and not self.offboard_signal and not self.offboard:
+                self._event("offboard_refused", reason="no setpoint stream (> 2 Hz) yet")
+                return TEMPORARILY_REJECTED
             self._set_mode(mode, state, "commanded")
             self.in_failsafe = False
             return ACCEPTED

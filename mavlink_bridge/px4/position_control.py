@@ -49,6 +49,8 @@ class Setpoint:
     p_W: Vec
     yaw_rad: float
     descend: bool = False
+    v_W: Vec | None = None  # a velocity setpoint (feed-forward, or alone without a position)
+    hold_position: bool = True  # False: fly v_W alone (no position loop)
 
 
 def yaw_of(state: State) -> float:
@@ -58,7 +60,11 @@ def yaw_of(state: State) -> float:
 
 def velocity_setpoint(state: State, sp: Setpoint, gains: PositionGains) -> Vec:
     """Velocity setpoint (ENU) of the position loop, with its limits."""
-    v = gains.pos_p * (np.asarray(sp.p_W, dtype=float) - state.p_W)
+    v = np.zeros(3)
+    if sp.hold_position:
+        v = gains.pos_p * (np.asarray(sp.p_W, dtype=float) - state.p_W)
+    if sp.v_W is not None:
+        v = v + np.asarray(sp.v_W, dtype=float)
     xy = math.hypot(v[0], v[1])
     if xy > gains.xy_vel_max_m_s:
         v[:2] *= gains.xy_vel_max_m_s / xy

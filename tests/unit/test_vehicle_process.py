@@ -39,6 +39,11 @@ def test_motor_output_is_refused_while_disarmed(hr01, capsys):
         assert v.sim.on_ground and v.sim.state.p_W[2] == 0.0
         v.handle(_from(codec.arm_command(True)), 0.0)
         v.handle(_from(codec.offboard_mode_command()), 0.0)
+        assert v.armed and not v.offboard  # PX4's rule: no OFFBOARD before setpoints stream
+        for _ in range(3):
+            v.handle(_hover_cmd(hr01), 0.0)  # the stream (not applied: not in OFFBOARD yet)
+        assert v.sim.on_ground
+        v.handle(_from(codec.offboard_mode_command()), 0.0)
         assert v.armed and v.offboard
         assert v.handle(_hover_cmd(hr01), 0.0) is True
         for _ in range(100):  # 1 s at 100 Hz with 30 % more than hover thrust
