@@ -440,6 +440,38 @@ class MavEndpoint:
         return int(self._mav.seq)
 
 
+def read_tlog(path: str | Path) -> list[tuple[float, Any]]:
+    """(unix time [s], message) of every message in a .tlog this package wrote.
+
+    Parsed with this package's dialect (so SET_ATTITUDE_TARGET keeps ``thrust_body``, which
+    pymavlink's own ``mavutil`` readers would drop); records that do not parse are skipped.
+    """
+    data = Path(path).read_bytes()
+    mav = mavlink2.MAVLink(None)
+    mav.robust_parsing = True
+    out: list[tuple[float, Any]] = []
+    i = 0
+    while i + 8 < len(data):
+        (t_us,) = struct.unpack(">Q", data[i : i + 8])
+        i += 8
+        start = data[i]
+        if start == 0xFD and i + 3 <= len(data):
+            n = 12 + data[i + 1] + (13 if data[i + 2] & 1 else 0)
+        elif start == 0xFE and i + 2 <= len(data):
+            n = 8 + data[i + 1]
+        else:
+            i += 1
+            continue
+        frame, i = data[i : i + n], i + n
+        try:
+            msgs = mav.parse_buffer(frame) or []
+        except Exception:  # noqa: BLE001 - a damaged record is skipped
+            mav.buf, mav.buf_index = bytearray(), 0
+            continue
+        out += [(t_us * 1e-6, m) for m in msgs if m.get_type() != "BAD_DATA"]
+    return out
+
+
 def free_udp_port(host: str = "127.0.0.1") -> int:
     """An ephemeral port that was free a moment ago (tests only; prefer port 0 where possible)."""
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:

@@ -17,7 +17,9 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help="write the PX4 airframe (CA_* geometry, failsafe and offboard parameters) of a URDF",
         description="The PX4 parameters of a fully-actuated URDF: MAV_TYPE, CA_AIRFRAME 0, "
         "CA_METHOD 0, CA_ROTOR_COUNT, CA_ROTORn_PX/PY/PZ/AX/AY/AZ/CT/KM in PX4's FRD body frame, "
-        "THR_MDL_FAC, and the offboard/failsafe parameters the simulated vehicle honours. "
+        "THR_MDL_FAC, the inner-loop gains (MC_*, tuned for the URDF; see "
+        "mavlink_bridge/px4/inner_loop.py) and the offboard/failsafe parameters the simulated "
+        "vehicle honours. "
         "`flightstack vehicle --params FILE` flies the same file.",
     )
     add_vehicle_args(p, positional=True)
@@ -34,11 +36,18 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     from dynamics.vehicle import load_vehicle
     from mavlink_bridge.px4.airframe import airframe_values
+    from mavlink_bridge.px4.inner_loop import tuned_gains
     from mavlink_bridge.px4.param_files import airframe_file, qgc_file
     from mavlink_bridge.px4.params import vehicle_params
 
     vehicle = load_vehicle(args.urdf, args.rotor_params)  # refuses an under-actuated URDF
-    table = vehicle_params(airframe_values(vehicle), rate_hz=100.0, physics_hz=1000.0)
+    values = airframe_values(vehicle)
+    table = vehicle_params(
+        values,
+        rate_hz=100.0,
+        physics_hz=1000.0,
+        inner=tuned_gains(values, vehicle.inertia_kg_m2),  # the gains the simulation flies
+    )
     write = qgc_file if args.format == "qgc" else airframe_file
     text = write(table, vehicle.name, Path(args.urdf).name)
     if args.out is None:

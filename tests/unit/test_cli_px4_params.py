@@ -71,6 +71,27 @@ def test_an_under_actuated_urdf_is_refused_as_inspect_refuses_it(tmp_path):
     assert "Traceback" not in out.stderr and not (tmp_path / "x.params").exists()
 
 
+def test_the_file_carries_the_inner_loop_gains_the_vehicle_flies(tmp_path, hr01):
+    from mavlink_bridge.px4.inner_loop import tuned_gains
+    from mavlink_bridge.vehicle import SimulatedVehicle, VehicleConfig
+
+    out = run("px4-params", "--out", str(tmp_path / "hr01.params"))
+    assert out.returncode == 0
+    values = {k: v for k, (v, _) in read_param_file(tmp_path / "hr01.params").items()}
+    att, rate = tuned_gains(airframe_values(hr01), hr01.inertia_kg_m2)
+    assert values["MC_ROLL_P"] == pytest.approx(att.roll_p)
+    assert values["MC_PITCHRATE_P"] == pytest.approx(rate.p[1])
+    assert values["MC_ROLLRATE_P"] != pytest.approx(0.15)  # not PX4's quadrotor default
+    # the vehicle reading the file flies exactly these numbers; a changed gain is taken
+    path = tmp_path / "hr01.params"
+    path.write_text(path.read_text().replace("MC_YAW_WEIGHT\t0.4\t", "MC_YAW_WEIGHT\t0.5\t"))
+    v = SimulatedVehicle(
+        VehicleConfig(link="udpout:127.0.0.1:9", params_file=str(path)), hr01
+    )
+    assert v.inner.att.yaw_w == pytest.approx(0.5)
+    assert v.inner.rate.p[1] == pytest.approx(rate.p[1], rel=1e-6)
+
+
 def test_stdout_by_default_and_types_in_the_qgc_file():
     out = run("px4-params")
     assert out.returncode == 0, out.stderr

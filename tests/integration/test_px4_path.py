@@ -1,0 +1,79 @@
+"""The Pixhawk path end to end: our stack flies SET_ATTITUDE_TARGET (3-D thrust) through the
+simulated vehicle's emulation of PX4's inner loop, in lockstep, two real processes."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+
+from flightstack.runtime.runner import physics_nt03, run_closed_loop
+from mavlink_bridge import codec
+from mavlink_bridge.link import read_tlog
+from tests.integration.procs import fly
+
+
+def _attitude_flight(tmp_path, controller: str, name: str):
+    off, veh = fly(
+        tmp_path,
+        ["--controller", controller, "--task", "nt03", "--setpoint", "attitude"],
+        ["--lockstep", "--exit-when-landed", "--tlog", str(tmp_path / f"{name}-vehicle.tlog")],
+        name,
+    )
+    try:
+        assert off.wait(300) == 0, "".join(off.err)[-2000:]
+        veh.wait(60)
+    finally:
+        off.kill()
+        veh.kill()
+    return off.stdout_json(), veh
+
+
+@pytest.mark.parametrize("controller", ["hc", "fc"])
+def test_nt03_through_the_emulated_px4_meets_the_gazebo_figures(tmp_path, controller):
+    result, veh = _attitude_flight(tmp_path, controller, controller)
+    kpi = result["kpi"]
+    assert result["cycles"] == 6000
+    # the thesis' Gazebo HC: 0.146 m, 0.433 deg; the issue's bound 0.15 m and 1 deg
+    assert kpi["ep_norm_m"] <= 0.15 and kpi["ea_deg"] <= 1.0, kpi
+    # the in-process flight through the same inner loop agrees (same laws, same gains)
+    ref = run_closed_loop(dataclasses.replace(physics_nt03(controller), setpoint="attitude"))
+    assert kpi["ep_norm_m"] == pytest.approx(ref.kpi.ep_norm_m, rel=0.1)
+    assert kpi["ea_deg"] == pytest.approx(ref.kpi.ea_deg, rel=0.1)
+    # what the stack sent: SET_ATTITUDE_TARGET with bit 32, never HIL_ACTUATOR_CONTROLS
+    kinds: dict[str, int] = {}
+    bit32 = 0
+    for _, m in read_tlog(tmp_path / controller / "offboard.tlog"):
+        if m.get_srcComponent() != 191:
+            continue
+        kinds[m.get_type()] = kinds.get(m.get_type(), 0) + 1
+        if m.get_type() == "SET_ATTITUDE_TARGET":
+            bit32 += bool(m.type_mask & codec.ATT_THRUST_BODY_SET) and any(m.thrust_body)
+    assert "HIL_ACTUATOR_CONTROLS" not in kinds, kinds
+    assert kinds["SET_ATTITUDE_TARGET"] >= 6000 and bit32 >= 6000
+    # every message the stack sent is one PX4 v1.14+ takes from an offboard computer
+    assert set(kinds) <= {"HEARTBEAT", "COMMAND_LONG", "SET_ATTITUDE_TARGET"}, kinds
+    assert veh.wait_event("descent", 1)["reason"] == "land commanded"
+
+
+def test_offboard_is_refused_until_setpoints_stream(tmp_path):
+    off, veh = fly(tmp_path, ["--task", "nt03", "--duration-s", "3"], ["--lockstep"], "rule")
+    try:
+        assert off.wait(120) == 0, "".join(off.err)[-2000:]
+    finally:
+        off.kill()
+        veh.popen.terminate()
+        veh.wait(30)
+    events = veh.all_events()
+    assert not any(e["event"] == "offboard_refused" for e in events)  # the stack streamed first
+    from tests.integration.test_ground_stations import _Client
+
+    gcs = _Client(255, 190)
+    veh = gcs.vehicle()
+    try:
+        assert gcs.command(codec.mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == 0
+        ack = gcs.command(codec.mavlink2.MAV_CMD_DO_SET_MODE, 1, 6, 0)
+        assert ack.result == codec.mavlink2.MAV_RESULT_TEMPORARILY_REJECTED
+    finally:
+        veh.kill()
+        gcs.ep.close()
