@@ -26,6 +26,7 @@ import select
 import socket
 import struct
 import time
+from collections import deque
 from collections.abc import Collection
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -256,6 +257,9 @@ class LinkStats:
     bad_data: int = 0
     foreign: int = 0  # from a system this endpoint does not accept (or dropped by its owner)
     bad_signature: int = 0  # unsigned or badly signed while signing is on
+    bytes_sent: int = 0
+    bytes_received: int = 0
+    uart_dropped: int = 0  # messages a full UART buffer dropped (--baud emulation)
     by_type: dict[str, int] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
@@ -265,7 +269,38 @@ class LinkStats:
             "bad_data": self.bad_data,
             "foreign": self.foreign,
             "bad_signature": self.bad_signature,
+            "bytes_sent": self.bytes_sent,
+            "bytes_received": self.bytes_received,
+            "uart_dropped": self.uart_dropped,
         }
+
+
+class Uart:
+    """One direction of an ``baud``-baud 8N1 serial line without flow control.
+
+    Ten bits a byte: bytes leave at ``baud / 10`` per second through a FIFO of
+    ``buffer_bytes`` (NuttX's default serial TX buffer on a Pixhawk is of this size); a
+    message that does not fit is dropped whole, as the MAVLink module does when the buffer
+    is full.  :meth:`offer` says when the message's last byte is out, or None when dropped.
+    """
+
+    def __init__(self, baud: int, buffer_bytes: int = 1500) -> None:
+        if baud <= 0:
+            raise LinkError(f"baud must be positive, got {baud}")
+        self.bytes_per_s = baud / 10.0
+        self.buffer_bytes = buffer_bytes
+        self.free_at = 0.0
+        self.dropped = 0
+
+    def backlog_bytes(self, now: float) -> float:
+        return max(0.0, self.free_at - now) * self.bytes_per_s
+
+    def offer(self, n: int, now: float) -> float | None:
+        if self.backlog_bytes(now) + n > self.buffer_bytes:
+            self.dropped += 1
+            return None
+        self.free_at = max(now, self.free_at) + n / self.bytes_per_s
+        return self.free_at
 
 
 SIGNING_KEY_HELP = (
@@ -313,6 +348,7 @@ class MavEndpoint:
         tlog: str | Path | None = None,
         signing_key: bytes | None = None,
         signing_link_id: int = 0,
+        baud: int | None = None,
     ) -> None:
         self.spec = link if isinstance(link, LinkSpec) else parse_link(link)
         self.system, self.component = system, component
@@ -333,6 +369,10 @@ class MavEndpoint:
             sig.timestamp = int((max(time.time(), 1420070400) - 1420070400) * 1e5)  # 10 us since 2015
         self.signed = signing_key is not None
         self._tlog: BinaryIO | None = None
+        # --baud: both directions pass through a UART model; messages wait for their bytes
+        self.uart = (Uart(baud), Uart(baud)) if baud else None
+        self._tx_wait: deque[tuple[float, bytes]] = deque()
+        self._rx_wait: deque[tuple[float, Any]] = deque()
 
     # --- lifecycle ------------------------------------------------------------------------
 
@@ -377,14 +417,47 @@ class MavEndpoint:
         """Pack and send one message; False when there is no peer yet or the send failed."""
         assert self._transport is not None, "open() first"
         data = bytes(msg.pack(self._mav))  # with the current sequence number (signed if signing)
+        if self.uart is not None:
+            return self._uart_send(data)
         ok = self._transport.send(data)
         if ok:
             # Numbered per message sent, as pymavlink's MAVLink.send does; a message that never
             # left (no peer yet) does not use up a number, so receivers and the .tlog see no gap.
             self._mav.seq = (self._mav.seq + 1) % 256
             self.stats.sent += 1
+            self.stats.bytes_sent += len(data)
             self._log(data)
         return ok
+
+    def _uart_send(self, data: bytes) -> bool:
+        assert self.uart is not None
+        now = time.monotonic()
+        self._mav.seq = (self._mav.seq + 1) % 256  # numbered when written to the UART
+        done = self.uart[0].offer(len(data), now)
+        if done is None:
+            self.stats.uart_dropped += 1
+            return False
+        self._tx_wait.append((done, data))
+        self.service(now)
+        return True
+
+    def service(self, now: float | None = None) -> None:
+        """Send what the UART has finished transmitting (call often; poll calls it)."""
+        if not self._tx_wait:
+            return
+        now = time.monotonic() if now is None else now
+        assert self._transport is not None
+        while self._tx_wait and self._tx_wait[0][0] <= now:
+            _, data = self._tx_wait.popleft()
+            if self._transport.send(data):
+                self.stats.sent += 1
+                self.stats.bytes_sent += len(data)
+                self._log(data)
+
+    def next_due(self) -> float | None:
+        """When the UART emulation next has something to deliver (None: nothing waits)."""
+        times = [q[0][0] for q in (self._tx_wait, self._rx_wait) if q]
+        return min(times) if times else None
 
     def skip_sequence(self) -> None:
         """Use up one sequence number without sending (a message "lost on the way")."""
@@ -402,8 +475,36 @@ class MavEndpoint:
     def poll(self, timeout_s: float = 0.0) -> list[Any]:
         """Messages from the peer system that arrived within ``timeout_s`` (0: no waiting)."""
         assert self._transport is not None, "open() first"
+        if self.uart is not None:
+            return self._uart_poll(timeout_s)
         if timeout_s > 0.0 and not self.wait_readable(timeout_s):
             return []
+        return self._receive()
+
+    def _uart_poll(self, timeout_s: float) -> list[Any]:
+        """Received messages wait until the emulated UART has carried their bytes."""
+        assert self.uart is not None
+        now = time.monotonic()
+        due = self.next_due()
+        if due is not None:
+            timeout_s = min(timeout_s, max(0.0, due - now))
+        if timeout_s > 0.0:
+            self.wait_readable(timeout_s)
+        now = time.monotonic()
+        for msg in self._receive():
+            done = self.uart[1].offer(len(msg.get_msgbuf()), now)
+            if done is None:
+                self.stats.uart_dropped += 1
+            else:
+                self._rx_wait.append((done, msg))
+        self.service(now)
+        out = []
+        while self._rx_wait and self._rx_wait[0][0] <= now:
+            out.append(self._rx_wait.popleft()[1])
+        return out
+
+    def _receive(self) -> list[Any]:
+        assert self._transport is not None
         out = []
         datagrams = self._transport.datagrams
         for chunk, addr in self._transport.recv():
@@ -427,6 +528,7 @@ class MavEndpoint:
                     self.stats.foreign += 1
                     continue
                 self.stats.received += 1
+                self.stats.bytes_received += len(msg.get_msgbuf())
                 self._transport.adopt_peer(addr)
                 self._log(msg.get_msgbuf())
                 out.append(msg)

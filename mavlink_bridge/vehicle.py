@@ -104,6 +104,7 @@ class VehicleConfig:
     signing_key: str | None = None  # a key file (see mavlink_bridge.link.load_signing_key)
     telemetry: str = "px4"  # "px4": PX4's default streams; "minimal": ODOMETRY and HEARTBEAT
     params_file: str | None = None  # a px4-params file (qgc or airframe format)
+    baud: int | None = None  # the main link behaves like a UART of this baud rate (8N1)
 
     def __post_init__(self) -> None:
         if not (1.0 <= self.rate_hz <= 1000.0):
@@ -141,6 +142,8 @@ class VehicleConfig:
             raise ValueError(f"stats_interval_s must be >= 0, got {self.stats_interval_s}")
         if self.telemetry not in ("px4", "minimal"):
             raise ValueError(f"telemetry must be px4 or minimal, got {self.telemetry!r}")
+        if self.baud is not None and not (1200 <= self.baud <= 20_000_000):
+            raise ValueError(f"baud must be in [1200, 20000000], got {self.baud}")
         if self.allow_systems is not None:
             bad = [s for s in self.allow_systems if not (1 <= s <= 255)]
             if bad or not self.allow_systems:
@@ -264,6 +267,7 @@ class SimulatedVehicle:
                 tlog=tlog,
                 signing_key=key,
                 signing_link_id=i,
+                baud=config.baud if i == 0 else None,
             )
             streams = tm.StreamSet(1.0 / config.rate_hz, minimal=config.telemetry == "minimal")
             self.links.append(_Link(ep, streams))
@@ -870,6 +874,10 @@ class SimulatedVehicle:
                 timeout = 0.0
             if self._outbox:
                 timeout = min(timeout, self._outbox[0][0] - now)
+            for ep in eps:
+                due = ep.next_due()
+                if due is not None:
+                    timeout = min(timeout, due - now)
             ticked = False
             msgs = _poll_all(self.links, eps, max(0.0, timeout))
             for link, msg in msgs:
@@ -886,6 +894,8 @@ class SimulatedVehicle:
                     ticked = True
             now = time.monotonic()
             self._flush(now)
+            for ep in eps:
+                ep.service(now)
             # a message just handled may have started lockstep (OFFBOARD): no wall tick then,
             # or a second sample would be in flight and the run would depend on timing
             lock = self.cfg.lockstep and self.offboard and self.armed

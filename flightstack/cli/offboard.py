@@ -104,10 +104,17 @@ def run(args: argparse.Namespace) -> int:
         "rejected_heartbeats": session.rejected_heartbeats,
         "link": session.ep.stats.as_dict(),
         "gc": session.gc_stats,
+        "link_utilisation": session.link_utilisation(),
     }
     if args.json:
         print(result_json(result, extra))
     elif result.kpi is not None:
         print(format_kpi_table([(cfg.controller + "/" + cfg.task + " (MAVLink)", result.kpi)]))
         print(f"{session.cycles} control cycles; link {session.ep.stats.as_dict()}")
+        u = session.link_utilisation()
+        print(
+            f"link utilisation: sent {u['sent_B_s'] / 1e3:.1f} kB/s ({u['sent_pct_921600']:.1f} % "
+            f"of a 921 600-baud UART), received {u['received_B_s'] / 1e3:.1f} kB/s "
+            f"({u['received_pct_921600']:.1f} %)"
+        )
     return 0

@@ -65,6 +65,14 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "offboard values are flown; its geometry must match the URDF",
     )
     p.add_argument(
+        "--baud",
+        type=Number(int, low=1200, high=20_000_000),
+        default=None,
+        help="make the link behave like a UART of this baud rate, 8N1, no flow control "
+        "(e.g. 921600, TELEM2 to a Raspberry Pi): bytes at baud/10 per second, a 1500-byte "
+        "buffer that drops whole messages when full",
+    )
+    p.add_argument(
         "--telemetry",
         choices=("px4", "minimal"),
         default="px4",
@@ -143,6 +151,7 @@ def run(args: argparse.Namespace) -> int:
             loss_action=args.loss_action,
             telemetry=args.telemetry,
             params_file=str(args.params) if args.params else None,
+            baud=args.baud,
             urdf=str(args.urdf),
             rate_hz=args.rate_hz,
             physics_hz=args.physics_hz,

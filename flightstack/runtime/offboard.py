@@ -37,6 +37,7 @@ from mavlink_bridge.link import MavEndpoint, load_signing_key
 from mavlink_bridge.px4.modes import FlightMode, mode_name, split_custom_mode
 
 MAX_ODOMETRY_STEP_US = 1_000_000  # a later sample more than 1 s ahead is refused
+UART_921600_BYTES_S = 921_600 / 10.0  # 8N1: ten bits a byte
 
 EXIT_STALE = 3
 EXIT_NO_VEHICLE = 4
@@ -471,12 +472,27 @@ class OffboardSession:
             wall_s,
         )
 
+    def link_utilisation(self) -> dict[str, float]:
+        """Bytes per second of vehicle time each way, and their share of a 921 600-baud UART
+        (8N1: 92 160 bytes/s), the Raspberry Pi to Pixhawk 4 TELEM2 link."""
+        seconds = max(self.cycles, 1) / self.cfg.rate_hz
+        st = self.ep.stats
+        sent, received = st.bytes_sent / seconds, st.bytes_received / seconds
+        uart = UART_921600_BYTES_S
+        return {
+            "sent_B_s": round(sent, 1),
+            "received_B_s": round(received, 1),
+            "sent_pct_921600": round(100 * sent / uart, 2),
+            "received_pct_921600": round(100 * received / uart, 2),
+        }
+
     def write_logs(self, result: RunResult) -> None:
         if self.log_dir is None:
             return
         self.log_dir.mkdir(parents=True, exist_ok=True)
         result.write_csv(self.log_dir / "offboard.csv")
         summary = {
+            "link_utilisation": self.link_utilisation(),
             "cycles": self.cycles,
             "rejected_odometry": self.rejected_odometry,
             "rejected_heartbeats": self.rejected_heartbeats,
