@@ -116,6 +116,51 @@ async def session(out: dict) -> None:
         out["actions"]["disarm"] = repr(exc)
     out["max_rel_alt_m"] = alt[0]
     watcher.cancel()
+    await offboard_session(drone, out)
+
+
+async def offboard_session(drone, out: dict) -> None:
+    """MAVSDK's Offboard plugin: a position setpoint flown in OFFBOARD, stop -> Hold, then an
+    attitude setpoint (scalar thrust) flown briefly, stop -> Hold."""
+    from mavsdk_grpc.offboard import Attitude, PositionNedYaw
+
+    tel, off = drone.telemetry, drone.offboard
+    res = out["offboard"] = {}
+    await asyncio.wait_for(drone.action.arm(), 10)
+    await asyncio.wait_for(drone.action.takeoff(), 10)
+    await asyncio.sleep(5.0)
+    start = await first(tel.position_velocity_ned(), 5)
+    n0, e0 = start.position.north_m, start.position.east_m
+    await off.set_position_ned(PositionNedYaw(n0 + 1.0, e0, -3.0, 90.0))
+    try:
+        await asyncio.wait_for(off.start(), 10)
+        res["start_position"] = "ok"
+    except Exception as exc:  # noqa: BLE001
+        res["start_position"] = repr(exc)
+    res["mode_after_start"] = (await first(tel.flight_mode(), 5)).name
+    await asyncio.sleep(6.0)
+    pv = await first(tel.position_velocity_ned(), 5)
+    res["position_error_m"] = (
+        (pv.position.north_m - n0 - 1.0) ** 2
+        + (pv.position.east_m - e0) ** 2
+        + (pv.position.down_m + 3.0) ** 2
+    ) ** 0.5
+    await asyncio.wait_for(off.stop(), 10)
+    await asyncio.sleep(1.5)
+    res["mode_after_stop"] = (await first(tel.flight_mode(), 5)).name
+    yaw0 = (await first(tel.attitude_euler(), 5)).yaw_deg
+    await off.set_attitude(Attitude(0.0, 0.0, yaw0 + 30.0, 1.0))
+    try:
+        await asyncio.wait_for(off.start(), 10)
+        res["start_attitude"] = "ok"
+    except Exception as exc:  # noqa: BLE001
+        res["start_attitude"] = repr(exc)
+    await asyncio.sleep(1.0)
+    res["yaw_change_deg"] = (await first(tel.attitude_euler(), 5)).yaw_deg - yaw0
+    await asyncio.wait_for(off.stop(), 10)
+    await asyncio.sleep(1.5)
+    res["mode_after_attitude_stop"] = (await first(tel.flight_mode(), 5)).name
+    await asyncio.wait_for(drone.action.land(), 10)
 
 
 async def _connected(drone):
@@ -134,7 +179,7 @@ def main() -> int:
     )
     out: dict = {}
     try:
-        asyncio.run(asyncio.wait_for(session(out), 180))
+        asyncio.run(asyncio.wait_for(session(out), 200))
     except Exception as exc:  # noqa: BLE001 - the JSON says where it stopped
         out["error"] = repr(exc)
     finally:

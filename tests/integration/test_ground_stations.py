@@ -331,7 +331,7 @@ def test_mavsdk_connects_reads_telemetry_and_flies(tmp_path):
     cmd = ["unshare", "-n", sys.executable, str(MAVSDK_SESSION), str(tmp_path)]
     if not _is_root():
         cmd.insert(1, "-r")  # a user namespace maps us to root inside, for the network one
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=240)
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     result = json.loads(proc.stdout.strip().splitlines()[-1])
     for name in ("attitude", "position", "home", "flight_mode", "armed", "landed_state", "health"):
@@ -346,6 +346,12 @@ def test_mavsdk_connects_reads_telemetry_and_flies(tmp_path):
     )
     assert result["params"] == len(table)  # every parameter, floats and ints
     assert result["version"]["flight_sw_minor"] >= 0 and result["version_type"] == "DEV"
+    # the Offboard plugin: a position setpoint flown, stop -> Hold; an attitude setpoint too
+    off = result["offboard"]
+    assert off["start_position"] == "ok" and off["mode_after_start"] == "OFFBOARD"
+    assert off["position_error_m"] < 0.1 and off["mode_after_stop"] == "HOLD"
+    assert off["start_attitude"] == "ok" and abs(off["yaw_change_deg"] - 30.0) < 5.0
+    assert off["mode_after_attitude_stop"] == "HOLD"
 
 
 def _is_root() -> bool:
