@@ -259,7 +259,6 @@ def command_ack(command: int, result: int) -> mavlink2.MAVLink_command_ack_messa
 
 ATT_IGNORE_ROLL_RATE, ATT_IGNORE_PITCH_RATE, ATT_IGNORE_YAW_RATE = 1, 2, 4
 ATT_THRUST_BODY_SET, ATT_IGNORE_THRUST, ATT_IGNORE_ATTITUDE = 32, 64, 128
-MAX_THRUST_BODY = 10.0
 
 
 @dataclass(frozen=True)
@@ -321,9 +320,8 @@ def decode_attitude_target(msg: mavlink2.MAVLink_set_attitude_target_message) ->
             thrust = np.array([0.0, 0.0, -float(msg.thrust)])
         # MAVLink calls thrust_body "normalised to -1 .. 1", but PX4 passes it on unclamped in
         # its allocator's normalisation, where a tilted-rotor vehicle hovers above 1 (HR01:
-        # 1.6, its lateral authority enters the scale); only absurd values are refused
-        if np.any(np.abs(thrust) > MAX_THRUST_BODY):
-            raise CodecError(f"SET_ATTITUDE_TARGET thrust beyond +-{MAX_THRUST_BODY:g}")
+        # 1.6, its lateral authority enters the scale) and a demand beyond reach saturates in
+        # the allocator: any finite value is taken, as PX4 takes it
         yaw_rate = 0.0 if mask & ATT_IGNORE_YAW_RATE else float(msg.body_yaw_rate)
         return AttitudeTarget(int(msg.time_boot_ms), q / n, None, yaw_rate, thrust)
     # body-rate branch: the scalar thrust alone (PX4 ignores thrust_body here)

@@ -74,6 +74,7 @@ def _run_mavlink(run: CampaignRun) -> dict[str, Any]:
             cfg.control_hz,
             cfg.duration_s,
             cfg.reference_derivatives,
+            setpoint=cfg.setpoint,
         )
         series = None
         if run.keep_series:

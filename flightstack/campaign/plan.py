@@ -158,6 +158,16 @@ def thesis_groups() -> tuple[Group, ...]:
             mavlink=True,
         )
         for c in ("hc", "fc")
+    ) + tuple(
+        # beside the per-motor path, the same flight through PX4's own offboard interface
+        # (SET_ATTITUDE_TARGET, the vehicle's emulation of PX4's inner loop): SPEC §13
+        Row(
+            f"{c.upper()}_PX4",
+            f"{c.upper()} via PX4 attitude",
+            dataclasses.replace(physics_nt03(c), setpoint="attitude"),
+            mavlink=True,
+        )
+        for c in ("hc", "fc")
     )
     return (
         Group("Original vs improved HC (NT01, ideal)", "4.3", "4.4", rows_43),

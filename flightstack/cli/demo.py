@@ -30,30 +30,52 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--controller", choices=CONTROLLERS, default="hc")
     p.add_argument("--duration-s", type=POSITIVE, default=None)
     p.add_argument("--rate-hz", type=RATE_HZ, default=100.0)
+    p.add_argument(
+        "--setpoint",
+        choices=("motors", "attitude", "both"),
+        default="both",
+        help="motors: per-rotor commands; attitude: through PX4's offboard interface and the "
+        "emulated PX4 inner loop; both: one flight each (the default)",
+    )
     return p
 
 
 def run(args: argparse.Namespace) -> int:
-    return run_demo(args.out, args.controller, args.duration_s, args.rate_hz)
+    paths = ("motors", "attitude") if args.setpoint == "both" else (args.setpoint,)
+    for setpoint in paths:
+        out = args.out if setpoint == "motors" else args.out / "attitude"
+        rc = run_demo(out, args.controller, args.duration_s, args.rate_hz, setpoint)
+        if rc != 0:
+            return rc
+    return 0
 
 
 def run_demo(
-    out: Path, controller: str = "hc", duration_s: float | None = None, rate_hz: float = 100.0
+    out: Path,
+    controller: str = "hc",
+    duration_s: float | None = None,
+    rate_hz: float = 100.0,
+    setpoint: str = "motors",
 ) -> int:
+    how = (
+        "per-rotor commands (HIL_ACTUATOR_CONTROLS)"
+        if setpoint == "motors"
+        else "SET_ATTITUDE_TARGET through the emulated PX4 inner loop"
+    )
     print(
-        f"demo: flying NT03 with {controller} (physics gains): offboard stack on udp:127.0.0.1 (ephemeral "
-        "port) and the simulated vehicle in lockstep, two processes ..."
+        f"demo: flying NT03 with {controller} (physics gains), {how}: offboard stack on "
+        "udp:127.0.0.1 (ephemeral port) and the simulated vehicle in lockstep, two processes ..."
     )
     try:
         result, events, wall = mavlink_flight(
-            out, controller, "nt03", "physics", rate_hz, duration_s
+            out, controller, "nt03", "physics", rate_hz, duration_s, setpoint=setpoint
         )
     except RuntimeError as exc:
         print(f"demo: {exc}", file=sys.stderr)
         return 1
     k = result["kpi"]
     kpis = Kpis(**{**k, "rmse": Rmse(**k["rmse"])})
-    print(format_kpi_table([(f"{controller}/nt03 MAVLink", kpis)]))
+    print(format_kpi_table([(f"{controller}/nt03 MAVLink {setpoint}", kpis)]))
     touchdown = [e for e in events if e.get("event") == "touchdown"]
     print(
         f"demo: {result['cycles']} control cycles over MAVLink in {wall:.1f} s wall; link {result['link']}"

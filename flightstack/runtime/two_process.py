@@ -70,8 +70,12 @@ def mavlink_flight(
     duration_s: float | None = None,
     reference_derivatives: str = "exact",
     timeout_s: float = 600.0,
+    setpoint: str = "motors",
 ) -> tuple[dict, list[dict], float]:
     """Fly ``task`` with the offboard stack and the lockstep vehicle as two processes.
+
+    ``setpoint``: ``motors`` (HIL_ACTUATOR_CONTROLS) or ``attitude`` (SET_ATTITUDE_TARGET
+    through the vehicle's emulation of PX4's inner loop).
 
     Returns the offboard's JSON result, the vehicle's events and the wall time.  The offboard
     listens on an ephemeral port of 127.0.0.1; logs go to ``out``.
@@ -96,6 +100,8 @@ def mavlink_flight(
             "--json",
             "--reference-derivatives",
             reference_derivatives,
+            "--setpoint",
+            setpoint,
             *extra,
         ]
     )

@@ -182,3 +182,47 @@ def test_link_strings_parse(text, kind):
 def test_bad_link_strings_say_what_is_valid(text, hint):
     with pytest.raises(LinkError, match=hint):
         parse_link(text)
+
+
+def test_attitude_targets_as_px4_reads_them():
+    q = np.array([0.9, 0.1, -0.2, 0.3]) / np.linalg.norm([0.9, 0.1, -0.2, 0.3])
+    m = wire(codec.encode_attitude_target(q, np.array([0.1, -0.2, -1.6]), 42), 1, 191)
+    assert m.type_mask & codec.ATT_THRUST_BODY_SET and len(bytes(m.get_msgbuf())) == 63
+    t = codec.decode_attitude_target(m)
+    np.testing.assert_allclose(t.q_ned_frd, q, atol=1e-6)
+    # above 1 in PX4's normalisation (a tilted hexarotor hovers there): passed on, as PX4 does
+    np.testing.assert_allclose(t.thrust_frd, [0.1, -0.2, -1.6], atol=1e-6)
+    assert t.time_boot_ms == 42 and t.rates_frd is None
+    # attitude + scalar thrust (bit 32 clear): thrust along -z
+    m.type_mask = codec.ATT_IGNORE_ROLL_RATE | codec.ATT_IGNORE_PITCH_RATE
+    m.thrust, m.body_yaw_rate = 0.4, 0.5
+    t = codec.decode_attitude_target(m)
+    np.testing.assert_allclose(t.thrust_frd, [0, 0, -0.4]) and t.yaw_rate_rad_s == 0.5
+    # body rates + scalar thrust (attitude ignored): thrust_body is ignored, as PX4 ignores it
+    m.type_mask = codec.ATT_IGNORE_ATTITUDE | codec.ATT_THRUST_BODY_SET
+    m.body_roll_rate = 0.2
+    t = codec.decode_attitude_target(m)
+    assert t.q_ned_frd is None and t.rates_frd[0] == pytest.approx(0.2)
+    np.testing.assert_allclose(t.thrust_frd, [0, 0, -0.4])
+    for bad in (math.nan, math.inf):
+        m.thrust = bad
+        with pytest.raises(codec.CodecError):
+            codec.decode_attitude_target(m)
+    m.thrust = 0.4
+    m.type_mask = 0
+    m.q = [2.0, 0, 0, 0]
+    with pytest.raises(codec.CodecError, match="norm"):
+        codec.decode_attitude_target(m)
+
+
+def test_position_targets_in_our_frames():
+    mask = codec.POS_IGNORE_VELOCITY | 0b111000000 | 2048  # position and yaw only
+    m = mavlink2.MAVLink_set_position_target_local_ned_message(
+        0, 1, 1, mavlink2.MAV_FRAME_LOCAL_NED, mask, 1.0, 2.0, -3.0, 0, 0, 0, 0, 0, 0, 0.0, 0
+    )
+    t = codec.decode_position_target(wire(m, 1, 191))
+    np.testing.assert_allclose(t.p_W, [2.0, 1.0, 3.0])  # NED -> ENU
+    assert t.v_W is None and t.yaw_enu_rad == pytest.approx(math.pi / 2)  # north = ENU 90 deg
+    m.coordinate_frame = mavlink2.MAV_FRAME_BODY_NED
+    with pytest.raises(codec.CodecError, match="frame"):
+        codec.decode_position_target(m)
