@@ -21,7 +21,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 _Base = mavlink2.MAVLink_message
 
 
-class MAVLink_set_attitude_target_message(_Base):  # noqa: N801 - pymavlink's naming
+class MAVLink_set_attitude_target_message(mavlink2.MAVLink_message):  # noqa: N801 - pymavlink's naming
     """SET_ATTITUDE_TARGET (#82) with the ``thrust_body`` extension (upstream common.xml)."""
 
     id = mavlink2.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET
@@ -106,5 +106,5 @@ class MAVLink_set_attitude_target_message(_Base):  # noqa: N801 - pymavlink's na
         return self._pack(mav, self.crc_extra, payload, force_mavlink1=force_mavlink1)
 
 
-mavlink2.MAVLink_set_attitude_target_message = MAVLink_set_attitude_target_message  # type: ignore[misc]
+mavlink2.MAVLink_set_attitude_target_message = MAVLink_set_attitude_target_message
 mavlink2.mavlink_map[mavlink2.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET] = MAVLink_set_attitude_target_message

@@ -269,8 +269,8 @@ def tuned_gains(values: dict[str, float], inertia_kg_m2: Vec, rate_bandwidth_rad
     J = np.diag(np.asarray(inertia_kg_m2, dtype=float))
     p = rate_bandwidth_rad_s * J * alloc.scale[:3]
     rate = RateGains(
-        p=tuple(float(x) for x in p),
-        i=tuple(float(2.0 * x) for x in p),
+        p=(float(p[0]), float(p[1]), float(p[2])),
+        i=(float(2 * p[0]), float(2 * p[1]), float(2 * p[2])),
         d=(float(p[0] / 60.0), float(p[1] / 60.0), 0.0),
     )
     att = AttitudeGains(

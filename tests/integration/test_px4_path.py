@@ -77,3 +77,29 @@ def test_offboard_is_refused_until_setpoints_stream(tmp_path):
     finally:
         veh.kill()
         gcs.ep.close()
+
+
+@pytest.mark.realtime
+def test_the_attitude_path_fits_a_921600_baud_uart_in_real_time(tmp_path):
+    """The Raspberry Pi's TELEM2 link: both directions through the UART emulation, 250 Hz."""
+    off, veh = fly(
+        tmp_path,
+        ["--task", "nt03", "--duration-s", "12", "--rate-hz", "250", "--setpoint", "attitude",
+         "--rt-priority", "10"],
+        ["--rate-hz", "250", "--baud", "921600", "--exit-when-landed", "--rt-priority", "10"],
+        "uart",
+    )  # fmt: skip
+    try:
+        assert off.wait(120) == 0, "".join(off.err)[-2000:]
+        veh.wait(60)
+    finally:
+        off.kill()
+        veh.kill()
+    result = off.stdout_json()
+    exit_event = veh.wait_event("exit", 5)
+    assert exit_event["link"]["uart_dropped"] == 0, exit_event["link"]
+    use = result["link_utilisation"]
+    # ODOMETRY (~250 B) at 250 Hz and the PX4 streams fill about 3/4 of the line; the
+    # setpoints (63 B) about a fifth of the other direction
+    assert 60 < use["received_pct_921600"] < 85 and 10 < use["sent_pct_921600"] < 25, use
+    assert result["kpi"]["ep_norm_m"] < 0.15
