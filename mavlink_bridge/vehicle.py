@@ -518,10 +518,11 @@ class SimulatedVehicle:
             self.commanding = True
 
     def _offboard_signal(self, now: float) -> bool:
-        """PX4's rule: OFFBOARD only while setpoints already stream (> 2 Hz, the last one
-        fresh): the last two arrived within 0.5 s of each other and of now."""
+        """PX4's rule: OFFBOARD only while setpoints already stream, i.e. the last one is
+        fresher than 0.5 s (a stream above 2 Hz); PX4's commander asks no more than one
+        recent setpoint, which is what MAVSDK's ``offboard.start()`` relies on."""
         w = self._setpoint_wall
-        return len(w) == 2 and now - w[1] < 0.5 and w[1] - w[0] < 0.5
+        return bool(w) and now - w[-1] < 0.5
 
     def _ack(self, msg: Any, result: int) -> None:
         self._send(

@@ -1,10 +1,11 @@
 """A MAVSDK session against the simulated vehicle, run inside its own network namespace.
 
 Started by ``test_ground_stations.py`` as ``unshare -n python mavsdk_session.py DIR``: brings
-the namespace's loopback up, starts ``flightstack vehicle`` sending to 127.0.0.1:14540 and
-MAVSDK-Python (which starts its bundled gRPC ``mavsdk_server``, listening on all interfaces
-of this namespace only), exercises telemetry, info, param and action, and prints one JSON
-line with what it saw.  Exit code 0 unless the session itself broke.
+the namespace's loopback up, starts ``flightstack vehicle`` sending to 127.0.0.1:14540 and the
+gRPC ``mavsdk_server`` bundled with MAVSDK-Python (listening on all interfaces of this
+namespace only), drives it through MAVSDK-Python (telemetry, info, param, action, offboard),
+stops both processes and prints one JSON line with what it saw.  Exit code 0 unless the
+session itself broke.
 """
 
 from __future__ import annotations
@@ -38,11 +39,28 @@ async def first(gen, timeout_s: float):
     return await asyncio.wait_for(get(), timeout_s)
 
 
+def start_mavsdk_server(work: Path) -> subprocess.Popen:
+    """The gRPC mavsdk_server bundled with the wheel, started here so that its output and its
+    end are ours (inside this namespace it may listen on all interfaces: there are no others)."""
+    import mavsdk_grpc
+
+    binary = Path(mavsdk_grpc.__file__).parent / "bin" / "mavsdk_server"
+    return subprocess.Popen(
+        [str(binary), "-p", str(GRPC_PORT), "--sysid", "245", "--compid", "190", "udpin://127.0.0.1:14540"],
+        stdin=subprocess.DEVNULL,
+        stdout=(work / "mavsdk_server.log").open("w"),
+        stderr=subprocess.STDOUT,
+    )
+
+
+GRPC_PORT = 50051
+
+
 async def session(out: dict) -> None:
     from mavsdk_grpc import System
 
-    drone = System()
-    await drone.connect(system_address="udpin://127.0.0.1:14540")
+    drone = System(mavsdk_server_address="127.0.0.1", port=GRPC_PORT)
+    await drone.connect()
     await first(_connected(drone), 30)
     tel = drone.telemetry
     out["first_s"] = {}
@@ -177,14 +195,20 @@ def main() -> int:
         stdout=(work / "mavsdk_vehicle.log").open("w"),
         stderr=subprocess.STDOUT,
     )
+    server = start_mavsdk_server(work)
     out: dict = {}
     try:
         asyncio.run(asyncio.wait_for(session(out), 200))
     except Exception as exc:  # noqa: BLE001 - the JSON says where it stopped
         out["error"] = repr(exc)
     finally:
-        veh.terminate()
-        veh.wait(10)
+        for proc in (veh, server):
+            proc.terminate()
+            try:
+                proc.wait(10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(10)
     print(json.dumps(out))
     return 0 if "error" not in out else 1
 

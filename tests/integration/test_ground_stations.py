@@ -148,6 +148,7 @@ class _Client:
         self.ep = MavEndpoint(
             "udp:127.0.0.1:0", system, component, peer_systems=(1,), signing_key=key
         ).open()
+        self.pending: list = []
 
     def vehicle(self, *args: str) -> Proc:
         veh = Proc("vehicle", "--link", f"udpout:127.0.0.1:{self.ep.local_port}", *args)
@@ -155,19 +156,31 @@ class _Client:
         return veh
 
     def wait(self, kind: str, timeout_s: float = 3.0, **match):
+        """The first message of ``kind`` (matching ``match``) received since the last one
+        taken; messages of other kinds are kept for later calls (an answer that came in the
+        same datagram batch as an ACK must not be lost)."""
         deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            for m in self.ep.poll(0.05):
+        while True:
+            for i, m in enumerate(self.pending):
                 if m.get_type() == kind and all(getattr(m, k) == v for k, v in match.items()):
+                    del self.pending[: i + 1]
                     return m
-        return None
+            if time.monotonic() > deadline:
+                return None
+            self.pending = (self.pending + self.ep.poll(0.05))[-5000:]
+
+    def drain(self) -> None:
+        self.ep.poll(0.0)
+        self.pending = []
 
     def command(self, command: int, *params: float, target=(1, 1)):
+        self.drain()  # only what answers this command counts
         p = [float(x) for x in params] + [0.0] * (7 - len(params))
         self.ep.send(mavlink2.MAVLink_command_long_message(*target, command, 0, *p))
         return self.wait("COMMAND_ACK", 2.0, command=command)
 
     def armed(self) -> bool:
+        self.drain()  # the next heartbeat, not one from before the last command
         hb = self.wait("HEARTBEAT", 3.0)
         assert hb is not None
         return bool(hb.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
@@ -214,7 +227,7 @@ def test_commands_are_obeyed_from_any_system_only_when_addressed_to_the_vehicle(
         ack = gcs.command(mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, 30, 20_000)  # ATTITUDE 50 Hz
         assert ack.result == mavlink2.MAV_RESULT_ACCEPTED
         time.sleep(0.3)
-        gcs.ep.poll(0.0)
+        gcs.drain()
         t0, n = time.monotonic(), 0
         while time.monotonic() - t0 < 2.0:
             n += sum(m.get_type() == "ATTITUDE" for m in gcs.ep.poll(0.05))
@@ -331,7 +344,9 @@ def test_mavsdk_connects_reads_telemetry_and_flies(tmp_path):
     cmd = ["unshare", "-n", sys.executable, str(MAVSDK_SESSION), str(tmp_path)]
     if not _is_root():
         cmd.insert(1, "-r")  # a user namespace maps us to root inside, for the network one
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    proc = subprocess.run(
+        cmd, capture_output=True, text=True, timeout=300, stdin=subprocess.DEVNULL
+    )
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     result = json.loads(proc.stdout.strip().splitlines()[-1])
     for name in ("attitude", "position", "home", "flight_mode", "armed", "landed_state", "health"):

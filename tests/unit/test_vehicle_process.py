@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
@@ -37,6 +39,7 @@ def test_motor_output_is_refused_while_disarmed(hr01, capsys):
         for _ in range(50):
             v.tick()
         assert v.sim.on_ground and v.sim.state.p_W[2] == 0.0
+        time.sleep(0.6)  # the command above is no stream any more
         v.handle(_from(codec.arm_command(True)), 0.0)
         v.handle(_from(codec.offboard_mode_command()), 0.0)
         assert v.armed and not v.offboard  # PX4's rule: no OFFBOARD before setpoints stream
