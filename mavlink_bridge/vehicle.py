@@ -238,6 +238,7 @@ class SimulatedVehicle:
             "odometry_sent": 0,
             "odometry_lost": 0,
             "commands": 0,
+            "setpoints_before_offboard": 0,  # the stream a client sends before OFFBOARD
             "missed_at_s": [],
         }
         self._miss_run = 0
@@ -435,7 +436,10 @@ class SimulatedVehicle:
             self.stats["rejected_commands"] += 1
             return False
         self._last_command_usec = msg.time_usec
-        self.stats["commands"] += 1
+        if self.offboard:  # the flight's commands (not the stream before OFFBOARD)
+            self.stats["commands"] += 1
+        else:
+            self.stats["setpoints_before_offboard"] += 1
         taken = self._taken_at.pop(msg.time_usec, None)
         if taken is not None:  # the round trip of the very sample this command answers
             self.round_trip_s.append(now - taken)
@@ -480,7 +484,10 @@ class SimulatedVehicle:
         answers = target.time_boot_ms == (answer_ms & 0xFFFFFFFF) and self._last_odometry_usec > 0
         if answers and self._last_command_usec <= self._last_odometry_usec:
             self._last_command_usec = self._last_odometry_usec
-            self.stats["commands"] += 1
+            if self.offboard:
+                self.stats["commands"] += 1
+            else:
+                self.stats["setpoints_before_offboard"] += 1
             taken = self._taken_at.pop(self._last_odometry_usec, None)
             if taken is not None:
                 self.round_trip_s.append(now - taken)

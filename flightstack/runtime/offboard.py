@@ -151,6 +151,8 @@ class OffboardSession:
         self._pending: list[Any] = []
         self._seen_usec = -1  # the vehicle's clock before the flight (ODOMETRY time_usec)
         self._flying = False
+        self._streaming = False
+        self._idle_sent = 0
         self._gc_watch: GcWatch | None = None
         self.gc_stats: dict[str, float] = {}
 
@@ -165,7 +167,20 @@ class OffboardSession:
             for msg in msgs:
                 if msg.get_type() == "ODOMETRY":
                     self._follow_clock(msg)
+                    if self._streaming:
+                        self._answer_idle(msg)
         return msgs
+
+    def _answer_idle(self, msg: Any) -> None:
+        """Before the flight, every ODOMETRY is answered with an idle setpoint: the stream
+        PX4 wants to see before (and while) it switches to OFFBOARD."""
+        try:
+            odo = codec.decode_odometry(msg)
+        except codec.CodecError:
+            self.rejected_odometry += 1
+            return
+        self.ep.send(self._idle_setpoint(odo))
+        self._idle_sent += 1
 
     def _follow_clock(self, msg: Any) -> None:
         """Before the flight: follow the vehicle's clock, as it streams, so that the flight's
@@ -214,6 +229,8 @@ class OffboardSession:
     def _command(self, msg: Any, name: str) -> None:
         def accept(m: Any) -> bool | None:
             if m.get_type() == "COMMAND_ACK" and m.command == msg.command and self._for_us(m):
+                if m.result == mavlink2.MAV_RESULT_TEMPORARILY_REJECTED:
+                    return None  # e.g. OFFBOARD before the stream is seen: the resend retries
                 if m.result != mavlink2.MAV_RESULT_ACCEPTED:
                     raise OffboardError(
                         f"the vehicle refused {name} (MAV_RESULT {m.result})", EXIT_REFUSED
@@ -302,11 +319,11 @@ class OffboardSession:
         )
 
     def _prestream(self, seconds: float) -> None:
-        """PX4 enters OFFBOARD only while setpoints already stream (> 2 Hz): answer the
-        vehicle's odometry with idle setpoints for ``seconds`` before asking."""
+        """PX4 enters OFFBOARD only while setpoints already stream: answer the vehicle's
+        odometry with idle setpoints for ``seconds`` (and on, until the flight starts)."""
+        self._streaming = True
         deadline = time.monotonic() + seconds
-        sent = 0
-        while time.monotonic() < deadline or sent < 3:
+        while time.monotonic() < deadline or self._idle_sent < 3:
             now = time.monotonic()
             if now > deadline + self.cfg.heartbeat_timeout_s:
                 raise OffboardError(
@@ -315,16 +332,7 @@ class OffboardSession:
                     EXIT_NO_VEHICLE,
                 )
             self._heartbeat(now)
-            for msg in self._poll(0.05):
-                if msg.get_type() != "ODOMETRY":
-                    continue
-                try:
-                    odo = codec.decode_odometry(msg)
-                except codec.CodecError:
-                    self.rejected_odometry += 1
-                    continue
-                self.ep.send(self._idle_setpoint(odo))
-                sent += 1
+            self._poll(0.05)
 
     def _sigterm(self, *_: object) -> None:
         raise _TerminateError()
@@ -340,6 +348,7 @@ class OffboardSession:
         t0_us: int | None = None
         last_us = self._seen_usec
         self._flying = True
+        self._streaming = False
         last_valid = time.monotonic()
         state_ref = None
         while True:

@@ -1,7 +1,7 @@
 """Two points of the link-quality sweep (``bench/bench_link.py`` flies all fifty).
 
 A mildly lossy, late link still flies NT03's take-off and roll step as well as a clean one;
-a dead link (odometry all but gone) trips both failsafes: the stack stops commanding with
+a dying link (odometry mostly gone) trips both failsafes: the stack stops commanding with
 exit code 3 and the vehicle, without commands, descends and disarms.
 """
 
@@ -25,7 +25,9 @@ def test_five_percent_loss_and_ten_ms_latency_still_fly(tmp_path):
 
 @pytest.mark.realtime
 def test_a_dead_link_trips_both_failsafes(tmp_path):
-    r = link_flight(tmp_path, "dead", "hc", loss=0.999, duration_s=12.0)
+    # 95 % of the odometry lost: enough samples (5 a second) for the stack to stream its
+    # setpoints and enter OFFBOARD, as PX4 requires, far too few to fly on (gaps > 0.2 s)
+    r = link_flight(tmp_path, "dead", "hc", loss=0.95, duration_s=12.0)
     assert r["stale_odometry_stop"], r
     assert "stale odometry" in r["stderr"]
     assert r["vehicle_failsafe"]
