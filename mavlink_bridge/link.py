@@ -372,6 +372,7 @@ class MavEndpoint:
         # --baud: both directions pass through a UART model; messages wait for their bytes
         self.uart = (Uart(baud), Uart(baud)) if baud else None
         self._tx_wait: deque[tuple[float, bytes]] = deque()
+        self.last_delivery = 0.0  # when the UART finishes the last message offered to it
         self._rx_wait: deque[tuple[float, Any]] = deque()
 
     # --- lifecycle ------------------------------------------------------------------------
@@ -438,6 +439,7 @@ class MavEndpoint:
             self.stats.uart_dropped += 1
             return False
         self._tx_wait.append((done, data))
+        self.last_delivery = done
         self.service(now)
         return True
 

@@ -480,20 +480,24 @@ class SimulatedVehicle:
         self.sp_kind = "attitude"
         self.last_command_wall = now
         self._setpoint_wall.append(time.monotonic())
-        answer_ms = self._last_odometry_usec // 1000
-        answers = target.time_boot_ms == (answer_ms & 0xFFFFFFFF) and self._last_odometry_usec > 0
-        if answers and self._last_command_usec <= self._last_odometry_usec:
-            self._last_command_usec = self._last_odometry_usec
+        # an answer names the sample it answers (time_boot_ms = its time): one we sent, not
+        # older than the last answer (the same one again only at the start of lockstep)
+        t_us = int(target.time_boot_ms) * 1000
+        answers = (
+            self._last_odometry_usec > 0
+            and self._last_command_usec <= t_us <= self._last_odometry_usec
+            and (t_us in self._taken_at or t_us == self._last_odometry_usec)
+        )
+        if answers:
+            self._last_command_usec = t_us
             if self.offboard:
                 self.stats["commands"] += 1
             else:
                 self.stats["setpoints_before_offboard"] += 1
-            taken = self._taken_at.pop(self._last_odometry_usec, None)
+            taken = self._taken_at.pop(t_us, None)
             if taken is not None:
                 self.round_trip_s.append(now - taken)
             self.got_command = True
-        else:
-            answers = False
         self.answering = answers
         if self.armed and self.offboard:
             self.commanding = True
@@ -739,7 +743,9 @@ class SimulatedVehicle:
             self._outbox.append((now + self.cfg.latency_ms / 1000.0, msg))
             taken = time.monotonic()  # the sample is taken now, after this tick's physics
         self._last_odometry_usec = time_usec
-        self._odometry_sent_at = time.monotonic()
+        # the stack's time to answer runs from when the sample reaches it: over an emulated
+        # UART that is when its last byte is out, not when it was queued
+        self._odometry_sent_at = max(time.monotonic(), self.ep.last_delivery)
         self._taken_at[time_usec] = taken
         if len(self._taken_at) > 4 * (line.maxlen or 1) + 64:  # answered or lost long ago
             for old in [t for t in self._taken_at if t < time_usec - 2_000_000]:
