@@ -81,7 +81,8 @@ def run_demo(
         f"demo: {result['cycles']} control cycles over MAVLink in {wall:.1f} s wall; link {result['link']}"
     )
     if touchdown:
-        print(f"demo: landed at {touchdown[-1]['speed_m_s']:.2f} m/s and disarmed")
+        # the first contact is the landing (a slower second one can follow a tiny bounce)
+        print(f"demo: landed at {touchdown[0]['speed_m_s']:.2f} m/s and disarmed")
     from flightstack.plots import tracking_figure
 
     run = read_run_csv(out / "offboard.csv")
