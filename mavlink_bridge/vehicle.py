@@ -206,6 +206,7 @@ class SimulatedVehicle:
         self.inner = self._inner_loop()
         self.sp_kind = "motors"  # what drives the rotors in OFFBOARD: motors, attitude, position
         self.answering = False  # setpoints answer our samples one by one (the stack does)
+        self._offboard_from_usec = 0
         self.position_sp: Setpoint | None = None
         self._setpoint_wall: deque[float] = deque(maxlen=2)  # the last two setpoint arrivals
         self._inner_i = 0
@@ -239,6 +240,7 @@ class SimulatedVehicle:
             "odometry_lost": 0,
             "commands": 0,
             "setpoints_before_offboard": 0,  # the stream a client sends before OFFBOARD
+            "stale_setpoints": 0,  # answers to pre-OFFBOARD samples arriving after it began
             "missed_at_s": [],
         }
         self._miss_run = 0
@@ -432,6 +434,8 @@ class SimulatedVehicle:
         # A command answers a sample we sent: never from the future, never older than the
         # command before it or than a second of vehicle time.
         oldest = max(self._last_command_usec, self._last_odometry_usec - 1_000_000)
+        if self.offboard:
+            oldest = max(oldest, self._offboard_from_usec)
         if not (oldest <= msg.time_usec <= self._last_odometry_usec):
             self.stats["rejected_commands"] += 1
             return False
@@ -472,6 +476,10 @@ class SimulatedVehicle:
         except codec.CodecError:
             self.stats["rejected_commands"] += 1
             return False
+        t_us = int(target.time_boot_ms) * 1000
+        if self.offboard and t_us < self._offboard_from_usec and t_us in self._taken_at:
+            self.stats["stale_setpoints"] += 1  # the stream's answer to a pre-OFFBOARD sample
+            return False
         if target.q_ned_frd is not None:
             self.inner.set_attitude(target.q_ned_frd, target.thrust_frd, target.yaw_rate_rad_s)
         else:
@@ -482,7 +490,6 @@ class SimulatedVehicle:
         self._setpoint_wall.append(time.monotonic())
         # an answer names the sample it answers (time_boot_ms = its time): one we sent, not
         # older than the last answer (the same one again only at the start of lockstep)
-        t_us = int(target.time_boot_ms) * 1000
         answers = (
             self._last_odometry_usec > 0
             and self._last_command_usec <= t_us <= self._last_odometry_usec
@@ -564,6 +571,9 @@ class SimulatedVehicle:
                 self.stats["rejected_command_long"] += 1
             if result == m2.MAV_RESULT_ACCEPTED and self.offboard and not was_offboard:
                 self.last_command_wall = time.monotonic()  # the setpoint timeout runs from here
+                # answers to samples sent before OFFBOARD (the client's stream) that arrive
+                # now must not fly nor tick: the flight starts with this sample
+                self._offboard_from_usec = self._last_odometry_usec
             self._ack(msg, result)
             self._drain_commander_events()
             if self.offboard and not was_offboard and self.cfg.lockstep:

@@ -226,11 +226,22 @@ class OffboardSession:
             and m.target_component in (0, codec.STACK_COMPONENT)
         )
 
-    def _command(self, msg: Any, name: str) -> None:
+    def _command(self, msg: Any, name: str, stop_stream: bool = False) -> None:
+        """Send ``msg`` until its COMMAND_ACK.  ``stop_stream``: the idle stream stops as the
+        command leaves, so that every idle setpoint reaches the vehicle before it (one
+        socket keeps the order) and none can be taken for an answer of the flight."""
+
+        def send() -> None:
+            if stop_stream:
+                self._streaming = False
+            self.ep.send(msg)
+
         def accept(m: Any) -> bool | None:
             if m.get_type() == "COMMAND_ACK" and m.command == msg.command and self._for_us(m):
                 if m.result == mavlink2.MAV_RESULT_TEMPORARILY_REJECTED:
-                    return None  # e.g. OFFBOARD before the stream is seen: the resend retries
+                    # e.g. OFFBOARD before the stream is seen: stream again until the resend
+                    self._streaming = self._streaming or stop_stream
+                    return None
                 if m.result != mavlink2.MAV_RESULT_ACCEPTED:
                     raise OffboardError(
                         f"the vehicle refused {name} (MAV_RESULT {m.result})", EXIT_REFUSED
@@ -242,7 +253,7 @@ class OffboardSession:
             f"COMMAND_ACK for {name}",
             self.cfg.command_timeout_s,
             accept,
-            lambda: self.ep.send(msg),
+            send,
             EXIT_REFUSED,
         )
 
@@ -285,7 +296,7 @@ class OffboardSession:
             self.connect()
             self._prestream(self.cfg.prestream_s)
             self._command(codec.arm_command(True), "arm")
-            self._command(codec.offboard_mode_command(), "OFFBOARD mode")
+            self._command(codec.offboard_mode_command(), "OFFBOARD mode", stop_stream=True)
             gc.collect()
             gc.freeze()  # keep the start-up heap out of collections during the control loop
             self._gc_watch = GcWatch()
