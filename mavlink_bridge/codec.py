@@ -29,13 +29,12 @@ from dynamics.frames import (
 )
 from dynamics.state import State
 from mavlink_bridge import dialect  # noqa: F401 - SET_ATTITUDE_TARGET with thrust_body
+from mavlink_bridge.px4.modes import MAIN_OFFBOARD
 
 Vec = NDArray[Any]  # float arrays; shapes are given in the docstrings
 
 VEHICLE_SYSTEM, VEHICLE_COMPONENT = 1, 1
 STACK_SYSTEM, STACK_COMPONENT = 1, mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER
-PX4_MAIN_MODE_OFFBOARD = 6
-PX4_CUSTOM_MODE_OFFBOARD = PX4_MAIN_MODE_OFFBOARD << 16
 HIL_FLAG_LOCKSTEP = 1
 NAN21 = [math.nan] * 21
 
@@ -184,16 +183,6 @@ def actuators_armed(msg: mavlink2.MAVLink_hil_actuator_controls_message) -> bool
     return bool(msg.mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
 
 
-def vehicle_heartbeat(armed: bool, custom_mode: int) -> mavlink2.MAVLink_heartbeat_message:
-    base = mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (
-        mavlink2.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0
-    )
-    state = mavlink2.MAV_STATE_ACTIVE if armed else mavlink2.MAV_STATE_STANDBY
-    return mavlink2.MAVLink_heartbeat_message(
-        mavlink2.MAV_TYPE_HEXAROTOR, mavlink2.MAV_AUTOPILOT_PX4, base, custom_mode, state, 3
-    )
-
-
 def stack_heartbeat() -> mavlink2.MAVLink_heartbeat_message:
     return mavlink2.MAVLink_heartbeat_message(
         mavlink2.MAV_TYPE_ONBOARD_CONTROLLER,
@@ -222,37 +211,12 @@ def offboard_mode_command() -> mavlink2.MAVLink_command_long_message:
     return command_long(
         mavlink2.MAV_CMD_DO_SET_MODE,
         float(mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED),
-        float(PX4_MAIN_MODE_OFFBOARD),
+        float(MAIN_OFFBOARD),
     )
 
 
 def land_command() -> mavlink2.MAVLink_command_long_message:
     return command_long(mavlink2.MAV_CMD_NAV_LAND)
-
-
-def command_problem(msg: mavlink2.MAVLink_command_long_message) -> str | None:
-    """Why a COMMAND_LONG's parameters cannot be obeyed (None when they can).
-
-    Arm/disarm takes param1 0 or 1 (PX4 rounds it); set-mode takes a finite base mode and a
-    PX4 main mode 1..7 with an integral sub mode.  Non-finite values are never obeyed.
-    """
-    cmd = msg.command
-    if cmd == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM:
-        if not (math.isfinite(msg.param1) and round(msg.param1) in (0, 1)):
-            return f"arm/disarm param1 must be 0 or 1, got {msg.param1}"
-    elif cmd == mavlink2.MAV_CMD_DO_SET_MODE:
-        base, main, sub = msg.param1, msg.param2, msg.param3
-        if not all(math.isfinite(v) for v in (base, main, sub)):
-            return "set-mode parameters must be finite"
-        if not (1 <= main <= 7 and main == int(main) and 0 <= sub <= 255 and sub == int(sub)):
-            return f"set-mode: no PX4 mode {main}/{sub}"
-    return None
-
-
-def command_ack(command: int, result: int) -> mavlink2.MAVLink_command_ack_message:
-    return mavlink2.MAVLink_command_ack_message(
-        command, result, 0, 0, STACK_SYSTEM, STACK_COMPONENT
-    )
 
 
 # --- PX4's offboard setpoints (SPEC §13) ----------------------------------------------------

@@ -31,7 +31,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from dynamics.state import State
-from mavlink_bridge.px4.modes import FlightMode, split_custom_mode
+from mavlink_bridge.px4.modes import FlightMode
 from mavlink_bridge.px4.params import ParamTable
 from mavlink_bridge.px4.position_control import Setpoint, yaw_of
 
@@ -240,7 +240,3 @@ class Commander:
             if t_s - self._ground_since >= self.params["COM_DISARM_LAND"]:
                 self._disarm("landed")
 
-
-def mode_of_heartbeat(custom_mode: int) -> FlightMode | None:
-    """The FlightMode a heartbeat's custom_mode reports (None for modes we do not fly)."""
-    return FlightMode.from_px4(*split_custom_mode(custom_mode))

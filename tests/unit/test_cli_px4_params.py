@@ -12,19 +12,7 @@ from mavlink_bridge.px4.param_files import ParamFileError, apply_param_file, rea
 from mavlink_bridge.px4.params import INT32, REAL32, vehicle_params
 from tests.helpers import multirotor_urdf, write
 from tests.unit.test_cli_inspect import run
-
-
-def _effectiveness_from_file(values: dict) -> np.ndarray:
-    """PX4's rotor effectiveness (ActuatorEffectivenessRotors), rebuilt from the file alone."""
-    n = int(values["CA_ROTOR_COUNT"])
-    cols = []
-    for i in range(n):
-        p = np.array([values[f"CA_ROTOR{i}_P{c}"] for c in "XYZ"])
-        a = np.array([values[f"CA_ROTOR{i}_A{c}"] for c in "XYZ"])
-        a = a / np.linalg.norm(a)
-        ct, km = values[f"CA_ROTOR{i}_CT"], values[f"CA_ROTOR{i}_KM"]
-        cols.append(np.concatenate([ct * a, ct * np.cross(p, a) - ct * km * a]))
-    return np.column_stack(cols)
+from tests.unit.test_px4 import _px4_effectiveness  # PX4's formula, written once
 
 
 @pytest.mark.parametrize(
@@ -55,7 +43,7 @@ def test_the_written_file_rebuilds_the_allocation_in_frd(tmp_path, urdf, n, fmt)
     vehicle = load_vehicle(args[1] if urdf else _hr01())
     A = Allocation(vehicle).A * np.array([r.max_u_hz2 for r in vehicle.rotors])
     D = np.diag([1.0, -1.0, -1.0, 1.0, -1.0, -1.0])  # FLU -> FRD on force and moment
-    np.testing.assert_allclose(_effectiveness_from_file(values), D @ A, rtol=2e-8, atol=1e-8)
+    np.testing.assert_allclose(_px4_effectiveness(values), D @ A, rtol=2e-8, atol=1e-8)
 
 
 def _hr01():

@@ -139,9 +139,6 @@ def test_actuators_outside_the_unit_range_are_refused(bad):
 
 
 def test_heartbeats_and_commands():
-    hb = wire(codec.vehicle_heartbeat(True, codec.PX4_CUSTOM_MODE_OFFBOARD))
-    assert hb.type == mavlink2.MAV_TYPE_HEXAROTOR and hb.autopilot == mavlink2.MAV_AUTOPILOT_PX4
-    assert codec.heartbeat_armed(hb) and hb.custom_mode >> 16 == 6
     sb = wire(codec.stack_heartbeat(), 1, 191)
     assert (
         sb.type == mavlink2.MAV_TYPE_ONBOARD_CONTROLLER
