@@ -38,6 +38,13 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--saturate", action="store_true", help="clamp rotor speeds to [0, w_max]")
     p.add_argument("--motor-lag", action="store_true", help="first-order motor lag from the URDF")
     p.add_argument(
+        "--actuator-protection",
+        choices=("on", "off", "auto"),
+        default="auto",
+        help="bounded allocation, anti-windup and lag-fit gains (SPEC section 14); "
+        "auto: on with --saturate or --motor-lag, off for ideal actuators",
+    )
+    p.add_argument(
         "--ground", action="store_true", default=None, help="ground contact (on for nt03)"
     )
     p.add_argument("--control-hz", type=SIM_RATE_HZ, default=1000.0)
@@ -81,6 +88,9 @@ def run(args: argparse.Namespace) -> int:
             torque_nm=args.torque_nm,
             saturate=args.saturate,
             motor_lag=args.motor_lag,
+            actuator_protection=None
+            if args.actuator_protection == "auto"
+            else args.actuator_protection == "on",
             control_hz=args.control_hz,
             physics_hz=args.physics_hz or args.control_hz,
             from_s=args.from_s,

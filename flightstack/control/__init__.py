@@ -4,7 +4,9 @@ from __future__ import annotations
 
 from typing import Any
 
-from dynamics.allocation import Allocation
+import numpy as np
+
+from dynamics.allocation import Allocation, BoundedAllocation, shared_allocation
 from dynamics.vehicle import VehicleModel
 from flightstack.control.base import Controller, ControllerError
 from flightstack.control.fc import FlatnessController
@@ -30,7 +32,12 @@ def make_controller(
     is the vehicle's shared :class:`~dynamics.allocation.Allocation` (built when omitted).
     """
     g = options.pop("g_m_s2", None)
+    protect = bool(options.pop("protection", False))
+    allocation = shared_allocation(vehicle, allocation)
     extra: dict[str, Any] = {"allocation": allocation}
+    if protect:
+        u_max = np.array([r.max_u_hz2 for r in vehicle.rotors])
+        extra["bounded"] = BoundedAllocation(allocation, u_max)
     if g is not None:
         extra["g_m_s2"] = g
     if name in HC_VARIANTS:

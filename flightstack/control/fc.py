@@ -17,7 +17,7 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import NDArray
 
-from dynamics.allocation import Allocation, shared_allocation
+from dynamics.allocation import Allocation, BoundedAllocation, shared_allocation
 from dynamics.frames import cross, euler_rate_matrix, euler_zyx_from_quat, quat_to_rot
 from dynamics.rigid_body import STANDARD_GRAVITY_M_S2
 from dynamics.state import State
@@ -53,6 +53,7 @@ class FlatnessController:
         schedule: bool = False,
         g_m_s2: float = STANDARD_GRAVITY_M_S2,
         allocation: Allocation | None = None,
+        bounded: BoundedAllocation | None = None,
     ) -> None:
         self.name = "fc"
         self.dt_s = dt_s
@@ -65,6 +66,8 @@ class FlatnessController:
         self.K = lqr_gain(self.m, self.J, gains)
         self._K0 = self.K
         self._scheduled_at: Vec | None = None
+        self.bounded = bounded  # actuator protection: the bounded allocation (no integral here)
+        self.saturated = False
 
     def reset(self, t_s: float, state: State, ref: Reference) -> None:
         self.K = self._K0
@@ -92,4 +95,10 @@ class FlatnessController:
         )
         R = quat_to_rot(state.q_WB)
         w = state.w_B
-        return self.alloc.wrench_to_u(R.T @ mu[:3], mu[3:] + cross(w, self.J @ w))
+        f_B, tau_B = R.T @ mu[:3], mu[3:] + cross(w, self.J @ w)
+        u = self.alloc.wrench_to_u(f_B, tau_B)
+        if self.bounded is None:
+            return u
+        u_b = self.bounded.bound(u, f_B, tau_B)
+        self.saturated = u_b is not u
+        return u_b

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import tomllib
 
 from flightstack.control.base import ControllerError
@@ -196,3 +197,99 @@ def gains_to_toml(gains: GainSet) -> str:
             lines.append(f"{f.name} = {text}")
         lines.append("")
     return "\n".join(lines)
+
+
+# --- gains fit for motor lag (SPEC section 14) ------------------------------------------------
+
+LAG_DAMPING = 0.5  # the criterion: every closed-loop pole damped at least this much
+
+
+def lag_loop_damping(k_p: float, k_d: float, k_i: float, tau_s: float) -> float:
+    """Smallest damping ratio of the poles of one PID-on-acceleration axis behind a lag.
+
+    The axis is ``e'' = -(k_p e + k_d e' + k_i int e)`` with the command passing a first-order
+    lag ``1 / (tau s + 1)``: ``tau s^4 + s^3 + k_d s^2 + k_p s + k_i = 0``.  Negative when a pole
+    is unstable.  (The geometric controller's axes have this form: its accelerations are exact
+    through the allocation, and the rotors add the lag.)
+    """
+    roots = np.roots([tau_s, 1.0, k_d, k_p, k_i])
+    return float(np.min(-roots.real / np.maximum(np.abs(roots), 1e-300)))
+
+
+def _best_damping(k_p: float, k_i: float, tau_s: float) -> tuple[float, float]:
+    """(k_d, damping) maximising the smallest damping ratio for this k_p (golden section)."""
+    lo, hi = 1e-3, 4.0 / tau_s
+    f = lambda k: -lag_loop_damping(k_p, k, k_i, tau_s)  # noqa: E731
+    g = (math.sqrt(5.0) - 1.0) / 2.0
+    a, b = hi - g * (hi - lo), lo + g * (hi - lo)
+    fa, fb = f(a), f(b)
+    for _ in range(80):
+        if fa < fb:
+            hi, b, fb = b, a, fa
+            a = hi - g * (hi - lo)
+            fa = f(a)
+        else:
+            lo, a, fa = a, b, fb
+            b = lo + g * (hi - lo)
+            fb = f(b)
+    k = 0.5 * (lo + hi)
+    return k, -f(k)
+
+
+def fit_axis_for_lag(
+    k_p: float, k_d: float, k_i: float, tau_s: float, damping: float = LAG_DAMPING
+) -> tuple[float, float]:
+    """``(k_p, k_d)`` of one axis fit for a lag ``tau_s``; ``k_i`` is kept.
+
+    An axis whose poles are already damped by ``damping`` keeps its gains.  Otherwise the
+    stiffness ``k_p`` is lowered to the largest value (at most the given one) for which some
+    ``k_d`` damps every pole by ``damping``, and ``k_d`` is that value (bisection on ``k_p``).
+    """
+    if lag_loop_damping(k_p, k_d, k_i, tau_s) >= damping:
+        return k_p, k_d
+    k_best, z = _best_damping(k_p, k_i, tau_s)
+    if z >= damping:  # a derivative gain alone suffices: the smallest one that does
+        lo, hi = k_d, k_best
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (lo, mid) if lag_loop_damping(k_p, mid, k_i, tau_s) >= damping else (mid, hi)
+        return k_p, hi
+    lo, hi = 0.0, k_p
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if _best_damping(mid, k_i, tau_s)[1] >= damping:
+            lo = mid
+        else:
+            hi = mid
+    return lo, _best_damping(lo, k_i, tau_s)[0]
+
+
+def fit_gc_for_lag(gains: GCGains, tau_s: float, damping: float = LAG_DAMPING) -> GCGains:
+    """The geometric controller's gains with every axis fit for the lag (see
+    :func:`fit_axis_for_lag`): position axes (k_p1, k_p2, k_p3) and attitude axes
+    (k_r1, k_r2, k_r3)."""
+    out: dict[str, list[float]] = {k: [] for k in ("k_p1", "k_p2", "k_r1", "k_r2")}
+    for p, d, i in (("k_p1", "k_p2", "k_p3"), ("k_r1", "k_r2", "k_r3")):
+        for axis in range(3):
+            kp, kd = fit_axis_for_lag(
+                getattr(gains, p)[axis], getattr(gains, d)[axis], getattr(gains, i)[axis],
+                tau_s, damping,
+            )  # fmt: skip
+            out[p].append(round(kp, 3))
+            out[d].append(round(kd, 3))
+    return dataclasses.replace(gains, **{k: tuple(v) for k, v in out.items()})
+
+
+def lag_time_constant_s(vehicle: Any, control_hz: float) -> float:
+    """The lag a controller must be fit for: the slowest rotor time constant (up or down)
+    plus half a control period (the zero-order hold)."""
+    taus = [max(r.time_constant_up_s, r.time_constant_down_s) for r in vehicle.rotors]
+    return float(max(taus)) + 0.5 / control_hz
+
+
+def fit_for_lag(gains: GainSet, tau_s: float) -> GainSet:
+    """``gains`` fit for a rotor lag ``tau_s``: the geometric controller's axes by
+    :func:`fit_gc_for_lag`.  The hierarchical and flatness-based controllers keep theirs: with
+    the thesis' gains every one of their flights in the actuator campaign stays stable behind
+    the lag (docs/actuators.md)."""
+    return dataclasses.replace(gains, gc=fit_gc_for_lag(gains.gc, tau_s))

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from dynamics.allocation import Allocation, shared_allocation
+from dynamics.allocation import Allocation, BoundedAllocation, shared_allocation
 from dynamics.frames import cross, quat_to_rot, vee
 from dynamics.rigid_body import STANDARD_GRAVITY_M_S2
 from dynamics.state import State
@@ -37,6 +37,7 @@ class GeometricController:
         dt_s: float,
         g_m_s2: float = STANDARD_GRAVITY_M_S2,
         allocation: Allocation | None = None,
+        bounded: BoundedAllocation | None = None,
     ) -> None:
         self.name = "gc"
         self.dt_s = dt_s
@@ -51,6 +52,9 @@ class GeometricController:
         }
         self.int_e_p = np.zeros(3)
         self.int_e_a = np.zeros(3)
+        # actuator protection: bounded allocation; integrals held while it saturates
+        self.bounded = bounded
+        self.saturated = False
 
     def reset(self, t_s: float, state: State, ref: Reference) -> None:
         self.int_e_p = np.zeros(3)
@@ -67,9 +71,13 @@ class GeometricController:
         v_p = ref.a_W - k["k_p1"] * e_p - k["k_p2"] * e_v - k["k_p3"] * self.int_e_p
         v_R = ref.w_dot_B - k["k_r1"] * e_a - k["k_r2"] * e_w - k["k_r3"] * self.int_e_a
         w = state.w_B
-        u = self.alloc.wrench_to_u(
-            self.m * (R.T @ (v_p + self.g * E3)), self.J @ v_R + cross(w, self.J @ w)
-        )
+        f_B, tau_B = self.m * (R.T @ (v_p + self.g * E3)), self.J @ v_R + cross(w, self.J @ w)
+        u = self.alloc.wrench_to_u(f_B, tau_B)
+        if self.bounded is not None:
+            u_b = self.bounded.bound(u, f_B, tau_B)
+            self.saturated = u_b is not u
+            if self.saturated:  # conditional integration
+                return u_b
         self.int_e_p = self.int_e_p + self.dt_s * e_p
         self.int_e_a = self.int_e_a + self.dt_s * e_a
         return u

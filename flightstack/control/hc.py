@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from dynamics.allocation import Allocation, shared_allocation
+from dynamics.allocation import Allocation, BoundedAllocation, shared_allocation
 from dynamics.frames import cross, quat_to_rot
 from dynamics.rigid_body import STANDARD_GRAVITY_M_S2
 from dynamics.state import State
@@ -37,6 +37,12 @@ HC_VARIANTS = ("hc-original", "hc-revised", "hc")
 W_D_DOT_POLICIES = ("filtered", "analytic", "zero")
 OMEGA_DELTA_FORMS = ("plain", "rotated")
 E3 = np.array([0.0, 0.0, 1.0])
+# anti-windup by back-calculation (actuator protection): the time constant that pulls f_c to
+# the force achieved [s] and the rate that pulls q_d to the attitude flown [1/s]; chosen on
+# the actuator campaign (docs/actuators.md): faster than the position loop, slower than the
+# attitude loop
+AW_FORCE_TAU_S = 0.05
+AW_ATTITUDE_RATE = 20.0
 
 
 @dataclass(frozen=True)
@@ -149,6 +155,7 @@ class HierarchicalController:
         options: HCOptions | None = None,
         g_m_s2: float = STANDARD_GRAVITY_M_S2,
         allocation: Allocation | None = None,
+        bounded: BoundedAllocation | None = None,
     ) -> None:
         self.options = options or HCOptions()
         self.name = self.options.variant
@@ -187,6 +194,9 @@ class HierarchicalController:
             [self.alloc.M_K_pinv, self.alloc.A_pinv[:, :3]]
         )  # u = B [tau_r; d* f_c]
         self.last: dict[str, object] = {}
+        # actuator protection (SPEC section 14): the bounded allocation and the anti-windup
+        self.bounded = bounded
+        self.saturated = False
 
     # --- protocol ---------------------------------------------------------------------------
 
@@ -284,8 +294,36 @@ class HierarchicalController:
         tauz = -kap * e2[3] - kad * wez + (wx * jwy - wy * jwx) + jdz
         u = self._B @ np.array([taux, tauy, tauz, sx * f_c, sy * f_c, sz * f_c])
         self.last = {"f_c": f_c, "f_delta": (fdx, fdy, fdz), "w_d": w_d}
+        if self.bounded is not None:
+            u_b = self.bounded.bound(
+                u, np.array([sx * f_c, sy * f_c, sz * f_c]), np.array([taux, tauy, tauz])
+            )
+            self.saturated = u_b is not u
+            if self.saturated:
+                f_c_dot, w_d = self._windup_guard(u_b, f_c_dot, w_d, (sx, sy, sz), tuple(q))
+                self._advance(f_c_dot, w_d, 0.0, 0.0, 0.0)
+                return u_b
         self._advance(f_c_dot, w_d, epx, epy, epz)
         return u
+
+    def _windup_guard(
+        self,
+        u_b: Vec,
+        f_c_dot: float,
+        w_d: tuple[float, float, float],
+        d_s: tuple[float, float, float],
+        q: tuple[float, ...],
+    ) -> tuple[float, tuple[float, float, float]]:
+        """Back-calculation while the rotors saturate: ``f_c`` is pulled toward the force the
+        bounded command produces along ``d*`` and ``q_d`` toward the attitude flown, so
+        neither runs away from what the vehicle can do (the integral xi is held)."""
+        f = self.alloc.F @ u_b
+        f_along = float(f[0] * d_s[0] + f[1] * d_s[1] + f[2] * d_s[2])
+        f_c_dot = f_c_dot + (f_along - self.f_c) / AW_FORCE_TAU_S
+        qd = self._qd
+        e = _shortest(_qmul((qd[0], -qd[1], -qd[2], -qd[3]), q))  # q_d^-1 q
+        k = AW_ATTITUDE_RATE
+        return f_c_dot, (w_d[0] + k * e[1], w_d[1] + k * e[2], w_d[2] + k * e[3])
 
     # --- pieces -----------------------------------------------------------------------------
 

@@ -279,9 +279,12 @@ class OffboardSession:
             self._wait(
                 "HEARTBEAT from the vehicle (system 1)",
                 self.cfg.heartbeat_timeout_s,
-                lambda m: True
-                if m.get_type() == "HEARTBEAT" and m.get_srcComponent() == codec.VEHICLE_COMPONENT
-                else None,
+                lambda m: (
+                    True
+                    if m.get_type() == "HEARTBEAT"
+                    and m.get_srcComponent() == codec.VEHICLE_COMPONENT
+                    else None
+                ),
             )
         except OffboardError as exc:
             raise OffboardError(

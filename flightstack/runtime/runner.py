@@ -28,7 +28,7 @@ from dynamics.state import State
 from dynamics.vehicle import VehicleModel, default_urdf_path, load_vehicle
 from dynamics.wind import WindConfig
 from flightstack.control import CONTROLLERS, make_controller
-from flightstack.control.gains import load_gains
+from flightstack.control.gains import fit_for_lag, lag_time_constant_s, load_gains
 from flightstack.kpi import Kpis, compute_kpis
 from flightstack.tasks import REFERENCE_POLICIES, ReferenceSampler, Task, make_task, reference_row
 
@@ -76,6 +76,9 @@ class RunConfig:
     # (attitude and rate control, allocator, thrust model; SPEC §13) at inner_hz
     setpoint: str = "motors"
     inner_hz: float = 500.0
+    # actuator protection (SPEC section 14: bounded allocation, anti-windup, lag-fit gains);
+    # None: on whenever the rotors saturate or lag or PX4's inner loop flies (see protected)
+    actuator_protection: bool | None = None
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
@@ -114,6 +117,15 @@ class RunConfig:
                 raise RunError(
                     f"inner_hz ({self.inner_hz:g}) must divide physics_hz ({self.physics_hz:g})"
                 )
+
+    @property
+    def protected(self) -> bool:
+        """Whether actuator protection is on: as asked, else on exactly when real actuators fly
+        (speed saturation, motor lag or PX4's inner loop) and off for the ideal actuators of
+        the thesis' numerical tables."""
+        if self.actuator_protection is not None:
+            return self.actuator_protection
+        return self.saturate or self.motor_lag or self.setpoint == "attitude"
 
     def delay_periods(self, name: str = "delay_ms") -> int:
         """A delay as a whole number of control periods (refused when it is not one)."""
@@ -197,12 +209,15 @@ def build_plant(
 def build_controller(cfg: RunConfig, vehicle: VehicleModel, allocation: Allocation | None = None):
     """The controller of ``cfg``, sharing ``allocation`` with the plant when given."""
     gains = load_gains(cfg.gains)
+    if cfg.protected:  # gains fit for the URDF's motor lag, whether or not this run models it
+        gains = fit_for_lag(gains, lag_time_constant_s(vehicle, cfg.control_hz))
     dt = 1.0 / cfg.control_hz
+    opts: dict[str, Any] = {"protection": cfg.protected}
     if cfg.controller.startswith("hc"):
-        return make_controller(cfg.controller, vehicle, gains, dt, allocation, w_d_dot=cfg.w_d_dot)
+        opts["w_d_dot"] = cfg.w_d_dot
     if cfg.controller == "fc":
-        return make_controller("fc", vehicle, gains, dt, allocation, schedule=cfg.fc_schedule)
-    return make_controller(cfg.controller, vehicle, gains, dt, allocation)
+        opts["schedule"] = cfg.fc_schedule
+    return make_controller(cfg.controller, vehicle, gains, dt, allocation, **opts)
 
 
 def run_closed_loop(
