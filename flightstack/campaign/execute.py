@@ -50,6 +50,8 @@ def run_one(run: CampaignRun) -> dict[str, Any]:
 
             r = run_closed_loop(run.config)
             out["kpi"] = None if r.kpi is None else r.kpi.as_dict()
+            if out["kpi"] is not None:
+                out["kpi"]["saturated_share"] = r.saturated_share
             if r.diverged:
                 out["error"] = f"diverged: {r.diverged}"
             if run.keep_series:
@@ -75,6 +77,7 @@ def _run_mavlink(run: CampaignRun) -> dict[str, Any]:
             cfg.duration_s,
             cfg.reference_derivatives,
             setpoint=cfg.setpoint,
+            actuator_protection=cfg.protected,
         )
         series = None
         if run.keep_series:

@@ -43,6 +43,7 @@ class Group:
     kpi_table: str | None
     rmse_table: str | None
     rows: tuple[Row, ...]
+    policies: tuple[str, ...] | None = None  # None: every policy of the campaign
 
 
 @dataclass(frozen=True)
@@ -123,6 +124,35 @@ def gazebo_rows() -> tuple[Row, ...]:
     )
 
 
+ACTUATOR_GROUP = "Real actuators: saturation and motor lag"
+ACTUATOR_POLICIES = ("exact", "smooth")
+ACTUATOR_SETTINGS = (
+    ("ideal", False, False),
+    ("saturation", True, False),
+    ("lag", False, True),
+    ("both", True, True),
+)
+ACTUATOR_CONTROLLERS = ("hc", "hc-revised", "hc-original", "fc", "gc")
+
+
+def actuator_rows() -> tuple[Row, ...]:
+    """Every controller on NT01 (numerical gains, 1 kHz) and NT03 (physics gains, 100 Hz, in
+    process) under each actuator setting, with protection off and on (key
+    ``nt01/hc/both/on``)."""
+    rows = []
+    for task in ("nt01", "nt03"):
+        for c in ACTUATOR_CONTROLLERS:
+            base = _nt01(c) if task == "nt01" else physics_nt03(c, aero=False)
+            for name, saturate, lag in ACTUATOR_SETTINGS:
+                for on in (False, True):
+                    cfg = dataclasses.replace(
+                        base, saturate=saturate, motor_lag=lag, actuator_protection=on
+                    )
+                    label = f"{c}, {task}, {name}, protection {'on' if on else 'off'}"
+                    rows.append(Row(f"{task}/{c}/{name}/{'on' if on else 'off'}", label, cfg))
+    return tuple(rows)
+
+
 def thesis_groups() -> tuple[Group, ...]:
     """The thesis' tables 4.3-4.19 as groups of rows (numerical gains unless noted)."""
     hc = _nt01()
@@ -180,12 +210,18 @@ def thesis_groups() -> tuple[Group, ...]:
         Group("Test 03: NT02 with noise", "4.15", "4.16", test03),
         Group("Physics-based NT03 over MAVLink (lockstep)", "4.18", "4.19", physics),
         Group(GAZEBO_GROUP, None, None, gazebo_rows()),
+        Group(ACTUATOR_GROUP, None, None, actuator_rows(), ACTUATOR_POLICIES),
     )
 
 
-def configure(row: Row, policy: str, seed: int, quick: bool) -> RunConfig:
-    """The row's configuration under a policy, a seed and the quick durations."""
+def configure(
+    row: Row, policy: str, seed: int, quick: bool, protection: bool | None = None
+) -> RunConfig:
+    """The row's configuration under a policy, a seed and the quick durations; ``protection``
+    (when not None) sets actuator protection on rows that leave it to the rule."""
     changes: dict[str, Any] = {"reference_derivatives": policy, "seed": seed if row.noisy else 0}
+    if protection is not None and row.config.actuator_protection is None:
+        changes["actuator_protection"] = protection
     if quick:
         changes["duration_s"] = QUICK_DURATION_S[row.config.task]
     return dataclasses.replace(row.config, **changes)
@@ -203,9 +239,15 @@ def run_key(cfg: RunConfig, mavlink: bool) -> str:
 
 
 def plan(
-    quick: bool = False, seeds: int = 1, policies: tuple[str, ...] = REFERENCE_POLICIES
+    quick: bool = False,
+    seeds: int = 1,
+    policies: tuple[str, ...] = REFERENCE_POLICIES,
+    protection: bool | None = None,
 ) -> tuple[list[CampaignRun], dict[tuple[str, str, str, int], str]]:
-    """All unique runs, and the map (table-group name, thesis row, policy, seed) -> run key."""
+    """All unique runs, and the map (table-group name, thesis row, policy, seed) -> run key.
+
+    ``protection``: None leaves actuator protection to each run's rule (on where rotors
+    saturate or lag); True/False forces it on every row but the actuator group's."""
     if seeds < 1:
         raise ValueError(f"seeds must be >= 1, got {seeds}")
     runs: dict[str, CampaignRun] = {}
@@ -213,10 +255,11 @@ def plan(
     figure_groups = {"4.3", "4.10", "4.13", "4.15", "4.18"}
     for group in thesis_groups():
         keep = (group.kpi_table or "") in figure_groups
+        mine = tuple(p for p in policies if group.policies is None or p in group.policies)
         for row in group.rows:
-            for policy in policies:
+            for policy in mine:
                 for seed in range(1, seeds + 1) if row.noisy else (0,):
-                    cfg = configure(row, policy, seed, quick)
+                    cfg = configure(row, policy, seed, quick, protection)
                     key = run_key(cfg, row.mavlink)
                     if key not in runs or (keep and not runs[key].keep_series):
                         runs[key] = CampaignRun(

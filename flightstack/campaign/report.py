@@ -14,8 +14,10 @@ from typing import Any
 
 import numpy as np
 
+from flightstack.campaign.actuators import section as actuator_section
 from flightstack.campaign.gazebo import section as gazebo_section
 from flightstack.campaign.plan import (
+    ACTUATOR_GROUP,
     GAZEBO_GROUP,
     QUICK_DURATION_S,
     Group,
@@ -50,7 +52,9 @@ class Lookup:
             k = res.get("kpi")
             if k is None:
                 continue
-            out.append(float(k["rmse"][col] if col in RMSE_COLS else k[col]))
+            v = k["rmse"][col] if col in RMSE_COLS else k.get(col)
+            if v is not None:  # saturated_share: absent from MAVLink runs and older stores
+                out.append(float(v))
         return out
 
     def mean(self, group: str, row: str, policy: str, col: str) -> float:
@@ -305,6 +309,7 @@ def write_csv(results: dict[str, dict[str, Any]], runs, path: Path) -> None:
                 *fields,
                 *kcols,
                 *(f"rmse_{c}" for c in RMSE_COLS),
+                "saturated_share",
                 "wall_s",
                 "error",
             ]
@@ -314,7 +319,13 @@ def write_csv(results: dict[str, dict[str, Any]], runs, path: Path) -> None:
                 run.key, {"kpi": None, "error": "not run (interrupted)", "wall_s": ""}
             )
             k = res.get("kpi")
-            kv = [k[c] for c in kcols] + [k["rmse"][c] for c in RMSE_COLS] if k else [""] * 11
+            kv = (
+                [k[c] for c in kcols]
+                + [k["rmse"][c] for c in RMSE_COLS]
+                + [k.get("saturated_share", "")]
+                if k
+                else [""] * 12
+            )
             w.writerow(
                 [
                     run.key,
@@ -368,6 +379,15 @@ def write_report(
     claims = _claims()
     for group in thesis_groups():
         lines += [f"## {group.name}", ""]
+        if group.name == ACTUATOR_GROUP:
+            lines += actuator_section(
+                functools.partial(look.mean, group.name),
+                functools.partial(look.errors, group.name),
+                policies,
+                out,
+                quick,
+            )
+            continue
         if group.name == GAZEBO_GROUP:
             lines += gazebo_section(functools.partial(look.mean, group.name), policies, out)
             continue

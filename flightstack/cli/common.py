@@ -167,6 +167,8 @@ def result_json(result: Any, extra: dict[str, Any] | None = None) -> str:
         "sim_s": result.sim_s,
         "wall_s": result.wall_s,
         "diverged": result.diverged,
+        "actuator_protection": result.config.protected,
+        "saturated_share": result.saturated_share,
     }
     out.update(extra or {})
     return json.dumps(out)

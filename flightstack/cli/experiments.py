@@ -31,6 +31,13 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "--policies", default="exact,numeric,smooth", help="reference-derivative policies"
     )
     p.add_argument(
+        "--actuator-protection",
+        choices=("auto", "on", "off"),
+        default="auto",
+        help="auto: on in the runs whose rotors saturate or lag (the physics flights), off in "
+        "the ideal numerical tables; on/off: every run (the actuator table keeps both)",
+    )
+    p.add_argument(
         "--store",
         type=Path,
         default=None,
@@ -55,7 +62,8 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(
             f"--policies: unknown {unknown or 'empty list'}; choose from {', '.join(REFERENCE_POLICIES)}"
         )
-    runs, index = plan(args.quick, args.seeds, policies)
+    protection = {"auto": None, "on": True, "off": False}[args.actuator_protection]
+    runs, index = plan(args.quick, args.seeds, policies, protection)
     where = f"Dask at {args.scheduler}" if args.scheduler else f"{args.workers} local worker(s)"
     print(f"experiments: {len(runs)} runs on {where}", file=sys.stderr)
     t0 = time.perf_counter()

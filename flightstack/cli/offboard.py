@@ -55,6 +55,13 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help="MAVLink 2 signing: sign every message, accept only signed ones (a file of 32 "
         "bytes, 64 hex digits or a passphrase)",
     )
+    p.add_argument(
+        "--actuator-protection",
+        choices=("on", "off"),
+        default="on",
+        help="bounded allocation, anti-windup and lag-fit gains (SPEC section 14; a vehicle's "
+        "rotors always saturate and lag); off flies the thesis' laws unchanged",
+    )
     add_realtime_args(p)
     p.set_defaults(task="nt03")
     return p
@@ -83,6 +90,7 @@ def run(args: argparse.Namespace) -> int:
             urdf=str(args.urdf),
             signing_key=str(args.signing_key) if args.signing_key else None,
             setpoint=args.setpoint,
+            actuator_protection=args.actuator_protection == "on",
         )
         session = OffboardSession(
             cfg,

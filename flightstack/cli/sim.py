@@ -130,7 +130,9 @@ def run(args: argparse.Namespace) -> int:
         print(format_kpi_table([(cfg.label(), result.kpi)]))
         print(
             f"simulated {result.sim_s:.2f} s in {result.wall_s:.2f} s wall "
-            f"({result.sim_s / max(result.wall_s, 1e-9):.1f}x real time)"
+            f"({result.sim_s / max(result.wall_s, 1e-9):.1f}x real time); actuator protection "
+            f"{'on' if cfg.protected else 'off'}, rotors on their bounds "
+            f"{100 * result.saturated_share:.2g} % of the time"
         )
     if result.diverged:
         print(f"flightstack sim: diverged: {result.diverged}", file=sys.stderr)

@@ -7,6 +7,10 @@ Presets
 ``physics``
     Thesis Table 4.17 (HC, FC) for the physics-based flight NT03.  Table 4.17 gives no GC
     gains, so the GC keeps Table 4.9's.
+``numerical-lag``, ``physics-lag``
+    The same with the GC fit for HR01's motor lag (:func:`fit_gc_for_lag`, at 1 kHz and at
+    100 Hz control): what actuator protection flies (``flightstack tune --lag-fit`` writes
+    them for any URDF; a test checks these numbers against it).
 
 A gains file is TOML with optional ``base = "numerical"|"physics"`` and tables ``[hc]``,
 ``[fc]``, ``[gc]`` holding any subset of the fields below; unknown keys and negative values
@@ -143,6 +147,26 @@ PRESETS: dict[str, GainSet] = {
 }
 
 
+# fit_gc_for_lag(GCGains(), lag_time_constant_s(HR01, rate)): tau = 0.025 s + half a period
+PRESETS["numerical-lag"] = dataclasses.replace(
+    PRESETS["numerical"],
+    gc=GCGains(
+        k_p2=(20.391, 20.397, 13.537),
+        k_r1=(228.215, 228.215, 228.215),
+        k_r2=(26.151, 26.151, 26.151),
+    ),
+)
+PRESETS["physics-lag"] = dataclasses.replace(
+    PRESETS["physics"],
+    gc=GCGains(
+        k_p1=(165.284, 165.194, 120.0),
+        k_p2=(22.237, 22.235, 14.61),
+        k_r1=(165.059, 165.059, 165.059),
+        k_r2=(22.232, 22.232, 22.232),
+    ),
+)
+
+
 def _section(cls: type, table: dict[str, Any], base: Any, where: str) -> Any:
     known = {f.name for f in dataclasses.fields(cls)}
     unknown = set(table) - known
@@ -277,7 +301,8 @@ def fit_gc_for_lag(gains: GCGains, tau_s: float, damping: float = LAG_DAMPING) -
             )  # fmt: skip
             out[p].append(round(kp, 3))
             out[d].append(round(kd, 3))
-    return dataclasses.replace(gains, **{k: tuple(v) for k, v in out.items()})
+    fitted: dict[str, Any] = {k: tuple(v) for k, v in out.items()}
+    return dataclasses.replace(gains, **fitted)
 
 
 def lag_time_constant_s(vehicle: Any, control_hz: float) -> float:

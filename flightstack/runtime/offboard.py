@@ -83,6 +83,8 @@ class OffboardConfig:
     # thrust (PX4's offboard interface, SPEC §13)
     setpoint: str = "motors"
     prestream_s: float = 1.0  # setpoints streamed before OFFBOARD is asked for (PX4's rule)
+    # a vehicle's rotors are bounded and lag: protection on (SPEC section 14) unless asked off
+    actuator_protection: bool = True
 
     def __post_init__(self) -> None:
         if self.setpoint not in ("motors", "attitude"):
@@ -102,6 +104,7 @@ class OffboardConfig:
             w_d_dot=self.w_d_dot,
             fc_schedule=self.fc_schedule,
             urdf=self.urdf,
+            actuator_protection=self.actuator_protection,
         )
 
 

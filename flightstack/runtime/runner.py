@@ -161,6 +161,16 @@ class RunResult:
     wall_s: float
 
     @property
+    def saturated_share(self) -> float:
+        """Share of control instants at which some rotor command reaches or leaves the box
+        ``[0, u_max]`` (a bounded command sits on it; an unbounded one is clipped by the rotors
+        when they saturate)."""
+        if not len(self.t_s):
+            return 0.0
+        u, eps = self.u_hz2, 1e-9 * self.u_max_hz2  # a bound met to round-off counts
+        return float(np.mean(np.any((u <= eps) | (u >= self.u_max_hz2 - eps), axis=1)))
+
+    @property
     def sim_s(self) -> float:
         return float(self.t_s[-1] + 1.0 / self.config.control_hz) if len(self.t_s) else 0.0
 

@@ -71,6 +71,7 @@ def mavlink_flight(
     reference_derivatives: str = "exact",
     timeout_s: float = 600.0,
     setpoint: str = "motors",
+    actuator_protection: bool = True,
 ) -> tuple[dict, list[dict], float]:
     """Fly ``task`` with the offboard stack and the lockstep vehicle as two processes.
 
@@ -102,6 +103,8 @@ def mavlink_flight(
             reference_derivatives,
             "--setpoint",
             setpoint,
+            "--actuator-protection",
+            "on" if actuator_protection else "off",
             *extra,
         ]
     )

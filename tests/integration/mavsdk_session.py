@@ -46,7 +46,16 @@ def start_mavsdk_server(work: Path) -> subprocess.Popen:
 
     binary = Path(mavsdk_grpc.__file__).parent / "bin" / "mavsdk_server"
     return subprocess.Popen(
-        [str(binary), "-p", str(GRPC_PORT), "--sysid", "245", "--compid", "190", "udpin://127.0.0.1:14540"],
+        [
+            str(binary),
+            "-p",
+            str(GRPC_PORT),
+            "--sysid",
+            "245",
+            "--compid",
+            "190",
+            "udpin://127.0.0.1:14540",
+        ],
         stdin=subprocess.DEVNULL,
         stdout=(work / "mavsdk_server.log").open("w"),
         stderr=subprocess.STDOUT,

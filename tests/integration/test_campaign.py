@@ -69,7 +69,12 @@ def test_quick_campaign_writes_every_table_figure_and_row(tmp_path):
     )
     rows = list(csv.DictReader((out / "kpis.csv").open()))
     runs, _ = plan(quick=True)
-    assert len(rows) == len(runs) and all(r["error"] == "" for r in rows)
+    assert len(rows) == len(runs)
+    # only the thesis' laws on real rotors may fail: the actuator table's protection-off rows
+    failed = [r for r in rows if r["error"]]
+    assert all(r["actuator_protection"] == "False" and "diverged" in r["error"] for r in failed)
+    assert "## Real actuators: saturation and motor lag" in report
+    assert "0 of 80 with it on" in report and (out / "fig_actuators.png").is_file()
     assert {r["reference_derivatives"] for r in rows} == {"exact", "numeric", "smooth"}
 
 

@@ -45,7 +45,14 @@ def _loss_lines(tlog: Path) -> list[str]:
     "lost 254").  Those lines are left out; every other "lost" line is a real gap.
     """
     out = subprocess.run(
-        [sys.executable, "-m", "pymavlink.tools.mavlogdump", "--show-loss", "--show-source", str(tlog)],
+        [
+            sys.executable,
+            "-m",
+            "pymavlink.tools.mavlogdump",
+            "--show-loss",
+            "--show-source",
+            str(tlog),
+        ],
         capture_output=True,
         text=True,
         timeout=300,
@@ -222,7 +229,9 @@ def test_commands_are_obeyed_from_any_system_only_when_addressed_to_the_vehicle(
         gcs.ep.send(mavlink2.MAVLink_param_set_message(1, 1, b"CA_ROTOR0_PX", 9.0, 9))
         assert gcs.wait("PARAM_VALUE", 2.0).param_value == pytest.approx(0.358)
         # one message on request; a stream's rate changed
-        ack = gcs.command(mavlink2.MAV_CMD_REQUEST_MESSAGE, mavlink2.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+        ack = gcs.command(
+            mavlink2.MAV_CMD_REQUEST_MESSAGE, mavlink2.MAVLINK_MSG_ID_AUTOPILOT_VERSION
+        )
         assert ack.result == mavlink2.MAV_RESULT_ACCEPTED and gcs.wait("AUTOPILOT_VERSION", 2.0)
         ack = gcs.command(mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, 30, 20_000)  # ATTITUDE 50 Hz
         assert ack.result == mavlink2.MAV_RESULT_ACCEPTED

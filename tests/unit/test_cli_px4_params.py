@@ -73,9 +73,7 @@ def test_the_file_carries_the_inner_loop_gains_the_vehicle_flies(tmp_path, hr01)
     # the vehicle reading the file flies exactly these numbers; a changed gain is taken
     path = tmp_path / "hr01.params"
     path.write_text(path.read_text().replace("MC_YAW_WEIGHT\t0.4\t", "MC_YAW_WEIGHT\t0.5\t"))
-    v = SimulatedVehicle(
-        VehicleConfig(link="udpout:127.0.0.1:9", params_file=str(path)), hr01
-    )
+    v = SimulatedVehicle(VehicleConfig(link="udpout:127.0.0.1:9", params_file=str(path)), hr01)
     assert v.inner.att.yaw_w == pytest.approx(0.5)
     assert v.inner.rate.p[1] == pytest.approx(rate.p[1], rel=1e-6)
 
@@ -93,9 +91,7 @@ def test_the_vehicle_flies_the_file_and_refuses_one_for_another_airframe(tmp_pat
     out = run("px4-params", "--out", str(tmp_path / "hr01.params"))
     assert out.returncode == 0
     path = tmp_path / "hr01.params"
-    path.write_text(
-        path.read_text().replace("COM_OF_LOSS_T\t0.5\t", "COM_OF_LOSS_T\t0.8\t")
-    )
+    path.write_text(path.read_text().replace("COM_OF_LOSS_T\t0.5\t", "COM_OF_LOSS_T\t0.8\t"))
     table = vehicle_params(airframe_values(hr01), rate_hz=100, physics_hz=1000)
     changed = apply_param_file(table, read_param_file(path), str(path))
     assert "COM_OF_LOSS_T" in changed and table["COM_OF_LOSS_T"] == pytest.approx(0.8)

@@ -108,7 +108,9 @@ def _px4_effectiveness(values: dict) -> np.ndarray:
 
 
 @pytest.mark.parametrize(
-    ("n", "alpha", "beta"), [(6, 25.0, 10.0), (6, 30.0, 0.0), (8, 20.0, 5.0)], ids=["hr01-like", "tilt30", "octo"]
+    ("n", "alpha", "beta"),
+    [(6, 25.0, 10.0), (6, 30.0, 0.0), (8, 20.0, 5.0)],
+    ids=["hr01-like", "tilt30", "octo"],
 )
 def test_the_written_airframe_rebuilds_our_allocation_in_frd(tmp_path, n, alpha, beta):
     vehicle = load_vehicle(write(tmp_path, multirotor_urdf(n=n, alpha_deg=alpha, beta_deg=beta)))
@@ -166,7 +168,11 @@ def test_commander_modes_take_off_and_land(table):
     c = Commander(table, home_z_m=0.0, home_alt_amsl_m=488.0)
     assert _cmd(c, m2.MAV_CMD_NAV_TAKEOFF) == m2.MAV_RESULT_DENIED  # arm first
     _cmd(c, ARM, 1)
-    for main, sub, mode in ((6, 0, FlightMode.OFFBOARD), (4, 3, FlightMode.HOLD), (4, 6, FlightMode.LAND)):
+    for main, sub, mode in (
+        (6, 0, FlightMode.OFFBOARD),
+        (4, 3, FlightMode.HOLD),
+        (4, 6, FlightMode.LAND),
+    ):
         assert _cmd(c, MODE, 1, main, sub, z=2.0, ground=False) == m2.MAV_RESULT_ACCEPTED
         assert c.mode is mode and c.custom_mode == custom_mode(main, sub)
     assert _cmd(c, MODE, 1, 3, 0) == m2.MAV_RESULT_UNSUPPORTED  # POSCTL
@@ -201,7 +207,9 @@ def test_offboard_loss_takes_the_action_com_obl_rc_act_names(hr01_path, action, 
     assert c.mode is FlightMode.OFFBOARD
     c.update(1.1, _state(z=2.0), False, 0.81)
     assert c.mode is mode and c.in_failsafe and c.system_status == m2.MAV_STATE_CRITICAL
-    assert c.setpoint.p_W[2] == pytest.approx(2.0) and c.setpoint.descend == (mode is FlightMode.LAND)
+    assert c.setpoint.p_W[2] == pytest.approx(2.0) and c.setpoint.descend == (
+        mode is FlightMode.LAND
+    )
     assert any(name == "failsafe" and d["action"] == mode.px4_name for name, d in c.events)
 
 
@@ -218,7 +226,9 @@ def test_geodetic_positions_agree_with_a_local_tangent_plane_formula():
     rm = rn * (1 - e2) / (1 - e2 * math.sin(lat) ** 2)
     lat_d, lon_d, alt = geo.geodetic(np.array([102.0, 50.0, 10.0]))
     assert lat_d == pytest.approx(home[0] + math.degrees(50.0 / (rm + home[2])), abs=2e-8)
-    assert lon_d == pytest.approx(home[1] + math.degrees(100.0 / ((rn + home[2]) * math.cos(lat))), abs=2e-8)
+    assert lon_d == pytest.approx(
+        home[1] + math.degrees(100.0 / ((rn + home[2]) * math.cos(lat))), abs=2e-8
+    )
     assert alt == pytest.approx(498.0, abs=2e-3)  # the earth's curvature over 112 m: < 1 mm
     assert geo.geodetic(np.array([2.0, 0.0, 0.0])) == pytest.approx(home)
 
@@ -238,7 +248,10 @@ def test_streams_run_at_px4_default_rates_and_obey_set_message_interval():
             sent[msg_id] = sent.get(msg_id, 0) + 1
     assert sent[m2.MAVLINK_MSG_ID_ATTITUDE] in (150, 151)
     assert sent[m2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT] in (50, 51)
-    assert sent[m2.MAVLINK_MSG_ID_SYS_STATUS] in (10, 11) and sent[m2.MAVLINK_MSG_ID_HOME_POSITION] == 5
+    assert (
+        sent[m2.MAVLINK_MSG_ID_SYS_STATUS] in (10, 11)
+        and sent[m2.MAVLINK_MSG_ID_HOME_POSITION] == 5
+    )
     assert tm.ODOMETRY not in sent and s.odometry_every_tick()  # sent by the control loop
     assert s.set_interval(m2.MAVLINK_MSG_ID_ATTITUDE, 200_000) and s.interval_us(30) == 200_000
     assert s.set_interval(m2.MAVLINK_MSG_ID_SYS_STATUS, -1) and s.interval_us(1) == -1
@@ -269,7 +282,9 @@ def test_encoded_telemetry_is_the_state_in_ned_and_frd(hr01_path):
     q = quat_from_euler_zyx(np.array([0.1, -0.2, 0.3]))  # ENU/FLU roll, pitch, yaw
     s = tm.Snapshot(
         1.5,
-        State(np.array([1.0, 2.0, 3.0]), np.array([0.5, -0.5, 1.0]), q, np.array([0.01, 0.02, 0.03])),
+        State(
+            np.array([1.0, 2.0, 3.0]), np.array([0.5, -0.5, 1.0]), q, np.array([0.01, 0.02, 0.03])
+        ),
         True,
         m2.MAV_LANDED_STATE_IN_AIR,
         tm.Battery(),
@@ -283,7 +298,11 @@ def test_encoded_telemetry_is_the_state_in_ned_and_frd(hr01_path):
     assert (lp.x, lp.y, lp.z) == pytest.approx((2.0, 1.0, -3.0))
     assert (lp.vx, lp.vy, lp.vz) == pytest.approx((-0.5, 0.5, -1.0))
     gp = enc.global_position_int(s)
-    assert gp.relative_alt == 3000 and gp.vz == -100 and gp.hdg == round(math.degrees(math.pi / 2 - 0.3) * 100)
+    assert (
+        gp.relative_alt == 3000
+        and gp.vz == -100
+        and gp.hdg == round(math.degrees(math.pi / 2 - 0.3) * 100)
+    )
     ss = enc.sys_status(s)
     assert ss.onboard_control_sensors_health & m2.MAV_SYS_STATUS_PREARM_CHECK
     assert ss.onboard_control_sensors_present == ss.onboard_control_sensors_enabled

@@ -1,0 +1,192 @@
+"""The report's section "Real actuators": every controller under bounded and lagging rotors.
+
+The runs (``plan.actuator_rows``) fly each controller on NT01 (numerical gains, 1 kHz) and on
+NT03 (physics gains, 100 Hz control, 1 kHz physics, in process) with ideal rotors, speed
+saturation, motor lag and both, under the ``exact`` and ``smooth`` reference policies, once
+with the thesis' laws unchanged (protection off) and once with actuator protection
+(SPEC section 14, docs/actuators.md).  This module tabulates them, states the acceptance
+checks of the protection and draws one figure.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Callable
+from pathlib import Path
+
+from flightstack.campaign.plan import ACTUATOR_CONTROLLERS, ACTUATOR_SETTINGS
+
+# mean(row_key, policy, column) -> value (NaN when missing); errors(row_key, policy) -> list
+Mean = Callable[[str, str, str], float]
+Errors = Callable[[str, str], list[str]]
+
+# the acceptance bound of the protected HC and FC on NT01 with saturation and lag [m]
+EP_BOUND_M = 0.02
+
+
+def _diverged_at(errors: list[str]) -> str | None:
+    if not errors:
+        return None
+    m = re.search(r"t = ([0-9.]+) s", errors[0])
+    return f"diverged at {float(m.group(1)):.1f} s" if m else "failed"
+
+
+def _cells(mean: Mean, errors: Errors, key: str, policy: str) -> list[str]:
+    bad = _diverged_at(errors(key, policy))
+    if bad:
+        return [f"**{bad}**", "—", "—", "—", "—"]
+    ep, ea, msi, sat = (
+        mean(key, policy, c) for c in ("ep_norm_m", "ea_deg", "msi", "saturated_share")
+    )
+    if math.isnan(ep):
+        return ["not run", "—", "—", "—", "—"]
+    return ["ok", f"{1e3 * ep:.3g}", f"{ea:.3g}", f"{msi:.3g}", f"{100 * sat:.2g}"]
+
+
+def section(
+    mean: Mean, errors: Errors, policies: tuple[str, ...], out: Path, quick: bool
+) -> list[str]:
+    """Markdown lines of the section and its figure in ``out``."""
+    lines = [
+        "Beyond the thesis: every controller with bounded rotor speeds (`saturation`), "
+        "first-order motor lag from the URDF (`lag`) and both, beside ideal rotors; NT01 with the "
+        "numerical gains at 1 kHz, NT03 with the physics gains at 100 Hz (in process, 1 kHz "
+        "physics, ground). *off*: the thesis' laws unchanged; *on*: actuator protection (a "
+        "bounded allocation that keeps torque before collective force, anti-windup of every "
+        "integrating state, GC gains fit for the URDF's motor lag; docs/actuators.md). "
+        "‖e_p‖ in mm; *sat %*: share of control instants with a rotor command on or beyond "
+        "[0, u_max].",
+        "",
+    ]
+    mine = tuple(p for p in policies if p in ("exact", "smooth"))
+    head = "‖e_p‖ [mm] | e_a [°] | MSI | sat %"
+    diverged = {"off": 0, "on": 0}
+    total = 0
+    for task in ("nt01", "nt03"):
+        lines += [
+            f"**{task.upper()}**",
+            "",
+            f"| controller | rotors | policy | off | {head} | on | {head} |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        ]
+        for c in ACTUATOR_CONTROLLERS:
+            for name, _, _ in ACTUATOR_SETTINGS:
+                for policy in mine:
+                    row = [c, name, policy]
+                    for prot in ("off", "on"):
+                        key = f"{task}/{c}/{name}/{prot}"
+                        cells = _cells(mean, errors, key, policy)
+                        diverged[prot] += cells[0].startswith("**")
+                        row += cells
+                    total += 1
+                    lines.append("| " + " | ".join(row) + " |")
+        lines.append("")
+    lines += _checks(mean, errors, mine, diverged, total, quick)
+    fig = figure(mean, errors, mine, out)
+    if fig:
+        lines += [f"![{fig}]({fig})", ""]
+    return lines
+
+
+def _checks(
+    mean: Mean,
+    errors: Errors,
+    policies: tuple[str, ...],
+    diverged: dict[str, int],
+    total: int,
+    quick: bool,
+) -> list[str]:
+    lines = [
+        f"Diverged: {diverged['off']} of {total} flights with protection off, "
+        f"{diverged['on']} of {total} with it on"
+        + (" (quick durations: most steps of NT01 happen after them)." if quick else "."),
+        "",
+    ]
+    worst = []
+    for c in ("hc", "fc"):
+        for policy in policies:
+            ep = mean(f"nt01/{c}/both/on", policy, "ep_norm_m")
+            worst.append(ep if not errors(f"nt01/{c}/both/on", policy) else math.inf)
+    if worst:
+        w = max(worst)
+        verdict = "holds" if w <= EP_BOUND_M else "fails"
+        lines += [
+            f"Protected HC and FC on NT01 with saturation and lag: largest ‖e_p‖ "
+            f"{1e3 * w:.3g} mm (bound {1e3 * EP_BOUND_M:g} mm: {verdict}).",
+            "",
+        ]
+    # the cost of protection where nothing saturates: the ideal rows, on against off
+    costs = []
+    for task in ("nt01", "nt03"):
+        for c in ACTUATOR_CONTROLLERS:
+            for policy in policies:
+                off, on = (
+                    mean(f"{task}/{c}/ideal/{p}", policy, "ep_norm_m") for p in ("off", "on")
+                )
+                if off > 0 and not math.isnan(on) and not math.isnan(off):
+                    costs.append((on / off, f"{c} {task} {policy}"))
+    if costs:
+        same = [label for ratio, label in costs if abs(ratio - 1.0) < 1e-9]
+        other = [f"{label} ×{ratio:.3g}" for ratio, label in costs if abs(ratio - 1.0) >= 1e-9]
+        lines += [
+            "Cost on ideal rotors (‖e_p‖ with protection on / off): "
+            f"identical in {len(same)} of {len(costs)} flights (nothing saturated, the laws are "
+            "untouched)" + (f"; different: {', '.join(other)}." if other else "."),
+            "",
+        ]
+    return lines
+
+
+def figure(mean: Mean, errors: Errors, policies: tuple[str, ...], out: Path) -> str | None:
+    """‖e_p‖ on NT01 per controller and rotor setting, protection off against on."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if not policies:
+        return None
+    fig, axes = plt.subplots(
+        1, len(policies), figsize=(6 * len(policies), 4), constrained_layout=True, squeeze=False
+    )
+    drawn = False
+    ceiling = 10.0  # diverged flights drawn at the divergence bound [m]
+    for ax, policy in zip(axes[0], policies):
+        width = 0.8 / (2 * len(ACTUATOR_SETTINGS))
+        for j, (name, _, _) in enumerate(ACTUATOR_SETTINGS):
+            for k, prot in enumerate(("off", "on")):
+                xs, ys, hatch = [], [], []
+                for i, c in enumerate(ACTUATOR_CONTROLLERS):
+                    key = f"nt01/{c}/{name}/{prot}"
+                    v = ceiling if errors(key, policy) else mean(key, policy, "ep_norm_m")
+                    if math.isnan(v):
+                        continue
+                    xs.append(i + (2 * j + k - len(ACTUATOR_SETTINGS)) * width)
+                    ys.append(max(v, 1e-6))
+                    hatch.append(v == ceiling)
+                if xs:
+                    bars = ax.bar(
+                        xs,
+                        ys,
+                        width,
+                        color=f"C{j}",
+                        alpha=0.35 if prot == "off" else 1.0,
+                        label=f"{name}, {prot}",
+                    )
+                    for b, h in zip(bars, hatch):
+                        if h:
+                            b.set_hatch("xx")
+                    drawn = True
+        ax.set_yscale("log")
+        ax.set_xticks(range(len(ACTUATOR_CONTROLLERS)), ACTUATOR_CONTROLLERS)
+        ax.set_ylabel("‖e_p‖ [m]  (hatched: diverged)")
+        ax.set_title(f"NT01, {policy} references")
+        ax.axhline(EP_BOUND_M, color="k", lw=0.8, ls="--")
+    axes[0][-1].legend(fontsize=7, ncol=2)
+    fig.suptitle("Real actuators: protection off (pale) against on (solid)")
+    name = "fig_actuators.png"
+    if drawn:
+        fig.savefig(out / name, dpi=110)
+    plt.close(fig)
+    return name if drawn else None
