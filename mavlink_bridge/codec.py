@@ -268,7 +268,14 @@ def decode_attitude_target(msg: mavlink2.MAVLink_set_attitude_target_message) ->
     """SET_ATTITUDE_TARGET -> :class:`AttitudeTarget`; refuses what PX4 would not fly."""
     mask = int(msg.type_mask)
     thrust_body = list(getattr(msg, "thrust_body", [0.0, 0.0, 0.0]))
-    vals = [*msg.q, msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate, msg.thrust, *thrust_body]
+    vals = [
+        *msg.q,
+        msg.body_roll_rate,
+        msg.body_pitch_rate,
+        msg.body_yaw_rate,
+        msg.thrust,
+        *thrust_body,
+    ]
     if not all(math.isfinite(v) for v in vals):
         raise CodecError("SET_ATTITUDE_TARGET has non-finite values")
     if mask & ATT_IGNORE_THRUST:
@@ -299,7 +306,9 @@ def decode_attitude_target(msg: mavlink2.MAVLink_set_attitude_target_message) ->
         ],
         dtype=float,
     )
-    return AttitudeTarget(int(msg.time_boot_ms), None, rates, 0.0, np.array([0.0, 0.0, -float(msg.thrust)]))
+    return AttitudeTarget(
+        int(msg.time_boot_ms), None, rates, 0.0, np.array([0.0, 0.0, -float(msg.thrust)])
+    )
 
 
 POS_IGNORE_POSITION, POS_IGNORE_VELOCITY, POS_IGNORE_YAW = 0b111, 0b111000, 1024
@@ -341,3 +350,32 @@ def decode_position_target(
             raise CodecError("yaw setpoint not finite")
         yaw = math.pi / 2.0 - float(msg.yaw)  # NED heading -> ENU yaw
     return PositionTarget(p, v, yaw)
+
+
+# --- records of the stack's own .tlog (written, never sent: MavEndpoint.log_only) ---------------
+
+
+def reference_record(
+    t_s: float, p_ref_W: Vec
+) -> mavlink2.MAVLink_position_target_local_ned_message:
+    """POSITION_TARGET_LOCAL_NED of the reference position the stack tracks at flight time
+    ``t_s`` (``time_boot_ms``), NED; only the position is set (type_mask)."""
+    p = enu_to_ned(np.asarray(p_ref_W, dtype=float))
+    ignore = 0b110111111000  # velocity, acceleration, yaw and yaw rate ignored
+    return mavlink2.MAVLink_position_target_local_ned_message(
+        int(round(t_s * 1000.0)), mavlink2.MAV_FRAME_LOCAL_NED, ignore,
+        float(p[0]), float(p[1]), float(p[2]), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+    )  # fmt: skip
+
+
+def rotor_record(time_usec: int, u_hz2: Vec) -> mavlink2.MAVLink_actuator_output_status_message:
+    """ACTUATOR_OUTPUT_STATUS holding the controller's rotor commands ``u`` [Hz^2] unclipped
+    (what HIL_ACTUATOR_CONTROLS cannot carry, and what the attitude path never sends)."""
+    u = np.asarray(u_hz2, dtype=float)
+    if u.size > 32:
+        raise CodecError(f"ACTUATOR_OUTPUT_STATUS carries at most 32 outputs, got {u.size}")
+    values = np.zeros(32)
+    values[: u.size] = u
+    return mavlink2.MAVLink_actuator_output_status_message(
+        int(time_usec), (1 << u.size) - 1, values.tolist()
+    )

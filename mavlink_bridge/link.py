@@ -366,7 +366,9 @@ class MavEndpoint:
             sig.secret_key = signing_key
             sig.sign_outgoing = True
             sig.link_id = signing_link_id
-            sig.timestamp = int((max(time.time(), 1420070400) - 1420070400) * 1e5)  # 10 us since 2015
+            sig.timestamp = int(
+                (max(time.time(), 1420070400) - 1420070400) * 1e5
+            )  # 10 us since 2015
         self.signed = signing_key is not None
         self._tlog: BinaryIO | None = None
         # --baud: both directions pass through a UART model; messages wait for their bytes
@@ -374,6 +376,9 @@ class MavEndpoint:
         self._tx_wait: deque[tuple[float, bytes]] = deque()
         self.last_delivery = 0.0  # when the UART finishes the last message offered to it
         self._rx_wait: deque[tuple[float, Any]] = deque()
+        # records written to the .tlog only (never sent): a component of their own with its
+        # own sequence numbers, so the traffic's numbering keeps no gap
+        self._log_mav = mavlink2.MAVLink(_Sink(), srcSystem=system, srcComponent=LOG_COMPONENT)
 
     # --- lifecycle ------------------------------------------------------------------------
 
@@ -413,6 +418,14 @@ class MavEndpoint:
     def _log(self, data: bytes) -> None:
         if self._tlog is not None:
             self._tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + data)
+
+    def log_only(self, msg: Any) -> None:
+        """Write ``msg`` to the .tlog without sending it (from component :data:`LOG_COMPONENT`):
+        what this end computed and a replay needs, at no cost to the link."""
+        if self._tlog is None:
+            return
+        self._log(bytes(msg.pack(self._log_mav)))
+        self._log_mav.seq = (self._log_mav.seq + 1) % 256
 
     def send(self, msg: Any) -> bool:
         """Pack and send one message; False when there is no peer yet or the send failed."""
@@ -542,6 +555,10 @@ class MavEndpoint:
     def sequence(self) -> int:
         """The sequence number the next message sent will carry."""
         return int(self._mav.seq)
+
+
+# the component id of records an endpoint writes to its .tlog only (MAV_COMP_ID_ONBOARD_COMPUTER2)
+LOG_COMPONENT = mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER2
 
 
 def read_tlog(path: str | Path) -> list[tuple[float, Any]]:

@@ -31,6 +31,7 @@ import time
 import zlib
 from array import array
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -147,7 +148,9 @@ class VehicleConfig:
         if self.allow_systems is not None:
             bad = [s for s in self.allow_systems if not (1 <= s <= 255)]
             if bad or not self.allow_systems:
-                raise ValueError(f"allow_systems must be system ids 1-255, got {self.allow_systems}")
+                raise ValueError(
+                    f"allow_systems must be system ids 1-255, got {self.allow_systems}"
+                )
 
 
 class _Link:
@@ -211,13 +214,17 @@ class SimulatedVehicle:
         self._setpoint_wall: deque[float] = deque(maxlen=2)  # the last two setpoint arrivals
         self._inner_i = 0
         self._u_inner = np.zeros(self.vehicle.n_rotors)
-        self.commander = Commander(self.params, home_z_m=float(start.p_W[2]), home_alt_amsl_m=config.home[2])
+        self.commander = Commander(
+            self.params, home_z_m=float(start.p_W[2]), home_alt_amsl_m=config.home[2]
+        )
         self.geo = tm.Geodetic(config.home, start.p_W)
         self.uid = zlib.crc32(self.vehicle.source.encode()) if self.vehicle.source else 1
         self.encoder = tm.Encoder(self.vehicle, self.geo, uid=self.uid)
         self.battery = tm.Battery()
         self.u_cmd = np.zeros(self.vehicle.n_rotors)
         self.u_applied = np.zeros(self.vehicle.n_rotors)
+        # called after every control period with (t_s, state, u applied): a live view's hook
+        self.observer: Callable[[float, State, np.ndarray], None] | None = None
         self.last_command_wall: float | None = None
         self.got_command = False
         self.commanding = False
@@ -400,7 +407,9 @@ class SimulatedVehicle:
         elif kind in ("MISSION_COUNT", "MISSION_CLEAR_ALL"):
             if self._for_us(msg.target_system, msg.target_component):
                 result = (
-                    m2.MAV_MISSION_ACCEPTED if kind == "MISSION_CLEAR_ALL" else m2.MAV_MISSION_UNSUPPORTED
+                    m2.MAV_MISSION_ACCEPTED
+                    if kind == "MISSION_CLEAR_ALL"
+                    else m2.MAV_MISSION_UNSUPPORTED
                 )
                 self._send(
                     m2.MAVLink_mission_ack_message(
@@ -566,7 +575,9 @@ class SimulatedVehicle:
         if cmd in COMMANDER_COMMANDS:
             was_offboard = self.offboard
             self.commander.offboard_signal = self._offboard_signal(time.monotonic())
-            result = self.commander.command(cmd, p, self.sim.state, self.sim.on_ground, self.sim.t_s)
+            result = self.commander.command(
+                cmd, p, self.sim.state, self.sim.on_ground, self.sim.t_s
+            )
             if result != m2.MAV_RESULT_ACCEPTED:
                 self.stats["rejected_command_long"] += 1
             if result == m2.MAV_RESULT_ACCEPTED and self.offboard and not was_offboard:
@@ -603,7 +614,9 @@ class SimulatedVehicle:
                 return
             self._ack(msg, m2.MAV_RESULT_ACCEPTED)
             self._send(
-                m2.MAVLink_message_interval_message(msg_id, self._reply_to.streams.interval_us(msg_id))
+                m2.MAVLink_message_interval_message(
+                    msg_id, self._reply_to.streams.interval_us(msg_id)
+                )
             )
         else:
             self.stats["unsupported_commands"] += 1
@@ -731,6 +744,8 @@ class SimulatedVehicle:
         self.battery.update(period, self.vehicle, self.u_applied)
         self.commander.update(self.sim.t_s, self.sim.state, self.sim.on_ground, None)
         self._drain_commander_events()
+        if self.observer is not None:
+            self.observer(self.sim.t_s, self.sim.state, self.u_applied)
         self.load = 0.9 * self.load + 0.1 * min(1.0, (time.perf_counter() - t0) / period)
 
     def _send_odometry(self, now: float) -> None:
@@ -909,7 +924,10 @@ class SimulatedVehicle:
                     command = self.handle(msg, time.monotonic(), link)
                 except Exception as exc:  # noqa: BLE001 - no message may stop the vehicle
                     self.stats["handler_errors"] += 1
-                    print(f"flightstack vehicle: {msg.get_type()} not handled: {exc!r}", file=sys.stderr)
+                    print(
+                        f"flightstack vehicle: {msg.get_type()} not handled: {exc!r}",
+                        file=sys.stderr,
+                    )
                     continue
                 if command and lock:
                     self.tick()
@@ -1004,7 +1022,9 @@ def _param_name(param_id: Any) -> str:
     return str(param_id).split("\x00", 1)[0]
 
 
-def _poll_all(links: list[_Link], eps: list[MavEndpoint], timeout_s: float) -> list[tuple[_Link, Any]]:
+def _poll_all(
+    links: list[_Link], eps: list[MavEndpoint], timeout_s: float
+) -> list[tuple[_Link, Any]]:
     """Messages from every link that arrived within ``timeout_s`` (one select over all)."""
     if len(links) == 1:
         return [(links[0], m) for m in eps[0].poll(timeout_s)]

@@ -17,9 +17,11 @@ from pathlib import Path
 
 from flightstack.campaign.plan import ACTUATOR_CONTROLLERS, ACTUATOR_SETTINGS
 
-# mean(row_key, policy, column) -> value (NaN when missing); errors(row_key, policy) -> list
+# mean(row_key, policy, column) -> value (NaN when missing); errors(row_key, policy) -> list;
+# flown(row_key, policy) -> whether the campaign planned the run (--quick flies a corner)
 Mean = Callable[[str, str, str], float]
 Errors = Callable[[str, str], list[str]]
+Flown = Callable[[str, str], bool]
 
 # the acceptance bound of the protected HC and FC on NT01 with saturation and lag [m]
 EP_BOUND_M = 0.02
@@ -45,7 +47,7 @@ def _cells(mean: Mean, errors: Errors, key: str, policy: str) -> list[str]:
 
 
 def section(
-    mean: Mean, errors: Errors, policies: tuple[str, ...], out: Path, quick: bool
+    mean: Mean, errors: Errors, flown: Flown, policies: tuple[str, ...], out: Path, quick: bool
 ) -> list[str]:
     """Markdown lines of the section and its figure in ``out``."""
     lines = [
@@ -73,6 +75,8 @@ def section(
         for c in ACTUATOR_CONTROLLERS:
             for name, _, _ in ACTUATOR_SETTINGS:
                 for policy in mine:
+                    if not flown(f"{task}/{c}/{name}/off", policy):
+                        continue
                     row = [c, name, policy]
                     for prot in ("off", "on"):
                         key = f"{task}/{c}/{name}/{prot}"
@@ -100,7 +104,12 @@ def _checks(
     lines = [
         f"Diverged: {diverged['off']} of {total} flights with protection off, "
         f"{diverged['on']} of {total} with it on"
-        + (" (quick durations: most steps of NT01 happen after them)." if quick else "."),
+        + (
+            " (quick: HC and GC, ideal rotors and both effects, short durations; most steps "
+            "of NT01 happen after them)."
+            if quick
+            else "."
+        ),
         "",
     ]
     worst = []
@@ -183,7 +192,8 @@ def figure(mean: Mean, errors: Errors, policies: tuple[str, ...], out: Path) -> 
         ax.set_ylabel("‖e_p‖ [m]  (hatched: diverged)")
         ax.set_title(f"NT01, {policy} references")
         ax.axhline(EP_BOUND_M, color="k", lw=0.8, ls="--")
-    axes[0][-1].legend(fontsize=7, ncol=2)
+    if drawn:
+        axes[0][-1].legend(fontsize=7, ncol=2)
     fig.suptitle("Real actuators: protection off (pale) against on (solid)")
     name = "fig_actuators.png"
     if drawn:

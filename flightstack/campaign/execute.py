@@ -26,16 +26,25 @@ SERIES_HZ = 100.0
 
 
 def _series(
-    t: np.ndarray, p: np.ndarray, q: np.ndarray, p_r: np.ndarray, q_r: np.ndarray, rate_hz: float
+    t: np.ndarray,
+    p: np.ndarray,
+    q: np.ndarray,
+    p_r: np.ndarray,
+    q_r: np.ndarray,
+    rate_hz: float,
+    u: np.ndarray | None = None,
 ) -> dict:
     step = max(1, int(round(rate_hz / SERIES_HZ)))
-    return {
+    out = {
         "t_s": t[::step],
         "p_W": p[::step],
         "q_WB": q[::step],
         "p_r": p_r[::step],
         "q_r": q_r[::step],
     }
+    if u is not None:  # rotor commands: the physics flights' 3-D replays draw them
+        out["u_hz2"] = u[::step]
+    return out
 
 
 def run_one(run: CampaignRun) -> dict[str, Any]:
@@ -82,7 +91,7 @@ def _run_mavlink(run: CampaignRun) -> dict[str, Any]:
         series = None
         if run.keep_series:
             s = read_run_csv(Path(d) / "offboard.csv")
-            series = _series(s.t_s, s.p_W, s.q_WB, s.p_r, s.q_r, cfg.control_hz)
+            series = _series(s.t_s, s.p_W, s.q_WB, s.p_r, s.q_r, cfg.control_hz, s.u_hz2)
     return {"kpi": result["kpi"], "series": series}
 
 

@@ -133,6 +133,13 @@ ACTUATOR_SETTINGS = (
     ("both", True, True),
 )
 ACTUATOR_CONTROLLERS = ("hc", "hc-revised", "hc-original", "fc", "gc")
+# --quick flies a corner of the actuator table: the HC and the GC, ideal rotors and both effects
+QUICK_ACTUATOR = (("hc", "gc"), ("ideal", "both"))
+
+
+def _in_quick(row: Row) -> bool:
+    _, controller, setting, _ = row.thesis_key.split("/")
+    return controller in QUICK_ACTUATOR[0] and setting in QUICK_ACTUATOR[1]
 
 
 def actuator_rows() -> tuple[Row, ...]:
@@ -257,6 +264,8 @@ def plan(
         keep = (group.kpi_table or "") in figure_groups
         mine = tuple(p for p in policies if group.policies is None or p in group.policies)
         for row in group.rows:
+            if quick and group.name == ACTUATOR_GROUP and not _in_quick(row):
+                continue
             for policy in mine:
                 for seed in range(1, seeds + 1) if row.noisy else (0,):
                     cfg = configure(row, policy, seed, quick, protection)

@@ -46,6 +46,9 @@ class Lookup:
         ]
         return [self.results[k] for k in keys if k in self.results]
 
+    def planned(self, group: str, row: str, policy: str) -> bool:
+        return any(g == group and r == row and p == policy for (g, r, p, _) in self.index)
+
     def values(self, group: str, row: str, policy: str, col: str) -> list[float]:
         out = []
         for res in self.runs(group, row, policy):
@@ -286,12 +289,34 @@ def _figures(results: dict[str, dict[str, Any]], index, out: Path) -> dict[str, 
         if not runs:
             continue
         made[group.name] = [tracking_figure(runs, out / name, title, window).name]
+        if group.kpi_table == "4.18":
+            made[group.name] += _replays(group, results, index, out)
         if group.kpi_table == "4.18" and max(float(r.t_s[-1]) for _, r in runs) > 20.0:
             made[group.name].append(
                 tracking_figure(
                     runs, out / "fig_nt03_circle.png", "NT03 circle, MAVLink (exact)", (20.0, 1e9)
                 ).name
             )
+    return made
+
+
+def _replays(group: Any, results: dict[str, dict[str, Any]], index, out: Path) -> list[str]:
+    """A 3-D replay (HTML) of each physics flight with rotor commands in its series."""
+    from flightstack.view import Flight, write_replay
+
+    made = []
+    for row in group.rows:
+        key = index.get((group.name, row.thesis_key, "exact", 0))
+        series = (results.get(key) or {}).get("series") if key else None
+        if not series or "u_hz2" not in series:
+            continue
+        name = f"replay_nt03_{row.thesis_key.lower()}.html"
+        flight = Flight(
+            series["t_s"], series["p_W"], series["q_WB"], series["p_r"], series["u_hz2"],
+            f"NT03 {row.label}, MAVLink (exact)",
+        )  # fmt: skip
+        write_replay(flight, out / name)
+        made.append(name)
     return made
 
 
@@ -383,6 +408,7 @@ def write_report(
             lines += actuator_section(
                 functools.partial(look.mean, group.name),
                 functools.partial(look.errors, group.name),
+                functools.partial(look.planned, group.name),
                 policies,
                 out,
                 quick,
@@ -401,7 +427,10 @@ def write_report(
                 look, group, RMSE_COLS, RMSE_HEAD, group.rmse_table, thesis, policies, False
             )
         for fig in figures.get(group.name, []):
-            lines += [f"![{fig}]({fig})", ""]
+            if fig.endswith(".html"):
+                lines += [f"3-D replay: [{fig}]({fig})", ""]
+            else:
+                lines += [f"![{fig}]({fig})", ""]
         mine = [c for c in claims if c.group == group.name]
         if mine:
             lines += ["Claims:", ""]

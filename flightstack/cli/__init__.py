@@ -16,6 +16,7 @@ from flightstack.cli import (
     inspect,
     offboard,
     px4_params,
+    replay,
     results,
     sim,
     tune,
@@ -23,7 +24,18 @@ from flightstack.cli import (
 )
 from flightstack.cli.common import EXIT_USAGE, UsageError
 
-SUBCOMMANDS = (inspect, sim, vehicle, offboard, px4_params, demo, experiments, tune, results)
+SUBCOMMANDS = (
+    inspect,
+    sim,
+    vehicle,
+    offboard,
+    px4_params,
+    demo,
+    experiments,
+    tune,
+    results,
+    replay,
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

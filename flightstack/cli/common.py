@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -172,3 +173,15 @@ def result_json(result: Any, extra: dict[str, Any] | None = None) -> str:
     }
     out.update(extra or {})
     return json.dumps(out)
+
+
+def live_view(urdf: Any, n_rotors: int, p_ref: Any = None) -> Any:
+    """Start the live view and print its URL (stderr, flushed: scripts wait for it)."""
+    from flightstack.view.live import LiveView, LiveViewError
+
+    try:
+        view = LiveView(urdf, n_rotors, p_ref)
+    except LiveViewError as exc:
+        raise UsageError(f"--view: {exc}") from exc
+    print(f"view: {view.url} (127.0.0.1 only)", file=sys.stderr, flush=True)
+    return view

@@ -100,7 +100,11 @@ def run_demo(
                 [(controller, run)], out / "nt03_circle.png", "NT03 circle (20 s on)", (split, 1e9)
             )
         )
+    from flightstack.view import read_flight, write_replay
+
+    replay = write_replay(read_flight(out / "offboard.csv"), out / "nt03.html")
     print(
         f"demo: figures {', '.join(map(str, figures))}; logs in {out}/ (offboard.tlog, vehicle.tlog, offboard.csv)"
     )
+    print(f"demo: 3-D replay {replay} (open it in a browser; `flightstack replay` makes more)")
     return 0

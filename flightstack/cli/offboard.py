@@ -11,6 +11,7 @@ from flightstack.cli.common import (
     add_realtime_args,
     add_vehicle_args,
     flight_kwargs,
+    live_view,
     options_checked,
     request_realtime,
     result_json,
@@ -62,6 +63,11 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help="bounded allocation, anti-windup and lag-fit gains (SPEC section 14; a vehicle's "
         "rotors always saturate and lag); off flies the thesis' laws unchanged",
     )
+    p.add_argument(
+        "--view",
+        action="store_true",
+        help="serve a live 3-D view of the flight and its reference on 127.0.0.1 (URL printed)",
+    )
     add_realtime_args(p)
     p.set_defaults(task="nt03")
     return p
@@ -97,6 +103,10 @@ def run(args: argparse.Namespace) -> int:
             load_vehicle(args.urdf, args.rotor_params),
             announce=lambda line: print(line, file=sys.stderr, flush=True),
         )
+    view = None
+    if args.view:
+        view = live_view(args.urdf, session.vehicle.n_rotors, session.table["p"])
+        session.observer = lambda t, s, u: view.publish(t, s.p_W, s.q_WB, u)
     request_realtime(NAME, args.rt_priority)
     try:
         result = session.fly()
@@ -106,6 +116,9 @@ def run(args: argparse.Namespace) -> int:
     except LinkError as exc:
         print(f"flightstack offboard: error: {exc}", file=sys.stderr)
         return 2
+    finally:
+        if view is not None:
+            view.close()
     extra = {
         "cycles": session.cycles,
         "rejected_odometry": session.rejected_odometry,

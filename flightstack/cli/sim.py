@@ -66,6 +66,9 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--from-s", type=NON_NEGATIVE, default=0.0, help="KPIs over t >= from_s")
     p.add_argument("--plot", type=Path, default=None, help="write the tracking figure (PNG)")
     p.add_argument("--csv", type=Path, default=None, help="write the time series (CSV)")
+    p.add_argument(
+        "--replay", type=Path, default=None, help="write a 3-D replay of the flight (HTML)"
+    )
     return p
 
 
@@ -124,6 +127,14 @@ def run(args: argparse.Namespace) -> int:
         tracking_figure(
             [(cfg.controller, result)], args.plot, title=f"{cfg.controller} on {cfg.task}"
         )
+    if args.replay:
+        from flightstack.view import Flight, write_replay
+
+        flight = Flight(
+            result.t_s, result.p_W, result.q_WB, result.p_r, result.u_hz2, f"{cfg.label()} (sim)"
+        )
+        write_replay(flight, args.replay, vehicle, args.urdf)
+        print(f"flightstack sim: wrote the replay {args.replay}", file=sys.stderr)
     if args.json:
         print(result_json(result))
     elif result.kpi is not None:

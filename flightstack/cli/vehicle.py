@@ -9,6 +9,7 @@ from flightstack.cli.common import (
     add_air_args,
     add_realtime_args,
     add_vehicle_args,
+    live_view,
     options_checked,
     request_realtime,
 )
@@ -127,6 +128,12 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "--exit-when-landed", action="store_true", help="exit once disarmed after a landing"
     )
     p.add_argument("--tlog", default=None, help="write the vehicle's MAVLink traffic")
+    p.add_argument(
+        "--view",
+        action="store_true",
+        help="serve a live 3-D view on 127.0.0.1 (the URL is printed; ~30 Hz, in processes "
+        "of its own)",
+    )
     add_realtime_args(p)
     return p
 
@@ -173,5 +180,12 @@ def run(args: argparse.Namespace) -> int:
             tlog=args.tlog,
         )
     vehicle = SimulatedVehicle(cfg, load_vehicle(args.urdf, args.rotor_params))
+    view = live_view(args.urdf, vehicle.vehicle.n_rotors) if args.view else None
+    if view is not None:
+        vehicle.observer = lambda t, s, u: view.publish(t, s.p_W, s.q_WB, u)
     request_realtime(NAME, args.rt_priority)
-    return vehicle.run()
+    try:
+        return vehicle.run()
+    finally:
+        if view is not None:
+            view.close()

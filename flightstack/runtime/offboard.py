@@ -19,6 +19,7 @@ import json
 import signal
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -132,6 +133,8 @@ class OffboardSession:
         ).sample(self.t_grid)
         log_dir = Path(cfg.log_dir) if cfg.log_dir else None
         self.log_dir = log_dir
+        # called each control cycle with (t_s, state, u): a live view's hook
+        self.observer: Callable[[float, Any, np.ndarray], None] | None = None
         self.ep = MavEndpoint(
             cfg.link,
             codec.STACK_SYSTEM,
@@ -440,6 +443,11 @@ class OffboardSession:
                     s.w_B,
                 )
                 self.log["u"][k] = u
+                # for a replay of this .tlog: the reference and the unclipped command of cycle k
+                self.ep.log_only(codec.rotor_record(odo.time_usec, u))
+                self.ep.log_only(codec.reference_record(self.t_grid[k], ref.p_W))
+                if self.observer is not None:
+                    self.observer(self.t_grid[k], s, u)
                 self.filled[k] = True
                 self.cycles += 1
 

@@ -33,6 +33,12 @@ def read_run_csv(path: Path) -> SimpleNamespace:
         q_WB=stack(["q_w", "q_x", "q_y", "q_z"]),
         p_r=stack(["p_ref_x_m", "p_ref_y_m", "p_ref_z_m"]),
         q_r=stack(["q_ref_w", "q_ref_x", "q_ref_y", "q_ref_z"]),
+        u_hz2=stack(
+            sorted(
+                (c for c in header if c.startswith("u") and c.endswith("_hz2")),
+                key=lambda c: int(c[1:-4]),
+            )
+        ),
     )
 
 

@@ -74,7 +74,8 @@ def test_quick_campaign_writes_every_table_figure_and_row(tmp_path):
     failed = [r for r in rows if r["error"]]
     assert all(r["actuator_protection"] == "False" and "diverged" in r["error"] for r in failed)
     assert "## Real actuators: saturation and motor lag" in report
-    assert "0 of 80 with it on" in report and (out / "fig_actuators.png").is_file()
+    # quick: HC and GC x {ideal, both} x 2 tasks x 2 policies
+    assert "0 of 16 with it on" in report and (out / "fig_actuators.png").is_file()
     assert {r["reference_derivatives"] for r in rows} == {"exact", "numeric", "smooth"}
 
 
