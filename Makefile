@@ -19,9 +19,17 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/flightstack demo --out demo_out
 
+# The browser tests need a real browser: Debian's chromium (installed once, when missing).
+CHROMIUM_STAMP := $(VENV)/.chromium
+$(CHROMIUM_STAMP): $(STAMP)
+	@command -v chromium >/dev/null 2>&1 || { echo "make: installing chromium (browser tests; log in $(VENV)/apt.log) ..."; \
+	  { apt-get update && DEBIAN_FRONTEND=noninteractive apt-get install -y chromium; } > $(VENV)/apt.log 2>&1 \
+	  || { tail -n 20 $(VENV)/apt.log; echo "make: installing chromium failed (needs apt-get and root); full log: $(VENV)/apt.log"; exit 1; }; }
+	@touch $(CHROMIUM_STAMP)
+
 # Two passes: everything else on two workers, then the wall-clock flights alone (they must
 # not share the two cores with other work).  pytest's exit 5 ("no tests collected") fails.
-test: $(STAMP)
+test: $(STAMP) $(CHROMIUM_STAMP)
 	@$(BIN)/python -m pytest -q -n 2 -m "not realtime"; rc=$$?; \
 	  if [ $$rc -eq 5 ]; then echo "make test: no tests were collected"; exit 1; fi; [ $$rc -eq 0 ] || exit $$rc
 	@$(BIN)/python -m pytest -q -m realtime; rc=$$?; \
