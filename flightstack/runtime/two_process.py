@@ -67,6 +67,9 @@ def _port_from(proc: subprocess.Popen, timeout_s: float = 30.0) -> int:
     raise RuntimeError("the offboard process did not report its port")
 
 
+LOCKSTEP_ODOMETRY_TIMEOUT_S = 5.0
+
+
 def mavlink_flight(
     out: Path,
     controller: str = "hc",
@@ -111,6 +114,10 @@ def mavlink_flight(
             setpoint,
             "--actuator-protection",
             "on" if actuator_protection else "off",
+            # lockstep: vehicle time waits for the stack, so a wall-clock gap (a loaded machine
+            # not running the vehicle for a moment) is not stale odometry
+            "--odometry-timeout-s",
+            str(LOCKSTEP_ODOMETRY_TIMEOUT_S),
             *extra,
         ]
     )

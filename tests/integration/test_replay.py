@@ -69,6 +69,9 @@ def nt03_csv(tmp_path_factory) -> Path:
     return path
 
 
+# the browser is heavy (software WebGL on every core): these tests run in the second pass, alone,
+# so that they do not starve the other tests' wall-clock loops
+@pytest.mark.realtime
 def test_replay_draws_the_vehicle_and_moves_it_with_the_network_off(nt03_csv, tmp_path):
     html = nt03_csv.with_suffix(".html")  # written by sim --replay
     text = html.read_text()
@@ -143,6 +146,7 @@ def _listening(pid: int) -> list[tuple[str, int]]:
     return out
 
 
+@pytest.mark.realtime
 def test_live_view_serves_127_0_0_1_only_and_follows_the_flight(tmp_path, hr01_path):
     from flightstack.view.live import LiveView
 
