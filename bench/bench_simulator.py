@@ -58,16 +58,27 @@ def main() -> None:
     floor = float(np.median(_times_us(floor_step, n)))
     print(f"{'floor: aba + integrate':<34} median {floor:7.2f} us")
     print(f"{'floor x4 (RK4 stages)':<34} median {4 * floor:7.2f} us")
-    for integ in ("rk4", "semi_implicit"):
-        for lag in (False, True):
-            cfg = SimulatorConfig(integrator=integ, motors=MotorConfig(lag=lag, saturate=lag))
-            sim = Simulator(vehicle, cfg)
-            u = sim.allocation.hover_u(vehicle.mass_kg, cfg.g_m_s2)
-            sim.reset(State.at_rest([0.0, 0.0, 1.0]), u_hz2=u)
-            t = _times_us(lambda sim=sim, u=u: sim.step(u), n)
-            ref = 4 * floor if integ == "rk4" else floor
-            label = f"Simulator.step {integ} {'lag+sat' if lag else 'ideal'}"
-            print(_row(label, t, ref))
+    from dynamics import kernels
+
+    print(f"{'kernels: first compile or cache load':<34} {kernels.warm_up():7.2f} s")
+    J = np.array(vehicle.inertia_kg_m2)
+    k_args = (vehicle.mass_kg, J, np.linalg.inv(J), np.array([0.0, 0.0, -9.81]))
+    hover = np.array([0.0, 0.0, vehicle.mass_kg * 9.81, 0.0, 0.0, 0.0])
+    t = _times_us(lambda: kernels.rk4_step(q, v, 1e-3, hover, *k_args), n)
+    print(_row("kernel rk4_step (called from Python)", t, 4 * floor))
+    for engine in ("pinocchio", "compiled"):
+        for integ in ("rk4", "semi_implicit"):
+            for lag in (False, True):
+                cfg = SimulatorConfig(
+                    integrator=integ, motors=MotorConfig(lag=lag, saturate=lag), engine=engine
+                )
+                sim = Simulator(vehicle, cfg)
+                u = sim.allocation.hover_u(vehicle.mass_kg, cfg.g_m_s2)
+                sim.reset(State.at_rest([0.0, 0.0, 1.0]), u_hz2=u)
+                t = _times_us(lambda sim=sim, u=u: sim.step(u), n)
+                ref = 4 * floor if integ == "rk4" else floor
+                label = f"step {engine} {integ} {'lag+sat' if lag else 'ideal'}"
+                print(_row(label, t, ref))
     # the physics mode's extra: the motor model's aerodynamics, with and without turbulence
     for wind in (WindConfig(), WindConfig((2.0, 0.0, 0.0), "light")):
         cfg = SimulatorConfig(motors=MotorConfig(lag=True, saturate=True), aero=True, wind=wind)

@@ -29,6 +29,8 @@ from dynamics.wind import Wind, WindConfig
 
 Vec = NDArray[Any]  # float arrays; shapes are given in the docstrings
 
+ENGINES = ("pinocchio", "compiled")
+
 
 @dataclass(frozen=True)
 class SimulatorConfig:
@@ -55,6 +57,9 @@ class SimulatorConfig:
         airspeed, rotor drag, rolling moment.  Off: the ideal allocation ``A u``.
     wind : WindConfig
         Mean wind and Dryden turbulence (:mod:`dynamics.wind`); it acts through ``aero``.
+    engine : str
+        ``"pinocchio"`` (default, the reference: ``pin.aba`` and ``pin.integrate``) or
+        ``"compiled"`` (the same equations and integrator in :mod:`dynamics.kernels`).
     """
 
     dt_s: float = 1e-3
@@ -66,8 +71,11 @@ class SimulatorConfig:
     ground: bool = False
     aero: bool = False
     wind: WindConfig = field(default_factory=WindConfig)
+    engine: str = "pinocchio"
 
     def __post_init__(self) -> None:
+        if self.engine not in ENGINES:
+            raise ValueError(f"engine must be one of {ENGINES}, got {self.engine!r}")
         if self.wind.active and not self.aero:
             raise ValueError(
                 "wind acts on the vehicle only through the rotor aerodynamics: turn aero on"
@@ -117,6 +125,18 @@ class Simulator:
         self._A = self.allocation.A
         self._wrench = np.zeros(6)
         self._model, self._data = self.body.model, self.body.data
+        self._kernel = None
+        if self.config.engine == "compiled":
+            from dynamics.kernels import KERNEL_STEPS
+
+            J = np.array(self.plant_vehicle.inertia_kg_m2, dtype=float)
+            self._kernel = KERNEL_STEPS[self.config.integrator]
+            self._kernel_args = (
+                float(self.plant_vehicle.mass_kg),
+                J,
+                np.linalg.inv(J),
+                np.array(self._model.gravity.linear, dtype=float),
+            )
         self.aero = RotorAero(vehicle) if self.config.aero else None
         self.wind = (
             Wind(self.config.wind, self.config.dt_s, rng or np.random.default_rng(0))
@@ -190,7 +210,10 @@ class Simulator:
         if self.on_ground and not self._lifts_off(wrench):
             return
         self.on_ground = False
-        self.q, self.v = self._step(self.q, self.v, dt, self._accel, self.body.integrate)
+        if self._kernel is not None:
+            self.q, self.v = self._kernel(self.q, self.v, dt, wrench, *self._kernel_args)
+        else:
+            self.q, self.v = self._step(self.q, self.v, dt, self._accel, self.body.integrate)
         if self.config.ground and self.q[2] < 0.0:
             self._touch_down()
 

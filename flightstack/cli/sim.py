@@ -50,6 +50,12 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--control-hz", type=SIM_RATE_HZ, default=1000.0)
     p.add_argument("--physics-hz", type=SIM_RATE_HZ, default=None, help="default: the control rate")
     p.add_argument("--integrator", choices=("rk4", "semi_implicit"), default="rk4")
+    p.add_argument(
+        "--engine",
+        choices=("pinocchio", "compiled"),
+        default="pinocchio",
+        help="the plant: Pinocchio (the reference) or the compiled kernels (dynamics.kernels)",
+    )
     add_air_args(p, "off")
     p.add_argument(
         "--delay-ms",
@@ -98,6 +104,7 @@ def run(args: argparse.Namespace) -> int:
             physics_hz=args.physics_hz or args.control_hz,
             from_s=args.from_s,
             integrator=args.integrator,
+            engine=args.engine,
             ground=args.ground,
             urdf=str(args.urdf),
             aero=args.aero == "on",

@@ -79,6 +79,9 @@ class RunConfig:
     # actuator protection (SPEC section 14: bounded allocation, anti-windup, lag-fit gains);
     # None: on whenever the rotors saturate or lag or PX4's inner loop flies (see protected)
     actuator_protection: bool | None = None
+    # the plant's engine: "pinocchio" (pin.aba, pin.integrate; the reference) or "compiled"
+    # (the same equations and integrator as Numba kernels, dynamics.kernels)
+    engine: str = "pinocchio"
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
@@ -109,6 +112,8 @@ class RunConfig:
             raise RunError("wind and turbulence act through the rotor aerodynamics: add --aero on")
         for name in ("delay_ms", "command_delay_ms"):
             self.delay_periods(name)
+        if self.engine not in ("pinocchio", "compiled"):
+            raise RunError(f"engine must be pinocchio or compiled, got {self.engine!r}")
         if self.setpoint not in ("motors", "attitude"):
             raise RunError(f"setpoint must be motors or attitude, got {self.setpoint!r}")
         if self.setpoint == "attitude":
@@ -210,6 +215,7 @@ def build_plant(
         ground=ground,
         aero=cfg.aero,
         wind=WindConfig(cfg.wind_m_s, cfg.turbulence, altitude_m=2.0),
+        engine=cfg.engine,
     )
     # the turbulence draws from its own stream, apart from the measurement noise's
     rng = np.random.default_rng([cfg.seed, 2])
