@@ -18,7 +18,6 @@ evaluates it once per physics step from the state at the step's start, as Gazebo
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -53,27 +52,19 @@ class RotorAero:
         self._skew = skew
         self.c_drag = np.array([r.rotor_drag_coeff for r in rotors])
         self.c_roll = np.array([r.rolling_moment_coeff for r in rotors])
+        self._c_f, self._c_tau = c_f, c_tau
 
     def wrench(self, u_hz2: Vec, v_B: Vec, w_B: Vec, wind_B: Vec) -> Vec:
         """Body wrench ``[f_B; tau_B]`` [N, N m] of rotors at ``u`` [Hz^2] moving through air.
 
         ``v_B``, ``w_B``: body velocity [m/s] and rate [rad/s]; ``wind_B``: wind [m/s], all in B.
-        With no airspeed it equals the ideal allocation ``A u``.
+        With no airspeed it equals the ideal allocation ``A u``.  Computed by the compiled
+        kernel :func:`dynamics.kernels.rotor_aero_wrench` (tests/reference/aero_numpy.py holds
+        the same terms in NumPy form, and a test checks both agree).
         """
-        # (n, 3): air-relative velocity at each rotor
-        v_a = (self._rate_to_v @ w_B).reshape(-1, 3) + (v_B - wind_B)
-        axial = np.einsum("ij,ij->i", v_a, self.Z)
-        scale = np.clip(1.0 - np.abs(axial) / ZERO_THRUST_AIRSPEED_M_S, 0.0, 1.0)
-        v_perp = v_a - axial[:, None] * self.Z
-        speed_rad_s = 2.0 * math.pi * np.sqrt(np.abs(u_hz2))
-        drag = -(speed_rad_s * self.c_drag)[:, None] * v_perp  # (n, 3)
-        rolling = -(speed_rad_s * self.c_roll)[:, None] * v_perp
-        us = u_hz2 * scale
-        f = self.F_thrust @ us + drag.sum(axis=0)
-        tau = (
-            self.M_thrust @ us
-            + self.M_react @ u_hz2
-            + np.einsum("ijk,ik->j", self._skew, drag)
-            + rolling.sum(axis=0)
-        )
-        return np.concatenate([f, tau])
+        from dynamics.kernels import rotor_aero_wrench
+
+        return rotor_aero_wrench(
+            np.asarray(u_hz2, dtype=float), v_B, w_B, wind_B, self.P, self.Z, self._c_f,
+            self._c_tau, self.c_drag, self.c_roll, ZERO_THRUST_AIRSPEED_M_S,
+        )  # fmt: skip

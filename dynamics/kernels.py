@@ -146,6 +146,50 @@ def semi_implicit_step(
     return se3_integrate(q, dt * v_next), v_next
 
 
+@njit(cache=True)
+def rotor_aero_wrench(
+    u: Vec,
+    v_B: Vec,
+    w_B: Vec,
+    wind_B: Vec,
+    P: Vec,
+    Z: Vec,
+    c_f: Vec,
+    c_tau: Vec,
+    c_drag: Vec,
+    c_roll: Vec,
+    zero_thrust_airspeed: float,
+) -> Vec:
+    """The motor model's rotor aerodynamics (:mod:`dynamics.aero`), rotor by rotor: body wrench
+    of commands ``u`` [Hz^2] with rotors at ``P`` (n, 3) along ``Z`` (n, 3)."""
+    out = np.zeros(6)
+    for i in range(u.shape[0]):
+        px, py, pz = P[i, 0], P[i, 1], P[i, 2]
+        zx, zy, zz = Z[i, 0], Z[i, 1], Z[i, 2]
+        # air-relative velocity of the rotor's centre: v + w x p - wind
+        ax = v_B[0] - wind_B[0] + (w_B[1] * pz - w_B[2] * py)
+        ay = v_B[1] - wind_B[1] + (w_B[2] * px - w_B[0] * pz)
+        az = v_B[2] - wind_B[2] + (w_B[0] * py - w_B[1] * px)
+        axial = ax * zx + ay * zy + az * zz
+        scale = 1.0 - abs(axial) / zero_thrust_airspeed
+        scale = 0.0 if scale < 0.0 else (1.0 if scale > 1.0 else scale)
+        vx, vy, vz = ax - axial * zx, ay - axial * zy, az - axial * zz
+        speed = 2.0 * math.pi * math.sqrt(abs(u[i]))
+        dx, dy, dz = -speed * c_drag[i] * vx, -speed * c_drag[i] * vy, -speed * c_drag[i] * vz
+        thrust = c_f[i] * u[i] * scale
+        fx, fy, fz = thrust * zx + dx, thrust * zy + dy, thrust * zz + dz
+        out[0] += fx
+        out[1] += fy
+        out[2] += fz
+        # moment of thrust and drag at the rotor, reaction torque, rolling moment
+        react = c_tau[i] * u[i]
+        roll = -speed * c_roll[i]
+        out[3] += py * fz - pz * fy + react * zx + roll * vx
+        out[4] += pz * fx - px * fz + react * zy + roll * vy
+        out[5] += px * fy - py * fx + react * zz + roll * vz
+    return out
+
+
 KERNEL_STEPS = {"rk4": rk4_step, "semi_implicit": semi_implicit_step}
 
 
@@ -157,4 +201,6 @@ def warm_up() -> float:
     J = np.eye(3)
     for step in KERNEL_STEPS.values():
         step(q, v, 1e-3, np.zeros(6), 1.0, J, J, np.array([0.0, 0.0, -9.81]))
+    one = np.ones((1, 3))
+    rotor_aero_wrench(np.ones(1), v[:3], v[3:], v[:3], one, one, v[:1], v[:1], v[:1], v[:1], 25.0)
     return time.perf_counter() - t0

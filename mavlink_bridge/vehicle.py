@@ -96,6 +96,9 @@ class VehicleConfig:
     max_sim_s: float | None = None
     stats_interval_s: float = 0.0  # > 0: a "stats" event this often (wall clock)
     aero: bool = True  # the motor model's rotor aerodynamics (physics mode)
+    # the plant: "compiled" (dynamics.kernels, the default here: the physics runs in real time
+    # beside the links) or "pinocchio" (the reference; both agree to round-off)
+    engine: str = "compiled"
     wind_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
     turbulence: str = "none"
     exit_when_landed: bool = False
@@ -174,6 +177,7 @@ class SimulatedVehicle:
             ground=True,
             aero=config.aero,
             wind=WindConfig(config.wind_m_s, config.turbulence),
+            engine=config.engine,
         )
         self.sim = Simulator(self.vehicle, sim_cfg, rng=np.random.default_rng([config.seed, 2]))
         self.sub = int(round(config.physics_hz / config.rate_hz))

@@ -103,6 +103,12 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     )
     add_air_args(p, "on")
     p.add_argument(
+        "--engine",
+        choices=("compiled", "pinocchio"),
+        default="compiled",
+        help="the plant: compiled kernels (default) or Pinocchio (the reference)",
+    )
+    p.add_argument(
         "--loss", type=PROBABILITY, default=0.0, help="odometry loss probability (real-time only)"
     )
     p.add_argument("--noise", action="store_true", help="odometry noise (thesis Table 4.12)")
@@ -178,6 +184,7 @@ def run(args: argparse.Namespace) -> int:
             wind_m_s=args.wind_m_s,
             turbulence=args.turbulence,
             tlog=args.tlog,
+            engine=args.engine,
         )
     vehicle = SimulatedVehicle(cfg, load_vehicle(args.urdf, args.rotor_params))
     view = live_view(args.urdf, vehicle.vehicle.n_rotors) if args.view else None
