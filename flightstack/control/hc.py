@@ -26,6 +26,7 @@ from dynamics.frames import cross, quat_to_rot
 from dynamics.rigid_body import STANDARD_GRAVITY_M_S2
 from dynamics.state import State
 from dynamics.vehicle import VehicleModel
+from flightstack.control import kernels as hc_kernels
 from flightstack.control.base import ControllerError, check_option
 from flightstack.control.gains import HCGains
 from flightstack.reference import Reference
@@ -79,43 +80,6 @@ class HCOptions:
             raise ControllerError(f"w_d_dot_tau_s must be positive, got {self.w_d_dot_tau_s!r}")
 
 
-def _rot(q: tuple[float, ...] | list[float]) -> tuple[float, ...]:
-    """Row-major rotation matrix (9 floats) of a unit ``[w, x, y, z]`` quaternion."""
-    w, x, y, z = q
-    xx, yy, zz, xy, xz, yz, wx, wy, wz = (
-        x * x,
-        y * y,
-        z * z,
-        x * y,
-        x * z,
-        y * z,
-        w * x,
-        w * y,
-        w * z,
-    )
-    return (
-        1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy),
-        2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx),
-        2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy),
-    )  # fmt: skip
-
-
-def _mv(R: tuple[float, ...], x: float, y: float, z: float) -> tuple[float, float, float]:
-    return (
-        R[0] * x + R[1] * y + R[2] * z,
-        R[3] * x + R[4] * y + R[5] * z,
-        R[6] * x + R[7] * y + R[8] * z,
-    )
-
-
-def _mtv(R: tuple[float, ...], x: float, y: float, z: float) -> tuple[float, float, float]:
-    return (
-        R[0] * x + R[3] * y + R[6] * z,
-        R[1] * x + R[4] * y + R[7] * z,
-        R[2] * x + R[5] * y + R[8] * z,
-    )
-
-
 def _qmul(
     p: tuple[float, ...] | list[float], q: tuple[float, ...] | list[float]
 ) -> tuple[float, ...]:
@@ -132,16 +96,6 @@ def _qmul(
 def _shortest(q: tuple[float, ...]) -> tuple[float, ...]:
     """The same rotation with a non-negative scalar part (erratum 5)."""
     return (-q[0], -q[1], -q[2], -q[3]) if q[0] < 0.0 else q
-
-
-def _exp_quat(w: tuple[float, float, float], dt: float) -> tuple[float, float, float, float]:
-    """Quaternion of the body rotation ``w dt``."""
-    wx, wy, wz = w
-    angle = math.sqrt(wx * wx + wy * wy + wz * wz) * dt
-    if angle < 1e-12:
-        return (1.0, 0.5 * wx * dt, 0.5 * wy * dt, 0.5 * wz * dt)
-    s = math.sin(0.5 * angle) * dt / angle
-    return (math.cos(0.5 * angle), s * wx, s * wy, s * wz)
 
 
 class HierarchicalController:
@@ -185,11 +139,23 @@ class HierarchicalController:
         self.f_c_floor_n = 0.1 * m * g_m_s2 if floor is None else floor
         self.floor_hits = 0
         self.f_c = m * g_m_s2
-        self._qd: tuple[float, ...] = (1.0, 0.0, 0.0, 0.0)
-        self._xi: tuple[float, ...] = (0.0, 0.0, 0.0)
-        self._w_d_filt: tuple[float, ...] | None = None
+        self._has_filt = False
         self._alpha = 1.0 - math.exp(-dt_s / self.options.w_d_dot_tau_s)
-        self._J = tuple(float(x) for x in self.J.reshape(-1))
+        self._J = np.ascontiguousarray(self.J.reshape(-1), dtype=float)
+        kn = hc_kernels
+        self._prm = np.zeros(kn.N_PARAMS)
+        for i, value in (
+            (kn.P_M, m), (kn.P_G, g_m_s2), (kn.P_KPP, g_.k_pp), (kn.P_KPD, g_.k_pd),
+            (kn.P_KPI, k_pi), (kn.P_KAP, g_.k_ap), (kn.P_KAD, g_.k_ad), (kn.P_KQ, g_.k_q),
+            (kn.P_CEP, self._c_ep), (kn.P_CEV, self._c_ev), (kn.P_CXI, self._c_xi),
+            (kn.P_CFD, self._c_fd), (kn.P_USE_DDOT, float(self.use_d_dot)),
+            (kn.P_ROTATED, float(self.options.omega_delta == "rotated")),
+        ):  # fmt: skip
+            self._prm[i] = value
+        self._out = np.zeros(hc_kernels.OUT)
+        self._filt = np.zeros(3)
+        self._qd_arr = np.array([1.0, 0.0, 0.0, 0.0])
+        self._xi_arr = np.zeros(3)
         self._B = np.hstack(
             [self.alloc.M_K_pinv, self.alloc.A_pinv[:, :3]]
         )  # u = B [tau_r; d* f_c]
@@ -206,144 +172,95 @@ class HierarchicalController:
         self.q_d = np.array(state.q_WB, dtype=float)
         f_r = self._f_r(state.p_W - ref.p_W, state.v_W - ref.v_W, ref)
         self.f_c = max(float(np.linalg.norm(f_r)), self.f_c_floor_n)
-        self._w_d_filt = None
+        self._has_filt = False
         self.floor_hits = 0
 
     def update(self, t_s: float, state: State, ref: Reference) -> Vec:
-        # Scalar arithmetic on Python floats: on 3-vectors it is several times faster than
-        # NumPy calls (~1 us each).  tests/reference/hc_numpy.py holds the same law in vector
-        # form and a test checks that both give the same command.
-        g_, m, g = self.gains, self.m, self.g
-        px, py, pz = state.p_W.tolist()
-        vx, vy, vz = state.v_W.tolist()
-        wx, wy, wz = state.w_B.tolist()
-        q = state.q_WB.tolist()
-        rpx, rpy, rpz = ref.p_W.tolist()
-        rvx, rvy, rvz = ref.v_W.tolist()
-        ax, ay, az = ref.a_W.tolist()
-        jx, jy, jz = ref.j_W.tolist()
-        qr = ref.q_WB.tolist()
-        epx, epy, epz = px - rpx, py - rpy, pz - rpz
-        evx, evy, evz = vx - rvx, vy - rvy, vz - rvz
-        Rr = _rot(qr)
-        fax, fay, faz = m * ax, m * ay, m * (g + az)
-        dx, dy, dz = _mtv(Rr, fax, fay, faz)  # d = R(q_r)^T m (g e3 + a_r)
-        nd = math.sqrt(dx * dx + dy * dy + dz * dz)
-        sx, sy, sz = dx / nd, dy / nd, dz / nd
-        if self.use_d_dot:
-            wrx, wry, wrz = ref.w_B.tolist()
-            mjx, mjy, mjz = _mtv(Rr, m * jx, m * jy, m * jz)
-            ddx = -(wry * dz - wrz * dy) + mjx
-            ddy = -(wrz * dx - wrx * dz) + mjy
-            ddz = -(wrx * dy - wry * dx) + mjz
-            c = sx * ddx + sy * ddy + sz * ddz
-            tx, ty, tz = (ddx - sx * c) / nd, (ddy - sy * c) / nd, (ddz - sz * c) / nd
-        else:
-            tx = ty = tz = 0.0
-        xix, xiy, xiz = self._xi
-        kpp, kpd, kpi = g_.k_pp, g_.k_pd, self._k_pi
-        frx = fax - kpp * epx - kpd * evx - kpi * xix
-        fry = fay - kpp * epy - kpd * evy - kpi * xiy
-        frz = faz - kpp * epz - kpd * evz - kpi * xiz
-        qd = self._qd
-        Rd = _rot(qd)
-        bx, by, bz = _mv(Rd, sx, sy, sz)  # R(q_d) d*
-        f_c = self.f_c
-        fdx, fdy, fdz = bx * f_c - frx, by * f_c - fry, bz * f_c - frz
-        hx, hy, hz = _mv(Rd, tx, ty, tz)  # R(q_d) d*_dot
-        c_ep, c_ev, c_xi, c_fd = self._c_ep, self._c_ev, self._c_xi, self._c_fd
-        nux = c_ep * epx + c_ev * evx + c_xi * xix - c_fd * fdx + m * jx - hx * f_c
-        nuy = c_ep * epy + c_ev * evy + c_xi * xiy - c_fd * fdy + m * jy - hy * f_c
-        nuz = c_ep * epz + c_ev * evz + c_xi * xiz - c_fd * fdz + m * jz - hz * f_c
-        f_c_dot = bx * nux + by * nuy + bz * nuz
-        e1 = _shortest(_qmul((qr[0], -qr[1], -qr[2], -qr[3]), qd))  # q'_Delta = q_r^-1 q_d
-        nbx, nby, nbz = _mtv(Rd, nux, nuy, nuz)  # R(q_d)^T nu
-        k = g_.k_q * (sx * e1[1] + sy * e1[2] + sz * e1[3])
-        wdx = (sy * nbz - sz * nby) / f_c - k * sx
-        wdy = (sz * nbx - sx * nbz) / f_c - k * sy
-        wdz = (sx * nby - sy * nbx) / f_c - k * sz
-        e2 = _shortest(_qmul((qd[0], -qd[1], -qd[2], -qd[3]), q))  # q_Delta = q_d^-1 q
-        if self.options.omega_delta == "rotated":
-            rx, ry, rz = _mtv(_rot(e2), wdx, wdy, wdz)
-        else:
-            rx, ry, rz = wdx, wdy, wdz
-        wex, wey, wez = wx - rx, wy - ry, wz - rz
-        w_d = (wdx, wdy, wdz)
-        if self.options.w_d_dot == "analytic":
+        # The law runs in compiled kernels (flightstack.control.kernels), the same operations in
+        # the same order as the scalar Python it replaced; tests/reference/hc_numpy.py holds it in
+        # vector form and a test checks both give the same command.
+        o, f_c = self._out, self.f_c
+        hc_kernels.hc_law(
+            state.p_W, state.v_W, state.q_WB, state.w_B, ref.p_W, ref.v_W, ref.a_W, ref.j_W,
+            ref.q_WB, ref.w_B, self._prm, f_c, self._qd_arr, self._xi_arr, o,
+        )  # fmt: skip
+        sx, sy, sz = float(o[0]), float(o[1]), float(o[2])
+        w_d = o[13:16].copy()
+        f_c_dot = float(o[9])
+        policy = self.options.w_d_dot
+        if policy == "analytic":
             ddot = self._analytic_w_d_dot(
-                np.array(w_d),
-                state,
-                ref,
-                np.array([sx, sy, sz]),
-                np.array([tx, ty, tz]),
-                np.array([nux, nuy, nuz]),
-                f_c_dot,
-                np.array([fdx, fdy, fdz]),
-                np.array([evx, evy, evz]),
-                np.array(Rd).reshape(3, 3),
-                np.array(e1),
-            ).tolist()
+                w_d, state, ref, o[0:3].copy(), o[3:6].copy(), o[6:9].copy(), f_c_dot,
+                o[10:13].copy(), o[26:29].copy(), o[33:42].reshape(3, 3).copy(), o[29:33].copy(),
+            )  # fmt: skip
+        elif policy == "zero":
+            ddot = np.zeros(3)
         else:
-            ddot = self._w_d_dot(w_d)
-        J = self._J
-        jwx, jwy, jwz = _mv(J, wx, wy, wz)
-        jdx, jdy, jdz = _mv(J, ddot[0], ddot[1], ddot[2])
-        kap, kad = g_.k_ap, g_.k_ad
-        taux = -kap * e2[1] - kad * wex + (wy * jwz - wz * jwy) + jdx
-        tauy = -kap * e2[2] - kad * wey + (wz * jwx - wx * jwz) + jdy
-        tauz = -kap * e2[3] - kad * wez + (wx * jwy - wy * jwx) + jdz
+            ddot = np.array(
+                hc_kernels.hc_w_d_dot_filtered(
+                    w_d, self._filt, self._has_filt, self.options.w_d_dot_tau_s, self._alpha
+                )
+            )
+            self._has_filt = True
+        tau = hc_kernels.hc_torque(
+            state.w_B, self._J, self.gains.k_ap, self.gains.k_ad, o[16:20], o[20:23], ddot
+        )
+        taux, tauy, tauz = tau
         u = self._B @ np.array([taux, tauy, tauz, sx * f_c, sy * f_c, sz * f_c])
-        self.last = {"f_c": f_c, "f_delta": (fdx, fdy, fdz), "w_d": w_d}
+        self.last = {"f_c": f_c, "f_delta": tuple(o[10:13].tolist()), "w_d": tuple(w_d.tolist())}
+        e_p = o[23:26].copy()
         if self.bounded is not None:
             u_b = self.bounded.bound(
                 u, np.array([sx * f_c, sy * f_c, sz * f_c]), np.array([taux, tauy, tauz])
             )
             self.saturated = u_b is not u
             if self.saturated:
-                f_c_dot, w_d = self._windup_guard(u_b, f_c_dot, w_d, (sx, sy, sz), tuple(q))
-                self._advance(f_c_dot, w_d, 0.0, 0.0, 0.0)
+                f_c_dot, w_d = self._windup_guard(
+                    u_b, f_c_dot, w_d, (sx, sy, sz), tuple(state.q_WB.tolist())
+                )
+                self._advance(f_c_dot, w_d, np.zeros(3))
                 return u_b
-        self._advance(f_c_dot, w_d, epx, epy, epz)
+        self._advance(f_c_dot, w_d, e_p)
         return u
 
     def _windup_guard(
         self,
         u_b: Vec,
         f_c_dot: float,
-        w_d: tuple[float, float, float],
+        w_d: Vec,
         d_s: tuple[float, float, float],
         q: tuple[float, ...],
-    ) -> tuple[float, tuple[float, float, float]]:
+    ) -> tuple[float, Vec]:
         """Back-calculation while the rotors saturate: ``f_c`` is pulled toward the force the
         bounded command produces along ``d*`` and ``q_d`` toward the attitude flown, so
         neither runs away from what the vehicle can do (the integral xi is held)."""
         f = self.alloc.F @ u_b
         f_along = float(f[0] * d_s[0] + f[1] * d_s[1] + f[2] * d_s[2])
         f_c_dot = f_c_dot + (f_along - self.f_c) / AW_FORCE_TAU_S
-        qd = self._qd
+        qd = self._qd_arr.tolist()
         e = _shortest(_qmul((qd[0], -qd[1], -qd[2], -qd[3]), q))  # q_d^-1 q
         k = AW_ATTITUDE_RATE
-        return f_c_dot, (w_d[0] + k * e[1], w_d[1] + k * e[2], w_d[2] + k * e[3])
+        return f_c_dot, np.array([w_d[0] + k * e[1], w_d[1] + k * e[2], w_d[2] + k * e[3]])
 
     # --- pieces -----------------------------------------------------------------------------
 
     @property
     def q_d(self) -> Vec:
         """Desired attitude (controller state), ``[w, x, y, z]``."""
-        return np.array(self._qd)
+        return self._qd_arr.copy()
 
     @q_d.setter
     def q_d(self, value: Vec) -> None:
-        self._qd = tuple(float(x) for x in value)
+        self._qd_arr[:] = np.asarray(value, dtype=float)
 
     @property
     def xi(self) -> Vec:
         """Integral of the position error [m s]."""
-        return np.array(self._xi)
+        return self._xi_arr.copy()
 
     @xi.setter
     def xi(self, value: Vec) -> None:
-        self._xi = tuple(float(x) for x in value)
+        self._xi_arr[:] = np.asarray(value, dtype=float)
 
     def _f_r(self, e_p: Vec, e_v: Vec, ref: Reference) -> Vec:
         g_ = self.gains
@@ -351,43 +268,21 @@ class HierarchicalController:
             self.m * (self.g * E3 + ref.a_W) - g_.k_pp * e_p - g_.k_pd * e_v - self._k_pi * self.xi
         )
 
-    def _advance(
-        self, f_c_dot: float, w_d: tuple[float, float, float], ex: float, ey: float, ez: float
-    ) -> None:
-        dt = self.dt_s
-        f_c = self.f_c + dt * f_c_dot
-        if f_c < self.f_c_floor_n:
+    def _advance(self, f_c_dot: float, w_d: Vec, e_p: Vec) -> None:
+        f_c, hit = hc_kernels.hc_advance(
+            self.f_c, f_c_dot, self._qd_arr, w_d, self._xi_arr, e_p, self.dt_s,
+            self.f_c_floor_n, self.use_integral,
+        )  # fmt: skip
+        if hit:
             if self.floor_hits == 0:
                 log.warning(
                     "%s: f_c floor %.3g N active (f_c would be %.3g N)",
                     self.name,
                     self.f_c_floor_n,
-                    f_c,
+                    self.f_c + self.dt_s * f_c_dot,
                 )
             self.floor_hits += 1
-            f_c = self.f_c_floor_n
         self.f_c = f_c
-        q = _qmul(self._qd, _exp_quat(w_d, dt))
-        n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-        self._qd = (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
-        if self.use_integral:
-            x, y, z = self._xi
-            self._xi = (x + dt * ex, y + dt * ey, z + dt * ez)
-
-    def _w_d_dot(self, w_d: tuple[float, float, float]) -> tuple[float, float, float]:
-        if self.options.w_d_dot == "zero":
-            return (0.0, 0.0, 0.0)
-        # filtered: first-order dirty derivative (w_d - lowpass(w_d)) / tau
-        tau = self.options.w_d_dot_tau_s
-        f = self._w_d_filt if self._w_d_filt is not None else w_d
-        rate = ((w_d[0] - f[0]) / tau, (w_d[1] - f[1]) / tau, (w_d[2] - f[2]) / tau)
-        a = self._alpha
-        self._w_d_filt = (
-            f[0] + a * (w_d[0] - f[0]),
-            f[1] + a * (w_d[1] - f[1]),
-            f[2] + a * (w_d[2] - f[2]),
-        )
-        return rate
 
     def _analytic_w_d_dot(
         self,

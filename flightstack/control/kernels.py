@@ -1,0 +1,235 @@
+"""Compiled kernels of the controllers' laws (Numba): the one implementation each controller
+class calls.
+
+:func:`hc_law` is the hierarchical controller's update up to its rotor wrench, in the same
+floating-point operations, in the same order, as the scalar Python it replaced (a test holds
+rotor commands recorded before to the last bit); :func:`hc_torque` finishes it once
+``w_d_dot`` is known, :func:`hc_advance` integrates its states.  The class
+(:class:`flightstack.control.hc.HierarchicalController`) keeps the protocol, the options,
+the ``analytic`` w_d_dot (vector NumPy), the actuator protection and the logging.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+Vec = NDArray[Any]  # float arrays; shapes are given in the docstrings
+
+# indices into the HC's parameter vector (hc_params)
+P_M, P_G, P_KPP, P_KPD, P_KPI, P_KAP, P_KAD, P_KQ = range(8)
+P_CEP, P_CEV, P_CXI, P_CFD, P_USE_DDOT, P_ROTATED = range(8, 14)
+N_PARAMS = 14
+OUT = 42  # the size of hc_law's result vector
+
+
+@njit(cache=True)
+def _rot(w: float, x: float, y: float, z: float) -> Vec:
+    xx, yy, zz, xy, xz, yz, wx, wy, wz = (
+        x * x,
+        y * y,
+        z * z,
+        x * y,
+        x * z,
+        y * z,
+        w * x,
+        w * y,
+        w * z,
+    )
+    R = np.empty(9)
+    R[0], R[1], R[2] = 1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy)
+    R[3], R[4], R[5] = 2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx)
+    R[6], R[7], R[8] = 2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy)
+    return R
+
+
+@njit(cache=True)
+def _mv(R: Vec, x: float, y: float, z: float) -> tuple[float, float, float]:
+    return (
+        R[0] * x + R[1] * y + R[2] * z,
+        R[3] * x + R[4] * y + R[5] * z,
+        R[6] * x + R[7] * y + R[8] * z,
+    )
+
+
+@njit(cache=True)
+def _mtv(R: Vec, x: float, y: float, z: float) -> tuple[float, float, float]:
+    return (
+        R[0] * x + R[3] * y + R[6] * z,
+        R[1] * x + R[4] * y + R[7] * z,
+        R[2] * x + R[5] * y + R[8] * z,
+    )
+
+
+@njit(cache=True)
+def _qmul(
+    pw: float, px: float, py: float, pz: float, qw: float, qx: float, qy: float, qz: float
+) -> tuple[float, float, float, float]:
+    return (
+        pw * qw - px * qx - py * qy - pz * qz,
+        pw * qx + px * qw + py * qz - pz * qy,
+        pw * qy - px * qz + py * qw + pz * qx,
+        pw * qz + px * qy - py * qx + pz * qw,
+    )
+
+
+@njit(cache=True)
+def _shortest(
+    q: tuple[float, float, float, float],
+) -> tuple[float, float, float, float]:
+    if q[0] < 0.0:
+        return (-q[0], -q[1], -q[2], -q[3])
+    return q
+
+
+@njit(cache=True)
+def hc_law(
+    p: Vec,
+    v: Vec,
+    q: Vec,
+    w: Vec,
+    r_p: Vec,
+    r_v: Vec,
+    r_a: Vec,
+    r_j: Vec,
+    r_q: Vec,
+    r_w: Vec,
+    prm: Vec,
+    f_c: float,
+    qd: Vec,
+    xi: Vec,
+    out: Vec,
+) -> None:
+    """Everything of the HC's update before ``w_d_dot``; results into ``out`` (OUT floats):
+    d* (0:3), d*_dot (3:6), nu (6:9), f_c_dot (9), f_delta (10:13), w_d (13:16),
+    q_Delta = q_d^-1 q (16:20), w_e (20:23), e_p (23:26), e_v (26:29),
+    q'_Delta = q_r^-1 q_d (29:33), R(q_d) row-major (33:42)."""
+    m, g = prm[P_M], prm[P_G]
+    px, py, pz = p[0], p[1], p[2]
+    vx, vy, vz = v[0], v[1], v[2]
+    wx, wy, wz = w[0], w[1], w[2]
+    epx, epy, epz = px - r_p[0], py - r_p[1], pz - r_p[2]
+    evx, evy, evz = vx - r_v[0], vy - r_v[1], vz - r_v[2]
+    ax, ay, az = r_a[0], r_a[1], r_a[2]
+    jx, jy, jz = r_j[0], r_j[1], r_j[2]
+    Rr = _rot(r_q[0], r_q[1], r_q[2], r_q[3])
+    fax, fay, faz = m * ax, m * ay, m * (g + az)
+    dx, dy, dz = _mtv(Rr, fax, fay, faz)  # d = R(q_r)^T m (g e3 + a_r)
+    nd = math.sqrt(dx * dx + dy * dy + dz * dz)
+    sx, sy, sz = dx / nd, dy / nd, dz / nd
+    if prm[P_USE_DDOT] != 0.0:
+        wrx, wry, wrz = r_w[0], r_w[1], r_w[2]
+        mjx, mjy, mjz = _mtv(Rr, m * jx, m * jy, m * jz)
+        ddx = -(wry * dz - wrz * dy) + mjx
+        ddy = -(wrz * dx - wrx * dz) + mjy
+        ddz = -(wrx * dy - wry * dx) + mjz
+        c = sx * ddx + sy * ddy + sz * ddz
+        tx, ty, tz = (ddx - sx * c) / nd, (ddy - sy * c) / nd, (ddz - sz * c) / nd
+    else:
+        tx = ty = tz = 0.0
+    xix, xiy, xiz = xi[0], xi[1], xi[2]
+    kpp, kpd, kpi = prm[P_KPP], prm[P_KPD], prm[P_KPI]
+    frx = fax - kpp * epx - kpd * evx - kpi * xix
+    fry = fay - kpp * epy - kpd * evy - kpi * xiy
+    frz = faz - kpp * epz - kpd * evz - kpi * xiz
+    Rd = _rot(qd[0], qd[1], qd[2], qd[3])
+    bx, by, bz = _mv(Rd, sx, sy, sz)  # R(q_d) d*
+    fdx, fdy, fdz = bx * f_c - frx, by * f_c - fry, bz * f_c - frz
+    hx, hy, hz = _mv(Rd, tx, ty, tz)  # R(q_d) d*_dot
+    c_ep, c_ev, c_xi, c_fd = prm[P_CEP], prm[P_CEV], prm[P_CXI], prm[P_CFD]
+    nux = c_ep * epx + c_ev * evx + c_xi * xix - c_fd * fdx + m * jx - hx * f_c
+    nuy = c_ep * epy + c_ev * evy + c_xi * xiy - c_fd * fdy + m * jy - hy * f_c
+    nuz = c_ep * epz + c_ev * evz + c_xi * xiz - c_fd * fdz + m * jz - hz * f_c
+    f_c_dot = bx * nux + by * nuy + bz * nuz
+    e1 = _shortest(_qmul(r_q[0], -r_q[1], -r_q[2], -r_q[3], qd[0], qd[1], qd[2], qd[3]))
+    nbx, nby, nbz = _mtv(Rd, nux, nuy, nuz)  # R(q_d)^T nu
+    k = prm[P_KQ] * (sx * e1[1] + sy * e1[2] + sz * e1[3])
+    wdx = (sy * nbz - sz * nby) / f_c - k * sx
+    wdy = (sz * nbx - sx * nbz) / f_c - k * sy
+    wdz = (sx * nby - sy * nbx) / f_c - k * sz
+    e2 = _shortest(_qmul(qd[0], -qd[1], -qd[2], -qd[3], q[0], q[1], q[2], q[3]))
+    if prm[P_ROTATED] != 0.0:
+        rx, ry, rz = _mtv(_rot(e2[0], e2[1], e2[2], e2[3]), wdx, wdy, wdz)
+    else:
+        rx, ry, rz = wdx, wdy, wdz
+    out[0], out[1], out[2] = sx, sy, sz
+    out[3], out[4], out[5] = tx, ty, tz
+    out[6], out[7], out[8] = nux, nuy, nuz
+    out[9] = f_c_dot
+    out[10], out[11], out[12] = fdx, fdy, fdz
+    out[13], out[14], out[15] = wdx, wdy, wdz
+    out[16], out[17], out[18], out[19] = e2[0], e2[1], e2[2], e2[3]
+    out[20], out[21], out[22] = wx - rx, wy - ry, wz - rz
+    out[23], out[24], out[25] = epx, epy, epz
+    out[26], out[27], out[28] = evx, evy, evz
+    out[29], out[30], out[31], out[32] = e1[0], e1[1], e1[2], e1[3]
+    out[33:42] = Rd
+
+
+@njit(cache=True)
+def hc_w_d_dot_filtered(
+    w_d: Vec, filt: Vec, has_filt: bool, tau: float, alpha: float
+) -> tuple[float, float, float]:
+    """First-order dirty derivative ``(w_d - lowpass(w_d)) / tau``; advances ``filt``."""
+    if not has_filt:
+        filt[0], filt[1], filt[2] = w_d[0], w_d[1], w_d[2]
+    f0, f1, f2 = filt[0], filt[1], filt[2]
+    rate = ((w_d[0] - f0) / tau, (w_d[1] - f1) / tau, (w_d[2] - f2) / tau)
+    filt[0] = f0 + alpha * (w_d[0] - f0)
+    filt[1] = f1 + alpha * (w_d[1] - f1)
+    filt[2] = f2 + alpha * (w_d[2] - f2)
+    return rate
+
+
+@njit(cache=True)
+def hc_torque(
+    w: Vec, J: Vec, k_ap: float, k_ad: float, e2: Vec, w_e: Vec, ddot: Vec
+) -> tuple[float, float, float]:
+    """``tau_r = -k_ap vec(q_Delta) - k_ad w_e + w x J w + J w_d_dot``."""
+    wx, wy, wz = w[0], w[1], w[2]
+    jwx, jwy, jwz = _mv(J, wx, wy, wz)
+    jdx, jdy, jdz = _mv(J, ddot[0], ddot[1], ddot[2])
+    taux = -k_ap * e2[1] - k_ad * w_e[0] + (wy * jwz - wz * jwy) + jdx
+    tauy = -k_ap * e2[2] - k_ad * w_e[1] + (wz * jwx - wx * jwz) + jdy
+    tauz = -k_ap * e2[3] - k_ad * w_e[2] + (wx * jwy - wy * jwx) + jdz
+    return taux, tauy, tauz
+
+
+@njit(cache=True)
+def hc_advance(
+    f_c: float,
+    f_c_dot: float,
+    qd: Vec,
+    w_d: Vec,
+    xi: Vec,
+    e_p: Vec,
+    dt: float,
+    floor: float,
+    integrate: bool,
+) -> tuple[float, bool]:
+    """One step of the HC's states: f_c (floored), q_d along w_d, xi along e_p (in place for
+    q_d and xi); returns (f_c, whether the floor acted)."""
+    f_c = f_c + dt * f_c_dot
+    hit = False
+    if f_c < floor:
+        f_c = floor
+        hit = True
+    wx, wy, wz = w_d[0], w_d[1], w_d[2]
+    angle = math.sqrt(wx * wx + wy * wy + wz * wz) * dt
+    if angle < 1e-12:
+        ew, ex, ey, ez = 1.0, 0.5 * wx * dt, 0.5 * wy * dt, 0.5 * wz * dt
+    else:
+        s = math.sin(0.5 * angle) * dt / angle
+        ew, ex, ey, ez = math.cos(0.5 * angle), s * wx, s * wy, s * wz
+    a, b, c, d = _qmul(qd[0], qd[1], qd[2], qd[3], ew, ex, ey, ez)
+    n = math.sqrt(a * a + b * b + c * c + d * d)
+    qd[0], qd[1], qd[2], qd[3] = a / n, b / n, c / n, d / n
+    if integrate:
+        xi[0] = xi[0] + dt * e_p[0]
+        xi[1] = xi[1] + dt * e_p[1]
+        xi[2] = xi[2] + dt * e_p[2]
+    return f_c, hit
