@@ -18,15 +18,15 @@ import scipy.linalg
 from numpy.typing import NDArray
 
 from dynamics.allocation import Allocation, BoundedAllocation, shared_allocation
-from dynamics.frames import cross, euler_rate_matrix, euler_zyx_from_quat, quat_to_rot
+from dynamics.frames import euler_rate_matrix
 from dynamics.rigid_body import STANDARD_GRAVITY_M_S2
 from dynamics.state import State
 from dynamics.vehicle import VehicleModel
 from flightstack.control.gains import FCGains
+from flightstack.control.kernels import fc_attitude_error, fc_wrench
 from flightstack.reference import Reference
 
 Vec = NDArray[Any]  # float arrays; shapes are given in the docstrings
-E3 = np.array([0.0, 0.0, 1.0])
 
 
 def lqr_gain(mass_kg: float, J: Vec, gains: FCGains, T: Vec | None = None) -> Vec:
@@ -63,7 +63,7 @@ class FlatnessController:
         self.g = g_m_s2
         self.schedule = schedule
         self.alloc = shared_allocation(vehicle, allocation)
-        self.K = lqr_gain(self.m, self.J, gains)
+        self.K = np.ascontiguousarray(lqr_gain(self.m, self.J, gains))
         self._K0 = self.K
         self._scheduled_at: Vec | None = None
         self.bounded = bounded  # actuator protection: the bounded allocation (no integral here)
@@ -77,25 +77,20 @@ class FlatnessController:
         if not self.schedule:
             return self.K
         if self._scheduled_at is None or np.max(np.abs(delta_r - self._scheduled_at)) > 1e-9:
-            self.K = lqr_gain(self.m, self.J, self.gains, euler_rate_matrix(delta_r))
+            self.K = np.ascontiguousarray(
+                lqr_gain(self.m, self.J, self.gains, euler_rate_matrix(delta_r))
+            )
             self._scheduled_at = delta_r.copy()
         return self.K
 
     def update(self, t_s: float, state: State, ref: Reference) -> Vec:
-        delta = euler_zyx_from_quat(state.q_WB)
-        delta_r = euler_zyx_from_quat(ref.q_WB)
-        e_delta = delta - delta_r
+        # the law: compiled kernels (flightstack.control.kernels.fc_*)
+        e_delta, delta_r = fc_attitude_error(state.q_WB, ref.q_WB)
         e_delta[2] = math.remainder(e_delta[2], 2.0 * math.pi)
-        err = np.concatenate(
-            [state.p_W - ref.p_W, state.v_W - ref.v_W, e_delta, state.w_B - ref.w_B]
-        )
-        mu = (
-            np.concatenate([self.m * (ref.a_W + self.g * E3), self.J @ ref.w_dot_B])
-            - self._gain(delta_r) @ err
-        )
-        R = quat_to_rot(state.q_WB)
-        w = state.w_B
-        f_B, tau_B = R.T @ mu[:3], mu[3:] + cross(w, self.J @ w)
+        f_B, tau_B = fc_wrench(
+            state.p_W, state.v_W, state.q_WB, state.w_B, ref.p_W, ref.v_W, ref.a_W, ref.w_B,
+            ref.w_dot_B, e_delta, self._gain(delta_r), self.m, self.g, self.J,
+        )  # fmt: skip
         u = self.alloc.wrench_to_u(f_B, tau_B)
         if self.bounded is None:
             return u

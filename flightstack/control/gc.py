@@ -16,15 +16,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dynamics.allocation import Allocation, BoundedAllocation, shared_allocation
-from dynamics.frames import cross, quat_to_rot, vee
 from dynamics.rigid_body import STANDARD_GRAVITY_M_S2
 from dynamics.state import State
 from dynamics.vehicle import VehicleModel
 from flightstack.control.gains import GCGains
+from flightstack.control.kernels import gc_wrench
 from flightstack.reference import Reference
 
 Vec = NDArray[Any]  # float arrays; shapes are given in the docstrings
-E3 = np.array([0.0, 0.0, 1.0])
 
 
 class GeometricController:
@@ -46,10 +45,10 @@ class GeometricController:
         self.J = np.array(vehicle.inertia_kg_m2)
         self.g = g_m_s2
         self.alloc = shared_allocation(vehicle, allocation)
-        self._k = {
-            name: np.array(getattr(gains, name))
-            for name in ("k_p1", "k_p2", "k_p3", "k_r1", "k_r2", "k_r3")
-        }
+        self._k = np.array(
+            [getattr(gains, name) for name in ("k_p1", "k_p2", "k_p3", "k_r1", "k_r2", "k_r3")],
+            dtype=float,
+        )
         self.int_e_p = np.zeros(3)
         self.int_e_a = np.zeros(3)
         # actuator protection: bounded allocation; integrals held while it saturates
@@ -61,17 +60,11 @@ class GeometricController:
         self.int_e_a = np.zeros(3)
 
     def update(self, t_s: float, state: State, ref: Reference) -> Vec:
-        k = self._k
-        R, R_r = quat_to_rot(state.q_WB), quat_to_rot(ref.q_WB)
-        e_p = state.p_W - ref.p_W
-        e_v = state.v_W - ref.v_W
-        RtRr = R.T @ R_r
-        e_a = 0.5 * vee(RtRr.T - RtRr)
-        e_w = state.w_B - RtRr @ ref.w_B
-        v_p = ref.a_W - k["k_p1"] * e_p - k["k_p2"] * e_v - k["k_p3"] * self.int_e_p
-        v_R = ref.w_dot_B - k["k_r1"] * e_a - k["k_r2"] * e_w - k["k_r3"] * self.int_e_a
-        w = state.w_B
-        f_B, tau_B = self.m * (R.T @ (v_p + self.g * E3)), self.J @ v_R + cross(w, self.J @ w)
+        # the law: a compiled kernel (flightstack.control.kernels.gc_wrench)
+        f_B, tau_B, e_p, e_a = gc_wrench(
+            state.p_W, state.v_W, state.q_WB, state.w_B, ref.p_W, ref.v_W, ref.a_W, ref.q_WB,
+            ref.w_B, ref.w_dot_B, self._k, self.m, self.g, self.J, self.int_e_p, self.int_e_a,
+        )  # fmt: skip
         u = self.alloc.wrench_to_u(f_B, tau_B)
         if self.bounded is not None:
             u_b = self.bounded.bound(u, f_B, tau_B)

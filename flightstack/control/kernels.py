@@ -233,3 +233,100 @@ def hc_advance(
         xi[1] = xi[1] + dt * e_p[1]
         xi[2] = xi[2] + dt * e_p[2]
     return f_c, hit
+
+
+@njit(cache=True)
+def _rot3(q: Vec) -> Vec:
+    """``dynamics.frames.quat_to_rot`` (same operations), as a 3 x 3 array."""
+    return _rot(q[0], q[1], q[2], q[3]).reshape(3, 3)
+
+
+@njit(cache=True)
+def gc_wrench(
+    p: Vec,
+    v: Vec,
+    q: Vec,
+    w: Vec,
+    r_p: Vec,
+    r_v: Vec,
+    r_a: Vec,
+    r_q: Vec,
+    r_w: Vec,
+    r_w_dot: Vec,
+    k: Vec,
+    m: float,
+    g: float,
+    J: Vec,
+    int_e_p: Vec,
+    int_e_a: Vec,
+) -> tuple[Vec, Vec, Vec, Vec]:
+    """The geometric controller's body wrench ``(f_B, tau_B)`` and its errors ``(e_p, e_a)``
+    (eqs. 4.5-4.6; ``k`` rows: k_p1, k_p2, k_p3, k_r1, k_r2, k_r3)."""
+    R, R_r = _rot3(q), _rot3(r_q)
+    e_p = p - r_p
+    e_v = v - r_v
+    RtRr = R.T @ R_r
+    S = RtRr.T - RtRr
+    e_a = 0.5 * np.array([S[2, 1] - S[1, 2], S[0, 2] - S[2, 0], S[1, 0] - S[0, 1]])
+    e_a = 0.5 * e_a
+    e_w = w - RtRr @ r_w
+    v_p = r_a - k[0] * e_p - k[1] * e_v - k[2] * int_e_p
+    v_R = r_w_dot - k[3] * e_a - k[4] * e_w - k[5] * int_e_a
+    gz = v_p.copy()
+    gz[2] = v_p[2] + g
+    f_B = m * (R.T @ gz)
+    Jw = J @ w
+    cw = np.array(
+        [w[1] * Jw[2] - w[2] * Jw[1], w[2] * Jw[0] - w[0] * Jw[2], w[0] * Jw[1] - w[1] * Jw[0]]
+    )
+    tau_B = J @ v_R + cw
+    return f_B, tau_B, e_p, e_a
+
+
+@njit(cache=True)
+def _euler_zyx(R: Vec) -> Vec:
+    """``dynamics.frames.euler_zyx_from_rot`` (same operations)."""
+    theta = -math.asin(max(-1.0, min(1.0, R[2, 0])))
+    phi = math.atan2(R[2, 1], R[2, 2])
+    psi = math.atan2(R[1, 0], R[0, 0])
+    return np.array([phi, theta, psi])
+
+
+@njit(cache=True)
+def fc_attitude_error(q: Vec, r_q: Vec) -> tuple[Vec, Vec]:
+    """``(delta - delta_r, delta_r)``: ZYX Euler angles of the attitude and of the reference
+    (the caller wraps the yaw difference: Numba has no ``math.remainder``)."""
+    delta_r = _euler_zyx(_rot3(r_q))
+    return _euler_zyx(_rot3(q)) - delta_r, delta_r
+
+
+@njit(cache=True)
+def fc_wrench(
+    p: Vec,
+    v: Vec,
+    q: Vec,
+    w: Vec,
+    r_p: Vec,
+    r_v: Vec,
+    r_a: Vec,
+    r_w: Vec,
+    r_w_dot: Vec,
+    e_delta: Vec,
+    K: Vec,
+    m: float,
+    g: float,
+    J: Vec,
+) -> tuple[Vec, Vec]:
+    """The flatness-based controller's body wrench: ``mu = mu_r - K_f (x - x_r)``,
+    ``f_B = R^T mu_p``, ``tau_B = mu_tau + w x J w``."""
+    err = np.concatenate((p - r_p, v - r_v, e_delta, w - r_w))
+    a = r_a.copy()
+    a[2] = r_a[2] + g
+    mu = np.concatenate((m * a, J @ r_w_dot)) - K @ err
+    R = _rot3(q)
+    f_B = R.T @ mu[:3]
+    Jw = J @ w
+    cw = np.array(
+        [w[1] * Jw[2] - w[2] * Jw[1], w[2] * Jw[0] - w[0] * Jw[2], w[0] * Jw[1] - w[1] * Jw[0]]
+    )
+    return f_B, mu[3:] + cw
