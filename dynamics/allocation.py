@@ -156,8 +156,9 @@ class BoundedAllocation:
     ``u = 0`` is always inside the box, so a solution always exists.  For a fixed ``r`` the
     admissible ``s`` form an interval (one linear inequality pair per rotor), and the
     admissible ``r`` form an interval ``[0, r_max]`` (the admissible ``(s, r)`` are a convex
-    polygon holding the origin), found by bisection to 2^-40.  The box holds exactly: the
-    result is clipped to it after round-off.
+    polygon holding the origin), found by bisection to 2^-40 (a compiled kernel,
+    :func:`dynamics.kernels.priority_shares`).  The box holds exactly: the result is clipped to
+    it after round-off.
     """
 
     def __init__(self, allocation: Allocation, u_max_hz2: Vec) -> None:
@@ -168,7 +169,6 @@ class BoundedAllocation:
                 f"u_max_hz2 must hold {allocation.n} positive bounds, got {u_max_hz2!r}"
             )
         self.u_min = np.zeros(allocation.n)
-        self._c = self.u_max.tolist()
         self.saturations = 0
         self.last_shares = (1.0, 1.0)  # (s, r) of the last call
 
@@ -181,48 +181,13 @@ class BoundedAllocation:
             self.last_shares = (1.0, 1.0)
             return u
         self.saturations += 1
+        from dynamics.kernels import priority_shares
+
         u_f = self.alloc.A_pinv[:, :3] @ f_B
         u_tau = self.alloc.A_pinv[:, 3:] @ tau_B
-        s, r = priority_shares(u_f.tolist(), u_tau.tolist(), self._c)
+        s, r = priority_shares(u_f, u_tau, self.u_max)
         self.last_shares = (s, r)
         return np.clip(s * u_f + r * u_tau, self.u_min, self.u_max)
-
-
-def _force_interval(
-    a: list[float], b: list[float], c: list[float], r: float
-) -> tuple[float, float]:
-    """The ``s`` in ``[0, 1]`` with ``0 <= s a_i + r b_i <= c_i`` for every i (empty: lo > hi)."""
-    lo, hi = 0.0, 1.0
-    for ai, bi, ci in zip(a, b, c):
-        low, high = -r * bi, ci - r * bi
-        if abs(ai) < 1e-300:
-            if low > 0.0 or high < 0.0:
-                return 1.0, 0.0
-            continue
-        x1, x2 = (low / ai, high / ai) if ai > 0 else (high / ai, low / ai)
-        lo, hi = max(lo, x1), min(hi, x2)
-    return lo, hi
-
-
-def priority_shares(
-    u_f: list[float], u_tau: list[float], u_max: list[float]
-) -> tuple[float, float]:
-    """``(s, r)`` of :class:`BoundedAllocation`: the largest torque share ``r``, then the
-    largest force share ``s``, with ``0 <= s u_f + r u_tau <= u_max`` (lists of floats: for
-    six rotors the scalar loop is several times faster than NumPy calls)."""
-    lo, hi = _force_interval(u_f, u_tau, u_max, 1.0)
-    if lo <= hi:
-        return hi, 1.0
-    r_lo, r_hi = 0.0, 1.0
-    for _ in range(40):
-        mid = 0.5 * (r_lo + r_hi)
-        lo, hi = _force_interval(u_f, u_tau, u_max, mid)
-        if lo <= hi:
-            r_lo = mid
-        else:
-            r_hi = mid
-    lo, hi = _force_interval(u_f, u_tau, u_max, r_lo)
-    return max(hi, lo), r_lo
 
 
 def shared_allocation(vehicle: VehicleModel, allocation: Allocation | None) -> Allocation:

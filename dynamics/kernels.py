@@ -190,6 +190,45 @@ def rotor_aero_wrench(
     return out
 
 
+@njit(cache=True)
+def _force_interval(a: Vec, b: Vec, c: Vec, r: float) -> tuple[float, float]:
+    """The ``s`` in ``[0, 1]`` with ``0 <= s a_i + r b_i <= c_i`` for every i (empty: lo > hi)."""
+    lo, hi = 0.0, 1.0
+    for i in range(a.shape[0]):
+        ai, bi, ci = a[i], b[i], c[i]
+        low, high = -r * bi, ci - r * bi
+        if abs(ai) < 1e-300:
+            if low > 0.0 or high < 0.0:
+                return 1.0, 0.0
+            continue
+        if ai > 0:
+            x1, x2 = low / ai, high / ai
+        else:
+            x1, x2 = high / ai, low / ai
+        lo, hi = max(lo, x1), min(hi, x2)
+    return lo, hi
+
+
+@njit(cache=True)
+def priority_shares(u_f: Vec, u_tau: Vec, u_max: Vec) -> tuple[float, float]:
+    """``(s, r)`` of :class:`dynamics.allocation.BoundedAllocation`: the largest torque share
+    ``r`` (bisection to 2^-40), then the largest force share ``s``, with
+    ``0 <= s u_f + r u_tau <= u_max``."""
+    lo, hi = _force_interval(u_f, u_tau, u_max, 1.0)
+    if lo <= hi:
+        return hi, 1.0
+    r_lo, r_hi = 0.0, 1.0
+    for _ in range(40):
+        mid = 0.5 * (r_lo + r_hi)
+        lo, hi = _force_interval(u_f, u_tau, u_max, mid)
+        if lo <= hi:
+            r_lo = mid
+        else:
+            r_hi = mid
+    lo, hi = _force_interval(u_f, u_tau, u_max, r_lo)
+    return max(hi, lo), r_lo
+
+
 KERNEL_STEPS = {"rk4": rk4_step, "semi_implicit": semi_implicit_step}
 
 
@@ -201,6 +240,7 @@ def warm_up() -> float:
     J = np.eye(3)
     for step in KERNEL_STEPS.values():
         step(q, v, 1e-3, np.zeros(6), 1.0, J, J, np.array([0.0, 0.0, -9.81]))
+    priority_shares(np.ones(2), -np.ones(2), np.ones(2))
     one = np.ones((1, 3))
     rotor_aero_wrench(np.ones(1), v[:3], v[3:], v[:3], one, one, v[:1], v[:1], v[:1], v[:1], 25.0)
     return time.perf_counter() - t0
