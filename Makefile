@@ -7,11 +7,16 @@ STAMP := $(VENV)/.installed
 
 .PHONY: demo test lint bench clean
 
+# Numba compiles the kernels once per machine into their caches (a few seconds), here, so that
+# no process compiles them in flight.
+WARM_UP := from dynamics.kernels import warm_up as a; from flightstack.control.kernels import warm_up as b; print('kernels compiled in %.1f s' % (a() + b()))
+
 # pip's and setuptools' chatter goes to .venv/install.log; a failure prints its tail.
 $(STAMP): pyproject.toml
 	@echo "make: setting up .venv (first run only; log in $(VENV)/install.log) ..."
 	@$(PYTHON) -m venv $(VENV)
-	@{ $(BIN)/python -m pip install --upgrade pip && $(BIN)/python -m pip install -e ".[dev]"; } \
+	@{ $(BIN)/python -m pip install --upgrade pip && $(BIN)/python -m pip install -e ".[dev]" \
+	  && $(BIN)/python -c "$(WARM_UP)"; } \
 	  > $(VENV)/install.log 2>&1 || { tail -n 30 $(VENV)/install.log; \
 	  echo "make: installing the Python environment failed; full log: $(VENV)/install.log"; exit 1; }
 	@touch $(STAMP)

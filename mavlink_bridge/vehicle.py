@@ -169,6 +169,10 @@ class SimulatedVehicle:
     """State machine and physics of the vehicle process (I/O through its links)."""
 
     def __init__(self, config: VehicleConfig, vehicle: VehicleModel | None = None) -> None:
+        if config.engine == "compiled":
+            from dynamics.kernels import warm_up
+
+            warm_up()  # before any link opens: a flight never waits for the compiler
         self.cfg = config
         self.vehicle = vehicle or load_vehicle(config.urdf or default_urdf_path())
         sim_cfg = SimulatorConfig(

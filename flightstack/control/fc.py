@@ -58,9 +58,9 @@ class FlatnessController:
         self.name = "fc"
         self.dt_s = dt_s
         self.gains = gains
-        self.m = vehicle.mass_kg
-        self.J = np.array(vehicle.inertia_kg_m2)
-        self.g = g_m_s2
+        self.m = float(vehicle.mass_kg)
+        self.J = np.array(vehicle.inertia_kg_m2, dtype=float)
+        self.g = float(g_m_s2)
         self.schedule = schedule
         self.alloc = shared_allocation(vehicle, allocation)
         self.K = np.ascontiguousarray(lqr_gain(self.m, self.J, gains))

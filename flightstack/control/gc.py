@@ -41,9 +41,9 @@ class GeometricController:
         self.name = "gc"
         self.dt_s = dt_s
         self.gains = gains
-        self.m = vehicle.mass_kg
-        self.J = np.array(vehicle.inertia_kg_m2)
-        self.g = g_m_s2
+        self.m = float(vehicle.mass_kg)
+        self.J = np.array(vehicle.inertia_kg_m2, dtype=float)
+        self.g = float(g_m_s2)
         self.alloc = shared_allocation(vehicle, allocation)
         self._k = np.array(
             [getattr(gains, name) for name in ("k_p1", "k_p2", "k_p3", "k_r1", "k_r2", "k_r3")],

@@ -136,7 +136,7 @@ class HierarchicalController:
         self._c_fd = g_.k_pd / m + g_.k_delta
         self._k_pi = k_pi
         floor = self.options.f_c_floor_n
-        self.f_c_floor_n = 0.1 * m * g_m_s2 if floor is None else floor
+        self.f_c_floor_n = float(0.1 * m * g_m_s2 if floor is None else floor)
         self.floor_hits = 0
         self.f_c = m * g_m_s2
         self._has_filt = False
@@ -153,6 +153,8 @@ class HierarchicalController:
         ):  # fmt: skip
             self._prm[i] = value
         self._out = np.zeros(hc_kernels.OUT)
+        # floats, always: an int gain (the physics preset's) would compile another kernel
+        self._k_ap, self._k_ad = float(g_.k_ap), float(g_.k_ad)
         self._filt = np.zeros(3)
         self._qd_arr = np.array([1.0, 0.0, 0.0, 0.0])
         self._xi_arr = np.zeros(3)
@@ -203,7 +205,7 @@ class HierarchicalController:
             )
             self._has_filt = True
         tau = hc_kernels.hc_torque(
-            state.w_B, self._J, self.gains.k_ap, self.gains.k_ad, o[16:20], o[20:23], ddot
+            state.w_B, self._J, self._k_ap, self._k_ad, o[16:20], o[20:23], ddot
         )
         taux, tauy, tauz = tau
         u = self._B @ np.array([taux, tauy, tauz, sx * f_c, sy * f_c, sz * f_c])
@@ -270,7 +272,7 @@ class HierarchicalController:
 
     def _advance(self, f_c_dot: float, w_d: Vec, e_p: Vec) -> None:
         f_c, hit = hc_kernels.hc_advance(
-            self.f_c, f_c_dot, self._qd_arr, w_d, self._xi_arr, e_p, self.dt_s,
+            float(self.f_c), float(f_c_dot), self._qd_arr, w_d, self._xi_arr, e_p, float(self.dt_s),
             self.f_c_floor_n, self.use_integral,
         )  # fmt: skip
         if hit:

@@ -330,3 +330,27 @@ def fc_wrench(
         [w[1] * Jw[2] - w[2] * Jw[1], w[2] * Jw[0] - w[0] * Jw[2], w[0] * Jw[1] - w[1] * Jw[0]]
     )
     return f_B, mu[3:] + cw
+
+
+def warm_up() -> float:
+    """Compile (or load from the cache) every law's kernels for the argument types the
+    controllers pass; returns the seconds it took.  Called where a process starts, so that no
+    flight ever waits for a compiler."""
+    import time
+
+    t0 = time.perf_counter()
+    z3, q = np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])
+    e3 = np.array([0.0, 0.0, 1.0])
+    prm = np.zeros(N_PARAMS)
+    prm[P_M], prm[P_G] = 1.0, 9.81
+    out = np.zeros(OUT)
+    hc_law(z3, z3, q, z3, z3, z3, z3, z3, q, z3, prm, 10.0, q.copy(), z3.copy(), out)
+    hc_w_d_dot_filtered(z3, z3.copy(), False, 0.01, 0.1)
+    J9 = np.eye(3).reshape(-1).copy()
+    hc_torque(z3, J9, 1.0, 1.0, out[16:20], out[20:23], z3)
+    hc_advance(10.0, 0.0, q.copy(), z3, z3.copy(), z3, 1e-3, 1.0, True)
+    J = np.eye(3)
+    gc_wrench(z3, z3, q, z3, z3, z3, z3, q, z3, z3, np.ones((6, 3)), 1.0, 9.81, J, z3, z3)
+    e, _ = fc_attitude_error(q, q)
+    fc_wrench(z3, z3, q, z3, z3, z3, e3, z3, z3, e, np.zeros((6, 12)), 1.0, 9.81, J)
+    return time.perf_counter() - t0

@@ -119,6 +119,9 @@ class OffboardSession:
         self.vehicle = vehicle or load_vehicle(cfg.urdf or default_urdf_path())
         self.run_cfg = cfg.run_config()
         self.task = make_task(cfg.task, cfg.duration_s, cfg.nt02_attitude)
+        from flightstack.control.kernels import warm_up
+
+        warm_up()  # the laws' kernels, before the link opens (no flight waits for a compiler)
         self.controller = build_controller(self.run_cfg, self.vehicle)
         self.attitude_path = (
             AttitudePath(self.vehicle, getattr(self.controller, "alloc", None))
