@@ -680,12 +680,18 @@ class SimulatedVehicle:
             link.ep.send(hb)
 
     def _streams(self) -> None:
-        """Telemetry due at this vehicle time, and paced parameter answers, on every link."""
+        """Telemetry due at this vehicle time, and paced parameter answers, on every link.
+
+        In lockstep a ground station's link is paced by the wall clock instead: the flight may
+        run several times faster than real time, and a ground station expects PX4's rates in
+        its own time (MAVProxy drops what arrives faster than it reads)."""
         t = self.sim.t_s
-        for link in self.links:
+        wall = time.monotonic()
+        for i, link in enumerate(self.links):
             if not link.ep.has_peer:
                 continue
-            for msg_id in link.streams.due(t):
+            now = wall if (self.cfg.lockstep and i > 0) else t
+            for msg_id in link.streams.due(now):
                 self._send_telemetry(link, msg_id)
             for _ in range(min(PARAMS_PER_TICK, len(link.param_queue))):
                 link.ep.send(self.params.value_message(link.param_queue.popleft()))
