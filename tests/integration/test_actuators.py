@@ -64,3 +64,18 @@ def test_offboard_and_campaign_options():
             assert run_.config.actuator_protection is False, key
     flags = {by_key[k].config.actuator_protection for k in actuator}
     assert flags == {True, False}
+
+
+def test_tune_lag_fit_writes_the_preset_it_documents(tmp_path):
+    from flightstack.control.gains import PRESETS, load_gains
+
+    out = tmp_path / "gc_lag.toml"
+    proc = run("tune", "--lag-fit", "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    assert "attitude x: k_r1 1500 -> 228.215" in proc.stdout and "-0.235 -> 0.500" in proc.stdout
+    assert load_gains(out).gc == PRESETS["numerical-lag"].gc
+    at_100 = run("tune", "--lag-fit", "--rate-hz", "100", "--gains", "physics",
+                 "--out", str(tmp_path / "p.toml"))  # fmt: skip
+    assert at_100.returncode == 0 and load_gains(tmp_path / "p.toml").gc == PRESETS["physics-lag"].gc
+    bad = run("tune", "--lag-fit", "--controller", "fc")
+    assert bad.returncode == 2 and "--lag-fit fits the GC" in bad.stderr
