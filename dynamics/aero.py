@@ -39,20 +39,10 @@ class RotorAero:
         rotors = vehicle.rotors
         self.P = np.array([r.position_m for r in rotors])  # (n, 3)
         self.Z = np.array([r.axis for r in rotors])  # (n, 3)
-        c_f = np.array([r.thrust_coeff_n_per_hz2 for r in rotors])
-        c_tau = np.array([r.torque_coeff_nm_per_hz2 for r in rotors])
-        self.F_thrust = (c_f[:, None] * self.Z).T  # (3, n): force per unit u
-        self.M_thrust = np.cross(self.P, c_f[:, None] * self.Z).T  # (3, n)
-        self.M_react = (c_tau[:, None] * self.Z).T  # (3, n)
-        # skew matrices: w x p_i = -[p_i]x w, and p_i x F_i = [p_i]x F_i (np.cross is slow here)
-        skew = np.zeros((len(rotors), 3, 3))
-        for i, (x, y, z) in enumerate(self.P):
-            skew[i] = [[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]]
-        self._rate_to_v = -skew.reshape(-1, 3)  # (3n, 3): stacked w x p_i
-        self._skew = skew
+        self._c_f = np.array([r.thrust_coeff_n_per_hz2 for r in rotors])
+        self._c_tau = np.array([r.torque_coeff_nm_per_hz2 for r in rotors])
         self.c_drag = np.array([r.rotor_drag_coeff for r in rotors])
         self.c_roll = np.array([r.rolling_moment_coeff for r in rotors])
-        self._c_f, self._c_tau = c_f, c_tau
 
     def wrench(self, u_hz2: Vec, v_B: Vec, w_B: Vec, wind_B: Vec) -> Vec:
         """Body wrench ``[f_B; tau_B]`` [N, N m] of rotors at ``u`` [Hz^2] moving through air.

@@ -419,6 +419,11 @@ class MavEndpoint:
         if self._tlog is not None:
             self._tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + data)
 
+    @property
+    def logging(self) -> bool:
+        """Whether a .tlog is being written (so :meth:`log_only` records are worth building)."""
+        return self._tlog is not None
+
     def log_only(self, msg: Any) -> None:
         """Write ``msg`` to the .tlog without sending it (from component :data:`LOG_COMPONENT`):
         what this end computed and a replay needs, at no cost to the link."""

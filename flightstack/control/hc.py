@@ -80,24 +80,6 @@ class HCOptions:
             raise ControllerError(f"w_d_dot_tau_s must be positive, got {self.w_d_dot_tau_s!r}")
 
 
-def _qmul(
-    p: tuple[float, ...] | list[float], q: tuple[float, ...] | list[float]
-) -> tuple[float, ...]:
-    pw, px, py, pz = p
-    qw, qx, qy, qz = q
-    return (
-        pw * qw - px * qx - py * qy - pz * qz,
-        pw * qx + px * qw + py * qz - pz * qy,
-        pw * qy - px * qz + py * qw + pz * qx,
-        pw * qz + px * qy - py * qx + pz * qw,
-    )
-
-
-def _shortest(q: tuple[float, ...]) -> tuple[float, ...]:
-    """The same rotation with a non-negative scalar part (erratum 5)."""
-    return (-q[0], -q[1], -q[2], -q[3]) if q[0] < 0.0 else q
-
-
 class HierarchicalController:
     """The hierarchical controller; states f_c, q_d and the integral xi of e_p."""
 
@@ -239,8 +221,8 @@ class HierarchicalController:
         f = self.alloc.F @ u_b
         f_along = float(f[0] * d_s[0] + f[1] * d_s[1] + f[2] * d_s[2])
         f_c_dot = f_c_dot + (f_along - self.f_c) / AW_FORCE_TAU_S
-        qd = self._qd_arr.tolist()
-        e = _shortest(_qmul((qd[0], -qd[1], -qd[2], -qd[3]), q))  # q_d^-1 q
+        qd = self._qd_arr
+        e = hc_kernels.quat_error(qd[0], qd[1], qd[2], qd[3], q[0], q[1], q[2], q[3])
         k = AW_ATTITUDE_RATE
         return f_c_dot, np.array([w_d[0] + k * e[1], w_d[1] + k * e[2], w_d[2] + k * e[3]])
 

@@ -87,6 +87,14 @@ def _shortest(
 
 
 @njit(cache=True)
+def quat_error(
+    aw: float, ax: float, ay: float, az: float, bw: float, bx: float, by: float, bz: float
+) -> tuple[float, float, float, float]:
+    """``a^-1 b`` with a non-negative scalar part (the shortest rotation, erratum 5)."""
+    return _shortest(_qmul(aw, -ax, -ay, -az, bw, bx, by, bz))
+
+
+@njit(cache=True)
 def hc_law(
     p: Vec,
     v: Vec,
@@ -349,6 +357,7 @@ def warm_up() -> float:
     J9 = np.eye(3).reshape(-1).copy()
     hc_torque(z3, J9, 1.0, 1.0, out[16:20], out[20:23], z3)
     hc_advance(10.0, 0.0, q.copy(), z3, z3.copy(), z3, 1e-3, 1.0, True)
+    quat_error(1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
     J = np.eye(3)
     gc_wrench(z3, z3, q, z3, z3, z3, z3, q, z3, z3, np.ones((6, 3)), 1.0, 9.81, J, z3, z3)
     e, _ = fc_attitude_error(q, q)

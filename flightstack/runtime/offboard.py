@@ -447,8 +447,9 @@ class OffboardSession:
                 )
                 self.log["u"][k] = u
                 # for a replay of this .tlog: the reference and the unclipped command of cycle k
-                self.ep.log_only(codec.rotor_record(odo.time_usec, u))
-                self.ep.log_only(codec.reference_record(self.t_grid[k], ref.p_W))
+                if self.ep.logging:
+                    self.ep.log_only(codec.rotor_record(odo.time_usec, u))
+                    self.ep.log_only(codec.reference_record(self.t_grid[k], ref.p_W))
                 if self.observer is not None:
                     self.observer(self.t_grid[k], s, u)
                 self.filled[k] = True

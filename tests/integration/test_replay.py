@@ -172,21 +172,17 @@ def test_live_view_serves_127_0_0_1_only_and_follows_the_flight(tmp_path, hr01_p
 def test_a_live_view_costs_the_real_time_loop_no_control_cycle(tmp_path):
     """``vehicle --view`` at 250 Hz in real time: the same bounds as the real-time flights
     without it (test_mavlink.py: misses <= 0.5 %, no run of misses longer than 100 ms)."""
-    from tests.integration.procs import fly
+    from tests.integration.procs import fly_to_end
 
     rt = ["--rt-priority", "10"]
-    off, veh = fly(
+    off, veh, rc = fly_to_end(
         tmp_path,
         ["--task", "nt03", "--rate-hz", "250", "--duration-s", "20", *rt],
         ["--rate-hz", "250", "--exit-when-landed", "--view", *rt],
         "view250",
+        timeout_s=120,
     )
-    try:
-        assert off.wait(120) == 0, "".join(off.err)
-        veh.wait(30)
-    finally:
-        off.kill()
-        veh.kill()
+    assert rc == 0, "".join(off.err)
     assert any(line.startswith("view: http://127.0.0.1:") for line in veh.err), veh.err
     stats = veh.wait_event("exit", 1)["stats"]
     cycles = off.stdout_json()["cycles"]
@@ -197,19 +193,15 @@ def test_a_live_view_costs_the_real_time_loop_no_control_cycle(tmp_path):
 
 
 def test_offboard_view_follows_a_lockstep_flight(tmp_path):
-    from tests.integration.procs import fly
+    from tests.integration.procs import fly_to_end
 
-    off, veh = fly(
+    off, _, rc = fly_to_end(
         tmp_path,
         ["--task", "nt03", "--duration-s", "3", "--view"],
         ["--lockstep", "--exit-when-landed"],
         "offview",
+        timeout_s=120,
     )
-    try:
-        assert off.wait(120) == 0, "".join(off.err)
-        veh.wait(30)
-    finally:
-        off.kill()
-        veh.kill()
+    assert rc == 0, "".join(off.err)
     assert any(line.startswith("view: http://127.0.0.1:") for line in off.err), off.err
     assert off.stdout_json()["cycles"] == 300

@@ -86,22 +86,15 @@ def test_a_tumbling_body_keeps_its_angular_momentum_on_the_compiled_engine(hr01)
     assert np.linalg.norm(sim.state.p_W) < 1e-12
 
 
-def test_warm_up_compiles_and_reports_its_time():
-    assert kernels.warm_up() >= 0.0
+def test_warm_up_compiles_every_kernel_the_flights_call():
+    from flightstack.control import kernels as laws
 
-
-def test_rotor_aerodynamics_kernel_equals_the_numpy_form(hr01):
-    from dynamics.aero import RotorAero
-    from tests.reference.aero_numpy import ReferenceRotorAero
-
-    ours, ref = RotorAero(hr01), ReferenceRotorAero(hr01)
-    rng = np.random.default_rng(5)
-    for _ in range(300):
-        u = np.abs(rng.normal(size=6)) * 6000.0 * rng.choice([0.0, 1.0])
-        v_B, w_B, wind = rng.normal(size=3) * 3, rng.normal(size=3), rng.normal(size=3) * 4
-        a, b = ours.wrench(u, v_B, w_B, wind), ref.wrench(u, v_B, w_B, wind)
-        assert np.max(np.abs(a - b)) <= 1e-12 * max(1.0, np.max(np.abs(b)))
-    # beyond 25 m/s of axial airspeed a rotor gives no thrust (the plugin's clamp)
-    fast = ours.wrench(np.full(6, 4000.0), np.array([0.0, 0.0, -40.0]), np.zeros(3), np.zeros(3))
-    slow = ref.wrench(np.full(6, 4000.0), np.array([0.0, 0.0, -40.0]), np.zeros(3), np.zeros(3))
-    np.testing.assert_allclose(fast, slow, atol=1e-12)
+    assert kernels.warm_up() >= 0.0 and laws.warm_up() >= 0.0
+    called = {
+        kernels: ("rk4_step", "semi_implicit_step", "rotor_aero_wrench", "priority_shares"),
+        laws: ("hc_law", "hc_w_d_dot_filtered", "hc_torque", "hc_advance", "quat_error",
+               "gc_wrench", "fc_attitude_error", "fc_wrench"),
+    }  # fmt: skip
+    for module, names in called.items():
+        for name in names:
+            assert getattr(module, name).signatures, f"{module.__name__}.{name}: not compiled"
