@@ -165,6 +165,10 @@ class _Link:
         self.param_queue: deque[str] = deque()
 
 
+# lockstep: with no answer for this long (wall clock), the last sample is sent again
+LOCKSTEP_RESEND_S = 0.5
+
+
 class SimulatedVehicle:
     """State machine and physics of the vehicle process (I/O through its links)."""
 
@@ -253,6 +257,7 @@ class SimulatedVehicle:
             "handler_errors": 0,  # a message whose handling raised (a bug; reported on stderr)
             "odometry_sent": 0,
             "odometry_lost": 0,
+            "lockstep_resends": 0,
             "commands": 0,
             "setpoints_before_offboard": 0,  # the stream a client sends before OFFBOARD
             "stale_setpoints": 0,  # answers to pre-OFFBOARD samples arriving after it began
@@ -967,6 +972,16 @@ class SimulatedVehicle:
                 due = 1 + int(late // period)
                 self._wall_tick(now, due, late > 0.5 * period)
                 next_tick += due * period
+            elif (
+                lock
+                and not ticked
+                and self._odometry_sent_at is not None
+                and now - self._odometry_sent_at > LOCKSTEP_RESEND_S
+            ):
+                # a sample or its answer lost on the way (UDP under load) would stall lockstep
+                # for good: send the same sample again (the stack answers a repeat again)
+                self.stats["lockstep_resends"] += 1
+                self._send_odometry(now)
             elif lock and not ticked and any(k.param_queue for k in self.links):
                 self._streams()  # parameter answers while lockstep waits for the stack
             if self.cfg.max_sim_s is not None and self.sim.t_s >= self.cfg.max_sim_s:

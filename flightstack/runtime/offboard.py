@@ -374,6 +374,7 @@ class OffboardSession:
         self._streaming = False
         last_valid = time.monotonic()
         state_ref = None
+        last_answer: Any = None  # the command sent for the last sample (resent on a repeat)
         while True:
             now = time.monotonic()
             self._heartbeat(now)
@@ -400,6 +401,12 @@ class OffboardSession:
                     self.rejected_odometry += 1
                     continue
                 first = t0_us is None
+                if not first and odo.time_usec == last_us and last_answer is not None:
+                    # the vehicle sent the sample again (its answer was lost on the way, in
+                    # lockstep): answer it again
+                    self.ep.send(last_answer)
+                    last_valid = time.monotonic()
+                    continue
                 if last_us >= 0 and not (
                     (last_us < odo.time_usec or (first and odo.time_usec == last_us))
                     and odo.time_usec <= last_us + MAX_ODOMETRY_STEP_US
@@ -427,17 +434,14 @@ class OffboardSession:
                     )
                 if self.attitude_path is not None:
                     sp = self.attitude_path.setpoint(self.controller, u, ref)
-                    self.ep.send(
-                        codec.encode_attitude_target(
-                            sp.q_ned_frd, sp.thrust_body, odo.time_usec // 1000
-                        )
+                    last_answer = codec.encode_attitude_target(
+                        sp.q_ned_frd, sp.thrust_body, odo.time_usec // 1000
                     )
                 else:
-                    self.ep.send(
-                        codec.encode_actuators(
-                            u, self.vehicle.max_speed_hz, odo.time_usec, armed=True
-                        )
+                    last_answer = codec.encode_actuators(
+                        u, self.vehicle.max_speed_hz, odo.time_usec, armed=True
                     )
+                self.ep.send(last_answer)
                 s = odo.state
                 self.log["p"][k], self.log["v"][k], self.log["q"][k], self.log["w"][k] = (
                     s.p_W,
