@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import re
+import socket
 import struct
 import subprocess
 import sys
@@ -72,6 +73,23 @@ def _loss_lines(tlog: Path) -> list[str]:
     return lost
 
 
+def _udp_receive_drops() -> int:
+    """Datagrams the kernel dropped at a full receive buffer (``RcvbufErrors`` in /proc/net/snmp,
+    counted for this network namespace)."""
+    rows = [r.split() for r in Path("/proc/net/snmp").read_text().splitlines() if r.startswith("Udp:")]
+    return int(dict(zip(rows[0][1:], rows[1][1:]))["RcvbufErrors"])
+
+
+def _assert_no_loss_but_the_readers(line: str, drops_before: int) -> None:
+    """MAVProxy's ``link`` line shows no message lost but those the kernel dropped because a
+    reader fell behind (a ground station is a Python process; on a loaded machine its receive
+    buffer can fill).  The vehicle's own log, checked separately, shows it sent every number."""
+    m = re.search(r"\b(\d+) lost, [\d.]+% loss", line)
+    assert m, line
+    dropped = _udp_receive_drops() - drops_before
+    assert int(m.group(1)) <= dropped, f"{line.strip()} (kernel receive-buffer drops: {dropped})"
+
+
 def test_the_loss_check_sees_a_real_gap_and_only_that(tmp_path):
     mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
 
@@ -87,8 +105,24 @@ def test_the_loss_check_sees_a_real_gap_and_only_that(tmp_path):
     assert _loss_lines(tlog(tmp_path / "gap.tlog", 700)) == ["lost 2 messages"]
 
 
+def test_a_loss_counts_only_when_the_kernel_did_not_drop_it():
+    line = "link 1 OK (7193 packets, 1649040 bytes, 0.00s delay, 6 lost, 0.1% loss, rate:1B/s)"
+    with pytest.raises(AssertionError):
+        _assert_no_loss_but_the_readers(line, _udp_receive_drops())
+    before = _udp_receive_drops()
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    with rx, tx:
+        rx.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+        rx.bind(("127.0.0.1", 0))
+        for _ in range(200):  # nobody reads: the kernel drops most of them
+            tx.sendto(bytes(200), rx.getsockname())
+    _assert_no_loss_but_the_readers(line, before)
+
+
 def test_mavproxy_follows_a_flight_and_flies_the_vehicle(tmp_path):
     gcs_port = free_udp_port()
+    drops = _udp_receive_drops()
     mp = MavProxy(gcs_port, tmp_path)
     off, veh = fly(
         tmp_path,
@@ -115,9 +149,8 @@ def test_mavproxy_follows_a_flight_and_flies_the_vehicle(tmp_path):
         mp.expect("Mode LAND", 30)
         veh.wait_event("disarmed", 60)
         mp.expect("DISARMED", 10)  # from the next 1 Hz heartbeat
-        # the whole flight: not one message lost on the ground station's link
-        line = mp.command("link", "% loss")
-        assert re.search(r"\b0 lost, 0\.0% loss", line), line
+        # the whole flight: no message lost on the ground station's link but by a full buffer
+        _assert_no_loss_but_the_readers(mp.command("link", "% loss"), drops)
         expected = airframe_values(load_vehicle(default_urdf_path()))["CA_ROTOR0_PX"]
         shown = mp.command("param show CA_ROTOR0_PX", "CA_ROTOR0_PX")
         assert float(shown.split()[-1]) == pytest.approx(expected, abs=1e-6)
@@ -135,8 +168,7 @@ def test_mavproxy_follows_a_flight_and_flies_the_vehicle(tmp_path):
         mp.command("long DO_SET_MODE 1 4 3", "Mode LOITER")  # Hold interrupts the landing
         mp.command("long NAV_LAND", "Mode LAND")
         mp.expect("DISARMED", 30, since=len(mp.lines) - 1)  # auto-disarm on the ground
-        line = mp.command("link", "% loss")
-        assert re.search(r"\b0 lost, 0\.0% loss", line), line
+        _assert_no_loss_but_the_readers(mp.command("link", "% loss"), drops)
     finally:
         mp.close()
         off.kill()
