@@ -122,10 +122,6 @@ class VehicleConfig:
             raise ValueError(f"loss must be a probability in [0, 1), got {self.loss}")
         if not (0 <= self.latency_ms <= 1000):
             raise ValueError(f"latency_ms must be in [0, 1000], got {self.latency_ms}")
-        if self.lockstep and self.loss > 0:
-            raise ValueError(
-                "--loss needs real-time mode: in lockstep a lost ODOMETRY stalls vehicle time"
-            )
         if self.command_timeout_s is not None and not (0.05 <= self.command_timeout_s <= 60.0):
             raise ValueError(
                 f"command_timeout_s (COM_OF_LOSS_T) must be in [0.05, 60], got {self.command_timeout_s}"
@@ -165,8 +161,9 @@ class _Link:
         self.param_queue: deque[str] = deque()
 
 
-# lockstep: with no answer for this long (wall clock), the last sample is sent again
-LOCKSTEP_RESEND_S = 0.5
+# lockstep: with no answer for this long (wall clock), the last sample is sent again; half the
+# stack's default odometry timeout (0.2 s), so that one lost sample does not stop the stack
+LOCKSTEP_RESEND_S = 0.1
 
 
 class SimulatedVehicle:
@@ -258,6 +255,7 @@ class SimulatedVehicle:
             "odometry_sent": 0,
             "odometry_lost": 0,
             "lockstep_resends": 0,
+            "repeated_answers": 0,
             "commands": 0,
             "setpoints_before_offboard": 0,  # the stream a client sends before OFFBOARD
             "stale_setpoints": 0,  # answers to pre-OFFBOARD samples arriving after it began
@@ -265,6 +263,7 @@ class SimulatedVehicle:
         }
         self._miss_run = 0
         self._last_command_usec = 0
+        self._ticked_usec = -1  # the sample whose answer made the last lockstep tick
         self._last_odometry_usec = 0
         self._outbox: deque[tuple[float, Any]] = deque()
         self._odometry_sent_at: float | None = None
@@ -776,7 +775,12 @@ class SimulatedVehicle:
             if not line or line[-1][0] < time_usec:
                 line.append((time_usec, self._odometry_message(time_usec), time.monotonic()))
             time_usec, msg, taken = line[0]
-            self._outbox.append((now, msg))
+            if self.cfg.loss > 0 and self.rng.random() < self.cfg.loss:
+                self.stats["odometry_lost"] += 1  # sent again after LOCKSTEP_RESEND_S
+                for link in self.links:
+                    link.ep.skip_sequence()
+            else:
+                self._outbox.append((now, msg))
         else:
             msg = self._odometry_message(time_usec)
             if self.cfg.loss > 0 and self.rng.random() < self.cfg.loss:
@@ -949,6 +953,11 @@ class SimulatedVehicle:
                     )
                     continue
                 if command and lock:
+                    if self._last_command_usec == self._ticked_usec:
+                        # a second answer to a sample resent while its first answer was late
+                        self.stats["repeated_answers"] += 1
+                        continue
+                    self._ticked_usec = self._last_command_usec
                     self.tick()
                     self._send_odometry(time.monotonic())
                     self._streams()

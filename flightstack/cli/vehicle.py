@@ -109,7 +109,10 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help="the plant: compiled kernels (default) or Pinocchio (the reference)",
     )
     p.add_argument(
-        "--loss", type=PROBABILITY, default=0.0, help="odometry loss probability (real-time only)"
+        "--loss",
+        type=PROBABILITY,
+        default=0.0,
+        help="odometry loss probability (in --lockstep a lost sample goes again after 0.1 s)",
     )
     p.add_argument("--noise", action="store_true", help="odometry noise (thesis Table 4.12)")
     p.add_argument("--seed", type=SEED, default=0)

@@ -332,3 +332,16 @@ def test_the_round_trip_includes_the_latency_of_the_sample_it_answers(tmp_path):
         veh.kill()
     rt = veh.wait_event("exit", 1)["stats"]["round_trip_ms"]
     assert 20.0 <= rt["median"] < 25.0, rt
+
+
+def test_lockstep_survives_lost_samples_and_flies_the_same_flight(tmp_path):
+    # Each lost ODOMETRY would stall lockstep until the stack's odometry timeout: the vehicle
+    # sends the same sample again after LOCKSTEP_RESEND_S.  Lockstep waits for every answer,
+    # so the flight is the lossless one, row for row.
+    _, veh = _flight(tmp_path, "lossy", ["--loss", "0.02", "--seed", "4"], ["--duration-s", "6"])
+    stats = veh.wait_event("exit", 1)["stats"]
+    assert stats["odometry_lost"] >= 5 and stats["lockstep_resends"] >= 5
+    _flight(tmp_path, "clean", [], ["--duration-s", "6"])
+    assert (tmp_path / "lossy" / "offboard.csv").read_text() == (
+        tmp_path / "clean" / "offboard.csv"
+    ).read_text()

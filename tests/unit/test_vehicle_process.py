@@ -100,9 +100,7 @@ def test_safe_descent_law_holds_level_and_sinks_slowly(hr01):
     assert np.linalg.norm(sim.state.p_W[:2]) < 0.3  # the horizontal position was held
 
 
-def test_lockstep_with_loss_and_bad_rates_are_refused():
-    with pytest.raises(ValueError, match="real-time"):
-        VehicleConfig(lockstep=True, loss=0.1)
+def test_bad_rates_and_losses_are_refused():
     with pytest.raises(ValueError, match="multiple"):
         VehicleConfig(rate_hz=300, physics_hz=1000)
     with pytest.raises(ValueError, match="probability"):
