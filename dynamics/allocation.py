@@ -169,6 +169,8 @@ class BoundedAllocation:
                 f"u_max_hz2 must hold {allocation.n} positive bounds, got {u_max_hz2!r}"
             )
         self.u_min = np.zeros(allocation.n)
+        self.A_f = np.ascontiguousarray(allocation.A_pinv[:, :3])  # force columns of A^+
+        self.A_tau = np.ascontiguousarray(allocation.A_pinv[:, 3:])  # torque columns
         self.saturations = 0
         self.last_shares = (1.0, 1.0)  # (s, r) of the last call
 
@@ -176,18 +178,21 @@ class BoundedAllocation:
         return bool(np.all(u >= self.u_min) and np.all(u <= self.u_max))
 
     def bound(self, u: Vec, f_B: Vec, tau_B: Vec) -> Vec:
-        """``u`` itself when inside the box, else the bounded command of ``(f_B, tau_B)``."""
-        if self.inside(u):
-            self.last_shares = (1.0, 1.0)
+        """``u`` itself when inside the box, else the bounded command of ``(f_B, tau_B)``
+        (the compiled kernel :func:`dynamics.kernels.bounded_command`, which the controllers'
+        kernels call too)."""
+        from dynamics.kernels import bounded_command
+
+        u = np.asarray(u, dtype=float)
+        out, saturated, s, r = bounded_command(
+            u, np.asarray(f_B, dtype=float), np.asarray(tau_B, dtype=float), self.A_f,
+            self.A_tau, self.u_max,
+        )  # fmt: skip
+        self.last_shares = (s, r)
+        if not saturated:
             return u
         self.saturations += 1
-        from dynamics.kernels import priority_shares
-
-        u_f = self.alloc.A_pinv[:, :3] @ f_B
-        u_tau = self.alloc.A_pinv[:, 3:] @ tau_B
-        s, r = priority_shares(u_f, u_tau, self.u_max)
-        self.last_shares = (s, r)
-        return np.clip(s * u_f + r * u_tau, self.u_min, self.u_max)
+        return out
 
 
 def shared_allocation(vehicle: VehicleModel, allocation: Allocation | None) -> Allocation:

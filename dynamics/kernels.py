@@ -229,7 +229,141 @@ def priority_shares(u_f: Vec, u_tau: Vec, u_max: Vec) -> tuple[float, float]:
     return max(hi, lo), r_lo
 
 
+@njit(cache=True)
+def bounded_command(
+    u: Vec, f_B: Vec, tau_B: Vec, A_f: Vec, A_tau: Vec, u_max: Vec
+) -> tuple[Vec, bool, float, float]:
+    """:meth:`dynamics.allocation.BoundedAllocation.bound`: ``(u, False, 1, 1)`` when ``u`` is
+    inside ``0 <= u <= u_max``, else ``(s A_f f + r A_tau tau clipped to the box, True, s, r)``
+    with the shares of :func:`priority_shares` (``A_f``, ``A_tau``: the force and torque
+    columns of ``A^+``, contiguous)."""
+    inside = True
+    for i in range(u.shape[0]):
+        if not (u[i] >= 0.0 and u[i] <= u_max[i]):
+            inside = False
+    if inside:
+        return u, False, 1.0, 1.0
+    u_f = A_f @ f_B
+    u_tau = A_tau @ tau_B
+    s, r = priority_shares(u_f, u_tau, u_max)
+    out = s * u_f + r * u_tau
+    for i in range(out.shape[0]):
+        out[i] = min(max(out[i], 0.0), u_max[i])
+    return out, True, s, r
+
+
+@njit(cache=True)
+def noisy_state(
+    p: Vec, v: Vec, q: Vec, w: Vec, n: Vec
+) -> tuple[Vec, Vec, Vec, Vec]:
+    """:meth:`dynamics.sensors.MeasurementNoise.apply` for the draws ``n`` (12, already scaled):
+    position, velocity and rate plus their noise, the attitude through ZYX Euler angles plus
+    theirs (``[w, x, y, z]`` in and out; the operations of :mod:`dynamics.frames`)."""
+    R = _rot_xyzw(q[1], q[2], q[3], q[0])
+    theta = -math.asin(max(-1.0, min(1.0, R[2, 0]))) + n[4]
+    phi = math.atan2(R[2, 1], R[2, 2]) + n[3]
+    psi = math.atan2(R[1, 0], R[0, 0]) + n[5]
+    hr, hp, hy = 0.5 * phi, 0.5 * theta, 0.5 * psi
+    cr, sr = math.cos(hr), math.sin(hr)
+    cp, sp = math.cos(hp), math.sin(hp)
+    cy, sy = math.cos(hy), math.sin(hy)
+    q_n = np.array(
+        [
+            cy * cp * cr + sy * sp * sr,
+            cy * cp * sr - sy * sp * cr,
+            cy * sp * cr + sy * cp * sr,
+            sy * cp * cr - cy * sp * sr,
+        ]
+    )
+    return p + n[0:3], v + n[6:9], q_n, w + n[9:12]
+
+
 KERNEL_STEPS = {"rk4": rk4_step, "semi_implicit": semi_implicit_step}
+INTEGRATOR_CODES = {"rk4": 0, "semi_implicit": 1}
+
+
+@njit(cache=True)
+def motors_step(
+    u_cmd: Vec, speed: Vec, w_max: Vec, up: Vec, down: Vec, saturate: bool, lag: bool, u_out: Vec
+) -> None:
+    """:meth:`dynamics.motors.Motors.step` with lag or saturation: rotor speeds ``speed`` [Hz]
+    advance in place under commands ``u_cmd`` [Hz^2] (clamped to ``[0, w_max]``, then a
+    first-order lag with per-step factors ``up``/``down``); the applied ``u`` into ``u_out``."""
+    for i in range(u_cmd.shape[0]):
+        u = u_cmd[i]
+        w = math.copysign(math.sqrt(abs(u)), u)
+        if saturate:
+            w = 0.0 if w < 0.0 else (w_max[i] if w > w_max[i] else w)
+        if lag:
+            w0 = speed[i]
+            w = w0 + (up[i] if w > w0 else down[i]) * (w - w0)
+        speed[i] = w
+        u_out[i] = abs(w) * w
+
+
+@njit(cache=True)
+def plant_step(
+    q: Vec,
+    v: Vec,
+    u_cmd: Vec,
+    speed: Vec,
+    u_applied: Vec,
+    motors: Vec,
+    A: Vec,
+    aero: Vec,
+    wind_W: Vec,
+    torque_B: Vec,
+    body: Vec,
+    J: Vec,
+    J_inv: Vec,
+    g_W: Vec,
+    flags: Vec,
+) -> tuple[Vec, Vec, bool, float]:
+    """One step of :class:`dynamics.simulator.Simulator` with the compiled engine: actuators,
+    the body wrench (``A u`` or the rotor aerodynamics in the wind), the body-torque
+    disturbance, ground contact and the integrator.  Returns ``(q, v, on_ground, touchdown
+    speed or -1)``; ``speed`` and ``u_applied`` are written in place.
+
+    Packed arguments (built once by the simulator): ``motors`` rows w_max, up, down (3, n);
+    ``aero`` rows P (3), Z (3), c_f, c_tau, c_drag, c_roll (n, 10); ``body`` = [dt, m, m g,
+    f_W,z, zero-thrust airspeed]; ``flags`` = [saturate, lag, aero, has torque, ground,
+    on ground, integrator code]."""
+    n = u_cmd.shape[0]
+    saturate, lag = flags[0] != 0.0, flags[1] != 0.0
+    if saturate or lag:
+        motors_step(u_cmd, speed, motors[0], motors[1], motors[2], saturate, lag, u_applied)
+    else:
+        for i in range(n):
+            u_applied[i] = u_cmd[i]
+    R = _rot_xyzw(q[3], q[4], q[5], q[6])
+    if flags[2] != 0.0:
+        wind_B = R.T @ wind_W
+        wrench = rotor_aero_wrench(
+            u_applied, v[:3], v[3:], wind_B, aero[:, 0:3], aero[:, 3:6], aero[:, 6], aero[:, 7],
+            aero[:, 8], aero[:, 9], body[4],
+        )  # fmt: skip
+    else:
+        wrench = A @ u_applied
+    if flags[3] != 0.0:
+        wrench[3] += torque_B[0]
+        wrench[4] += torque_B[1]
+        wrench[5] += torque_B[2]
+    dt = body[0]
+    if flags[5] != 0.0:  # resting on the ground: lifts off once the rotors beat the weight
+        up_force = R[2, 0] * wrench[0] + R[2, 1] * wrench[1] + R[2, 2] * wrench[2] + body[3]
+        if not up_force > body[2]:
+            return q, v, True, -1.0
+    if flags[6] == 0.0:
+        q, v = rk4_step(q, v, dt, wrench, body[1], J, J_inv, g_W)
+    else:
+        q, v = semi_implicit_step(q, v, dt, wrench, body[1], J, J_inv, g_W)
+    if flags[4] != 0.0 and q[2] < 0.0:  # touchdown: inelastic, at rest on z = 0
+        R = _rot_xyzw(q[3], q[4], q[5], q[6])
+        vw = R @ v[:3]
+        touch = math.sqrt(vw[0] * vw[0] + vw[1] * vw[1] + vw[2] * vw[2])
+        q[2] = 0.0
+        return q, np.zeros(6), True, touch
+    return q, v, False, -1.0
 
 
 def warm_up() -> float:
@@ -241,6 +375,14 @@ def warm_up() -> float:
     for step in KERNEL_STEPS.values():
         step(q, v, 1e-3, np.zeros(6), 1.0, J, J, np.array([0.0, 0.0, -9.81]))
     priority_shares(np.ones(2), -np.ones(2), np.ones(2))
+    noisy_state(v[:3], v[:3], np.array([1.0, 0.0, 0.0, 0.0]), v[:3], np.zeros(12))
+    cols = np.ones((2, 3))
+    bounded_command(-np.ones(2), np.ones(3), np.ones(3), cols, cols, np.ones(2))
     one = np.ones((1, 3))
     rotor_aero_wrench(np.ones(1), v[:3], v[3:], v[:3], one, one, v[:1], v[:1], v[:1], v[:1], 25.0)
+    n = np.ones(1)
+    plant_step(
+        q.copy(), v.copy(), n, n.copy(), n.copy(), np.ones((3, 1)), np.ones((6, 1)),
+        np.ones((1, 10)), v[:3], v[:3], np.ones(5), J, J, np.array([0.0, 0.0, -9.81]), np.zeros(7),
+    )  # fmt: skip
     return time.perf_counter() - t0

@@ -8,7 +8,6 @@ integrated exactly for a command held over the step.  Saturation clamps the spee
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -48,9 +47,8 @@ class Motors:
         self._alpha_up = 1.0 - np.exp(-dt_s / tau_up)
         self._alpha_down = 1.0 - np.exp(-dt_s / tau_down)
         self.speed_hz = np.zeros(vehicle.n_rotors)
-        self._w_max = self.max_speed_hz.tolist()
-        self._up = self._alpha_up.tolist()
-        self._down = self._alpha_down.tolist()
+        self._w_max = np.array(self.max_speed_hz, dtype=float)
+        self._up, self._down = self._alpha_up, self._alpha_down
 
     def reset(self, u_hz2: Vec) -> None:
         """Set the rotor speeds to those of ``u_hz2`` (e.g. 0 on the ground, hover in flight)."""
@@ -65,19 +63,12 @@ class Motors:
         """Advance one step under command ``u_cmd_hz2``; returns the applied ``u`` [Hz^2]."""
         if not self.config.lag and not self.config.saturate:
             return np.asarray(u_cmd_hz2, dtype=float)
-        # Per-rotor scalar loop: for six rotors it is several times faster than NumPy calls.
-        saturate, lag = self.config.saturate, self.config.lag
-        w_max = self._w_max
-        speeds = self.speed_hz.tolist()
-        out_w, out_u = [], []
-        for i, u in enumerate(np.asarray(u_cmd_hz2, dtype=float).tolist()):
-            w = math.copysign(math.sqrt(abs(u)), u)
-            if saturate:
-                w = 0.0 if w < 0.0 else (w_max[i] if w > w_max[i] else w)
-            if lag:
-                w0 = speeds[i]
-                w = w0 + (self._up[i] if w > w0 else self._down[i]) * (w - w0)
-            out_w.append(w)
-            out_u.append(abs(w) * w)
-        self.speed_hz = np.array(out_w)
-        return np.array(out_u)
+        from dynamics.kernels import motors_step
+
+        u_out = np.empty(len(self._w_max))
+        self.speed_hz = np.array(self.speed_hz, dtype=float)  # a fresh array: callers may keep one
+        motors_step(
+            np.asarray(u_cmd_hz2, dtype=float), self.speed_hz, self._w_max, self._up, self._down,
+            self.config.saturate, self.config.lag, u_out,
+        )  # fmt: skip
+        return u_out

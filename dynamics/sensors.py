@@ -66,7 +66,26 @@ class MeasurementNoise:
         self.rng = rng
         self._std = np.concatenate(config.std_devs())
 
+    @property
+    def std(self) -> Vec:
+        """The 12 standard deviations in draw order: position, ZYX angles, velocity, rate."""
+        return self._std.copy()
+
     def apply(self, state: State) -> State:
+        """One draw of 12 standard normals, scaled; the compiled kernel
+        :func:`dynamics.kernels.noisy_state` adds them (the attitude through its Euler angles)."""
+        from dynamics.kernels import noisy_state
+
+        n = self.rng.standard_normal(12) * self._std
+        return State(
+            *noisy_state(
+                np.asarray(state.p_W, dtype=float), np.asarray(state.v_W, dtype=float),
+                np.asarray(state.q_WB, dtype=float), np.asarray(state.w_B, dtype=float), n,
+            )
+        )  # fmt: skip
+
+    def apply_python(self, state: State) -> State:
+        """:meth:`apply` in :mod:`dynamics.frames`' Python (the reference a test holds it to)."""
         n = self.rng.standard_normal(12) * self._std
         rpy = euler_zyx_from_quat(state.q_WB) + n[3:6]
         return State(

@@ -125,19 +125,13 @@ class Simulator:
         self._A = self.allocation.A
         self._wrench = np.zeros(6)
         self._model, self._data = self.body.model, self.body.data
-        self._kernel = None
-        if self.config.engine == "compiled":
-            from dynamics.kernels import KERNEL_STEPS
-
-            J = np.array(self.plant_vehicle.inertia_kg_m2, dtype=float)
-            self._kernel = KERNEL_STEPS[self.config.integrator]
-            self._kernel_args = (
-                float(self.plant_vehicle.mass_kg),
-                J,
-                np.linalg.inv(J),
-                np.array(self._model.gravity.linear, dtype=float),
-            )
         self.aero = RotorAero(vehicle) if self.config.aero else None
+        self._kernel: Any = None
+        if self.config.engine == "compiled":
+            from dynamics.kernels import plant_step
+
+            self._kernel = plant_step
+            self._kernel_args = self.kernel_arrays()
         self.wind = (
             Wind(self.config.wind, self.config.dt_s, rng or np.random.default_rng(0))
             if self.config.wind.active
@@ -180,6 +174,52 @@ class Simulator:
         R = quat_to_rot(q_WB)
         return State(q[:3].copy(), R @ self.v[:3], q_WB, self.v[3:].copy())
 
+    def kernel_arrays(self) -> dict[str, Vec]:
+        """The packed arrays :func:`dynamics.kernels.plant_step` takes for this plant (its
+        ``flags`` entry 5, "on the ground", is the caller's to keep current)."""
+        from dynamics.aero import ZERO_THRUST_AIRSPEED_M_S
+        from dynamics.kernels import INTEGRATOR_CODES
+
+        pv, cfg, mot = self.plant_vehicle, self.config, self.motors
+        J = np.array(pv.inertia_kg_m2, dtype=float)
+        n = self.vehicle.n_rotors
+        aero = np.zeros((n, 10))
+        if self.aero is not None:
+            a = self.aero
+            aero = np.column_stack(
+                [a.P, a.Z, a._c_f, a._c_tau, a.c_drag, a.c_roll]  # noqa: SLF001 - its own arrays
+            )
+        return {
+            "motors": np.array([mot.max_speed_hz, mot._alpha_up, mot._alpha_down], dtype=float),
+            "A": np.ascontiguousarray(self._A, dtype=float),
+            "aero": np.ascontiguousarray(aero),
+            "torque_B": np.array(self._torque_B, dtype=float),
+            "body": np.array(
+                [
+                    cfg.dt_s,
+                    float(pv.mass_kg),
+                    float(pv.mass_kg) * cfg.g_m_s2,
+                    float(self._force_W[2]),
+                    ZERO_THRUST_AIRSPEED_M_S,
+                ]
+            ),
+            "J": J,
+            "J_inv": np.linalg.inv(J),
+            "g_W": np.array(self._model.gravity.linear, dtype=float),
+            "flags": np.array(
+                [
+                    cfg.motors.saturate,
+                    cfg.motors.lag,
+                    self.aero is not None,
+                    self._has_torque,
+                    cfg.ground,
+                    False,
+                    INTEGRATOR_CODES[cfg.integrator],
+                ],
+                dtype=float,
+            ),
+        }
+
     def motors_command0(self) -> Vec:
         """The command the rotors were left at by :meth:`reset` (what a delayed line holds)."""
         w = self.motors.speed_hz
@@ -192,6 +232,9 @@ class Simulator:
 
     def step(self, u_cmd_hz2: Vec) -> None:
         """Advance one ``dt_s`` with rotor commands ``u_cmd_hz2`` [Hz^2] held over the step."""
+        if self._kernel is not None:
+            self._kernel_step(u_cmd_hz2)
+            return
         u = self.motors.step(u_cmd_hz2)
         self.u_applied_hz2 = u
         if self.aero is None:
@@ -210,12 +253,27 @@ class Simulator:
         if self.on_ground and not self._lifts_off(wrench):
             return
         self.on_ground = False
-        if self._kernel is not None:
-            self.q, self.v = self._kernel(self.q, self.v, dt, wrench, *self._kernel_args)
-        else:
-            self.q, self.v = self._step(self.q, self.v, dt, self._accel, self.body.integrate)
+        self.q, self.v = self._step(self.q, self.v, dt, self._accel, self.body.integrate)
         if self.config.ground and self.q[2] < 0.0:
             self._touch_down()
+
+    def _kernel_step(self, u_cmd_hz2: Vec) -> None:
+        """The compiled engine's step: everything of :meth:`step` in one kernel."""
+        k = self._kernel_args
+        if self.wind is not None:
+            self.wind_W = self.wind.step()
+        k["flags"][5] = self.on_ground
+        u = np.empty(self.vehicle.n_rotors)
+        speed = self.motors.speed_hz = np.array(self.motors.speed_hz, dtype=float)
+        self.q, self.v, self.on_ground, touch = self._kernel(
+            self.q, self.v, np.asarray(u_cmd_hz2, dtype=float), speed, u,
+            k["motors"], k["A"], k["aero"], np.asarray(self.wind_W, dtype=float), k["torque_B"],
+            k["body"], k["J"], k["J_inv"], k["g_W"], k["flags"],
+        )  # fmt: skip
+        self.u_applied_hz2 = u
+        self.t_s += self.config.dt_s
+        if touch >= 0.0:
+            self.touchdown_speed_m_s = touch
 
     def _lifts_off(self, wrench: Vec) -> bool:
         q = self.q

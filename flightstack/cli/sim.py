@@ -52,9 +52,10 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--integrator", choices=("rk4", "semi_implicit"), default="rk4")
     p.add_argument(
         "--engine",
-        choices=("pinocchio", "compiled"),
-        default="pinocchio",
-        help="the plant: Pinocchio (the reference) or the compiled kernels (dynamics.kernels)",
+        choices=("compiled", "pinocchio"),
+        default="compiled",
+        help="compiled: the plant and the whole loop as Numba kernels (default); pinocchio: "
+        "pin.aba and the loop in Python (the reference)",
     )
     add_air_args(p, "off")
     p.add_argument(

@@ -10,7 +10,6 @@ by ``scipy.linalg.solve_continuous_are``; option ``schedule=True`` recomputes it
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -23,7 +22,7 @@ from dynamics.rigid_body import STANDARD_GRAVITY_M_S2
 from dynamics.state import State
 from dynamics.vehicle import VehicleModel
 from flightstack.control.gains import FCGains
-from flightstack.control.kernels import fc_attitude_error, fc_wrench
+from flightstack.control.kernels import fc_attitude_error, fc_update
 from flightstack.reference import Reference
 
 Vec = NDArray[Any]  # float arrays; shapes are given in the docstrings
@@ -68,6 +67,9 @@ class FlatnessController:
         self._scheduled_at: Vec | None = None
         self.bounded = bounded  # actuator protection: the bounded allocation (no integral here)
         self.saturated = False
+        self._A_f = np.ascontiguousarray(self.alloc.A_pinv[:, :3])
+        self._A_tau = np.ascontiguousarray(self.alloc.A_pinv[:, 3:])
+        self._u_max = bounded.u_max if bounded is not None else np.ones(self.alloc.n)
 
     def reset(self, t_s: float, state: State, ref: Reference) -> None:
         self.K = self._K0
@@ -84,16 +86,12 @@ class FlatnessController:
         return self.K
 
     def update(self, t_s: float, state: State, ref: Reference) -> Vec:
-        # the law: compiled kernels (flightstack.control.kernels.fc_*)
-        e_delta, delta_r = fc_attitude_error(state.q_WB, ref.q_WB)
-        e_delta[2] = math.remainder(e_delta[2], 2.0 * math.pi)
-        f_B, tau_B = fc_wrench(
-            state.p_W, state.v_W, state.q_WB, state.w_B, ref.p_W, ref.v_W, ref.a_W, ref.w_B,
-            ref.w_dot_B, e_delta, self._gain(delta_r), self.m, self.g, self.J,
+        # the whole update is one compiled kernel (flightstack.control.kernels.fc_update); the
+        # scheduled gain is chosen here from the reference attitude
+        K = self._gain(fc_attitude_error(ref.q_WB, ref.q_WB)[1]) if self.schedule else self.K
+        u, self.saturated = fc_update(
+            state.p_W, state.v_W, state.q_WB, state.w_B, ref.p_W, ref.v_W, ref.a_W, ref.q_WB,
+            ref.w_B, ref.w_dot_B, K, self.m, self.g, self.J, self._A_f, self._A_tau,
+            self.bounded is not None, self._u_max,
         )  # fmt: skip
-        u = self.alloc.wrench_to_u(f_B, tau_B)
-        if self.bounded is None:
-            return u
-        u_b = self.bounded.bound(u, f_B, tau_B)
-        self.saturated = u_b is not u
-        return u_b
+        return u

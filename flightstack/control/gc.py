@@ -20,7 +20,7 @@ from dynamics.rigid_body import STANDARD_GRAVITY_M_S2
 from dynamics.state import State
 from dynamics.vehicle import VehicleModel
 from flightstack.control.gains import GCGains
-from flightstack.control.kernels import gc_wrench
+from flightstack.control.kernels import gc_update
 from flightstack.reference import Reference
 
 Vec = NDArray[Any]  # float arrays; shapes are given in the docstrings
@@ -54,23 +54,19 @@ class GeometricController:
         # actuator protection: bounded allocation; integrals held while it saturates
         self.bounded = bounded
         self.saturated = False
+        self._A_f = np.ascontiguousarray(self.alloc.A_pinv[:, :3])
+        self._A_tau = np.ascontiguousarray(self.alloc.A_pinv[:, 3:])
+        self._u_max = bounded.u_max if bounded is not None else np.ones(self.alloc.n)
 
     def reset(self, t_s: float, state: State, ref: Reference) -> None:
         self.int_e_p = np.zeros(3)
         self.int_e_a = np.zeros(3)
 
     def update(self, t_s: float, state: State, ref: Reference) -> Vec:
-        # the law: a compiled kernel (flightstack.control.kernels.gc_wrench)
-        f_B, tau_B, e_p, e_a = gc_wrench(
+        # the whole update is one compiled kernel (flightstack.control.kernels.gc_update)
+        u, self.saturated = gc_update(
             state.p_W, state.v_W, state.q_WB, state.w_B, ref.p_W, ref.v_W, ref.a_W, ref.q_WB,
             ref.w_B, ref.w_dot_B, self._k, self.m, self.g, self.J, self.int_e_p, self.int_e_a,
+            float(self.dt_s), self._A_f, self._A_tau, self.bounded is not None, self._u_max,
         )  # fmt: skip
-        u = self.alloc.wrench_to_u(f_B, tau_B)
-        if self.bounded is not None:
-            u_b = self.bounded.bound(u, f_B, tau_B)
-            self.saturated = u_b is not u
-            if self.saturated:  # conditional integration
-                return u_b
-        self.int_e_p = self.int_e_p + self.dt_s * e_p
-        self.int_e_a = self.int_e_a + self.dt_s * e_a
         return u

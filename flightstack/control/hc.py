@@ -38,12 +38,9 @@ HC_VARIANTS = ("hc-original", "hc-revised", "hc")
 W_D_DOT_POLICIES = ("filtered", "analytic", "zero")
 OMEGA_DELTA_FORMS = ("plain", "rotated")
 E3 = np.array([0.0, 0.0, 1.0])
-# anti-windup by back-calculation (actuator protection): the time constant that pulls f_c to
-# the force achieved [s] and the rate that pulls q_d to the attitude flown [1/s]; chosen on
-# the actuator campaign (docs/actuators.md): faster than the position loop, slower than the
-# attitude loop
-AW_FORCE_TAU_S = 0.05
-AW_ATTITUDE_RATE = 20.0
+# anti-windup constants (back-calculation; defined beside the kernel that applies them)
+AW_FORCE_TAU_S = hc_kernels.AW_FORCE_TAU_S
+AW_ATTITUDE_RATE = hc_kernels.AW_ATTITUDE_RATE
 
 
 @dataclass(frozen=True)
@@ -143,10 +140,14 @@ class HierarchicalController:
         self._B = np.hstack(
             [self.alloc.M_K_pinv, self.alloc.A_pinv[:, :3]]
         )  # u = B [tau_r; d* f_c]
+        self._F = np.ascontiguousarray(self.alloc.F, dtype=float)
+        self._A_f = np.ascontiguousarray(self.alloc.A_pinv[:, :3])
+        self._A_tau = np.ascontiguousarray(self.alloc.A_pinv[:, 3:])
         self.last: dict[str, object] = {}
         # actuator protection (SPEC section 14): the bounded allocation and the anti-windup
         self.bounded = bounded
         self.saturated = False
+        self._u_max = bounded.u_max if bounded is not None else np.ones(self.alloc.n)
 
     # --- protocol ---------------------------------------------------------------------------
 
@@ -160,71 +161,53 @@ class HierarchicalController:
         self.floor_hits = 0
 
     def update(self, t_s: float, state: State, ref: Reference) -> Vec:
-        # The law runs in compiled kernels (flightstack.control.kernels), the same operations in
-        # the same order as the scalar Python it replaced; tests/reference/hc_numpy.py holds it in
-        # vector form and a test checks both give the same command.
-        o, f_c = self._out, self.f_c
-        hc_kernels.hc_law(
-            state.p_W, state.v_W, state.q_WB, state.w_B, ref.p_W, ref.v_W, ref.a_W, ref.j_W,
-            ref.q_WB, ref.w_B, self._prm, f_c, self._qd_arr, self._xi_arr, o,
-        )  # fmt: skip
-        sx, sy, sz = float(o[0]), float(o[1]), float(o[2])
-        w_d = o[13:16].copy()
-        f_c_dot = float(o[9])
+        # The law runs in compiled kernels (flightstack.control.kernels: hc_update, or hc_law and
+        # hc_finish around the analytic w_d_dot), the same operations in the same order as the
+        # scalar Python it replaced; tests/reference/hc_numpy.py holds it in vector form and a
+        # test checks both give the same command.
+        o, f_c, kn = self._out, float(self.f_c), hc_kernels
+        protect = self.bounded is not None
         policy = self.options.w_d_dot
         if policy == "analytic":
-            ddot = self._analytic_w_d_dot(
-                w_d, state, ref, o[0:3].copy(), o[3:6].copy(), o[6:9].copy(), f_c_dot,
-                o[10:13].copy(), o[26:29].copy(), o[33:42].reshape(3, 3).copy(), o[29:33].copy(),
+            kn.hc_law(
+                state.p_W, state.v_W, state.q_WB, state.w_B, ref.p_W, ref.v_W, ref.a_W, ref.j_W,
+                ref.q_WB, ref.w_B, self._prm, f_c, self._qd_arr, self._xi_arr, o,
             )  # fmt: skip
-        elif policy == "zero":
-            ddot = np.zeros(3)
+            ddot = self._analytic_w_d_dot(
+                o[13:16].copy(), state, ref, o[0:3].copy(), o[3:6].copy(), o[6:9].copy(),
+                float(o[9]), o[10:13].copy(), o[26:29].copy(), o[33:42].reshape(3, 3).copy(),
+                o[29:33].copy(),
+            )  # fmt: skip
+            u, f_c_new, hit, self.saturated, unfloored = kn.hc_finish(
+                o, ddot, state.q_WB, state.w_B, self._J, self._k_ap, self._k_ad, f_c,
+                self._qd_arr, self._xi_arr, float(self.dt_s), self.f_c_floor_n,
+                self.use_integral, self._B, self._F, protect, self._A_f, self._A_tau, self._u_max,
+            )  # fmt: skip
         else:
-            ddot = np.array(
-                hc_kernels.hc_w_d_dot_filtered(
-                    w_d, self._filt, self._has_filt, self.options.w_d_dot_tau_s, self._alpha
-                )
-            )
+            u, f_c_new, hit, self.saturated, unfloored = kn.hc_update(
+                state.p_W, state.v_W, state.q_WB, state.w_B, ref.p_W, ref.v_W, ref.a_W, ref.j_W,
+                ref.q_WB, ref.w_B, self._prm, f_c, self._qd_arr, self._xi_arr, o,
+                kn.W_D_DOT_CODES[policy], self._filt, self._has_filt, self.options.w_d_dot_tau_s,
+                self._alpha, self._J, float(self.dt_s), self.f_c_floor_n, self.use_integral,
+                self._B, self._F, protect, self._A_f, self._A_tau, self._u_max,
+            )  # fmt: skip
             self._has_filt = True
-        tau = hc_kernels.hc_torque(
-            state.w_B, self._J, self._k_ap, self._k_ad, o[16:20], o[20:23], ddot
-        )
-        taux, tauy, tauz = tau
-        u = self._B @ np.array([taux, tauy, tauz, sx * f_c, sy * f_c, sz * f_c])
-        self.last = {"f_c": f_c, "f_delta": tuple(o[10:13].tolist()), "w_d": tuple(w_d.tolist())}
-        e_p = o[23:26].copy()
-        if self.bounded is not None:
-            u_b = self.bounded.bound(
-                u, np.array([sx * f_c, sy * f_c, sz * f_c]), np.array([taux, tauy, tauz])
-            )
-            self.saturated = u_b is not u
-            if self.saturated:
-                f_c_dot, w_d = self._windup_guard(
-                    u_b, f_c_dot, w_d, (sx, sy, sz), tuple(state.q_WB.tolist())
+        self.last = {
+            "f_c": f_c,
+            "f_delta": tuple(o[10:13].tolist()),
+            "w_d": tuple(o[13:16].tolist()),
+        }
+        if hit:
+            if self.floor_hits == 0:
+                log.warning(
+                    "%s: f_c floor %.3g N active (f_c would be %.3g N)",
+                    self.name,
+                    self.f_c_floor_n,
+                    unfloored,
                 )
-                self._advance(f_c_dot, w_d, np.zeros(3))
-                return u_b
-        self._advance(f_c_dot, w_d, e_p)
+            self.floor_hits += 1
+        self.f_c = f_c_new
         return u
-
-    def _windup_guard(
-        self,
-        u_b: Vec,
-        f_c_dot: float,
-        w_d: Vec,
-        d_s: tuple[float, float, float],
-        q: tuple[float, ...],
-    ) -> tuple[float, Vec]:
-        """Back-calculation while the rotors saturate: ``f_c`` is pulled toward the force the
-        bounded command produces along ``d*`` and ``q_d`` toward the attitude flown, so
-        neither runs away from what the vehicle can do (the integral xi is held)."""
-        f = self.alloc.F @ u_b
-        f_along = float(f[0] * d_s[0] + f[1] * d_s[1] + f[2] * d_s[2])
-        f_c_dot = f_c_dot + (f_along - self.f_c) / AW_FORCE_TAU_S
-        qd = self._qd_arr
-        e = hc_kernels.quat_error(qd[0], qd[1], qd[2], qd[3], q[0], q[1], q[2], q[3])
-        k = AW_ATTITUDE_RATE
-        return f_c_dot, np.array([w_d[0] + k * e[1], w_d[1] + k * e[2], w_d[2] + k * e[3]])
 
     # --- pieces -----------------------------------------------------------------------------
 
@@ -251,22 +234,6 @@ class HierarchicalController:
         return (
             self.m * (self.g * E3 + ref.a_W) - g_.k_pp * e_p - g_.k_pd * e_v - self._k_pi * self.xi
         )
-
-    def _advance(self, f_c_dot: float, w_d: Vec, e_p: Vec) -> None:
-        f_c, hit = hc_kernels.hc_advance(
-            float(self.f_c), float(f_c_dot), self._qd_arr, w_d, self._xi_arr, e_p, float(self.dt_s),
-            self.f_c_floor_n, self.use_integral,
-        )  # fmt: skip
-        if hit:
-            if self.floor_hits == 0:
-                log.warning(
-                    "%s: f_c floor %.3g N active (f_c would be %.3g N)",
-                    self.name,
-                    self.f_c_floor_n,
-                    self.f_c + self.dt_s * f_c_dot,
-                )
-            self.floor_hits += 1
-        self.f_c = f_c
 
     def _analytic_w_d_dot(
         self,

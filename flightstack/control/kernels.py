@@ -18,6 +18,8 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
+from dynamics.kernels import bounded_command
+
 Vec = NDArray[Any]  # float arrays; shapes are given in the docstrings
 
 # indices into the HC's parameter vector (hc_params)
@@ -25,6 +27,13 @@ P_M, P_G, P_KPP, P_KPD, P_KPI, P_KAP, P_KAD, P_KQ = range(8)
 P_CEP, P_CEV, P_CXI, P_CFD, P_USE_DDOT, P_ROTATED = range(8, 14)
 N_PARAMS = 14
 OUT = 42  # the size of hc_law's result vector
+W_D_DOT_CODES = {"filtered": 0, "zero": 1}  # the policies hc_update computes itself
+# anti-windup by back-calculation (actuator protection): the time constant that pulls f_c to
+# the force achieved [s] and the rate that pulls q_d to the attitude flown [1/s]; chosen on
+# the actuator campaign (docs/actuators.md): faster than the position loop, slower than the
+# attitude loop
+AW_FORCE_TAU_S = 0.05
+AW_ATTITUDE_RATE = 20.0
 
 
 @njit(cache=True)
@@ -244,6 +253,102 @@ def hc_advance(
 
 
 @njit(cache=True)
+def hc_finish(
+    o: Vec,
+    ddot: Vec,
+    q: Vec,
+    w: Vec,
+    J: Vec,
+    k_ap: float,
+    k_ad: float,
+    f_c: float,
+    qd: Vec,
+    xi: Vec,
+    dt: float,
+    floor: float,
+    integrate: bool,
+    B: Vec,
+    F: Vec,
+    protect: bool,
+    A_f: Vec,
+    A_tau: Vec,
+    u_max: Vec,
+) -> tuple[Vec, float, bool, bool, float]:
+    """The HC's update after ``w_d_dot`` (``o``: :func:`hc_law`'s result): the torque, the rotor
+    command ``u = B [tau_r; d* f_c]``, with ``protect`` the bounded command and the anti-windup
+    (f_c back-calculated toward the force the bounded command gives along d*, q_d pulled toward
+    the attitude flown, xi held), then one step of the states.  Returns ``(u, f_c, floor hit,
+    saturated, f_c before the floor)``; q_d and xi advance in place."""
+    tau = hc_torque(w, J, k_ap, k_ad, o[16:20], o[20:23], ddot)
+    sx, sy, sz = o[0], o[1], o[2]
+    x = np.array([tau[0], tau[1], tau[2], sx * f_c, sy * f_c, sz * f_c])
+    u = B @ x
+    f_c_dot = o[9]
+    w_d = o[13:16].copy()
+    e_p = o[23:26].copy()
+    saturated = False
+    if protect:
+        u, saturated, _, _ = bounded_command(u, x[3:6].copy(), x[0:3].copy(), A_f, A_tau, u_max)
+        if saturated:
+            f = F @ u
+            f_along = f[0] * sx + f[1] * sy + f[2] * sz
+            f_c_dot = f_c_dot + (f_along - f_c) / AW_FORCE_TAU_S
+            e = quat_error(qd[0], qd[1], qd[2], qd[3], q[0], q[1], q[2], q[3])
+            k = AW_ATTITUDE_RATE
+            w_d = np.array([w_d[0] + k * e[1], w_d[1] + k * e[2], w_d[2] + k * e[3]])
+            e_p = np.zeros(3)
+    unfloored = f_c + dt * f_c_dot
+    f_c, hit = hc_advance(f_c, f_c_dot, qd, w_d, xi, e_p, dt, floor, integrate)
+    return u, f_c, hit, saturated, unfloored
+
+
+@njit(cache=True)
+def hc_update(
+    p: Vec,
+    v: Vec,
+    q: Vec,
+    w: Vec,
+    r_p: Vec,
+    r_v: Vec,
+    r_a: Vec,
+    r_j: Vec,
+    r_q: Vec,
+    r_w: Vec,
+    prm: Vec,
+    f_c: float,
+    qd: Vec,
+    xi: Vec,
+    out: Vec,
+    policy: int,
+    filt: Vec,
+    has_filt: bool,
+    tau_s: float,
+    alpha: float,
+    J: Vec,
+    dt: float,
+    floor: float,
+    integrate: bool,
+    B: Vec,
+    F: Vec,
+    protect: bool,
+    A_f: Vec,
+    A_tau: Vec,
+    u_max: Vec,
+) -> tuple[Vec, float, bool, bool, float]:
+    """The whole HC update for the ``filtered`` (policy 0) and ``zero`` (1) w_d_dot:
+    :func:`hc_law`, w_d_dot, :func:`hc_finish` (its result)."""
+    hc_law(p, v, q, w, r_p, r_v, r_a, r_j, r_q, r_w, prm, f_c, qd, xi, out)
+    if policy == 0:
+        ddot = np.array(hc_w_d_dot_filtered(out[13:16], filt, has_filt, tau_s, alpha))
+    else:
+        ddot = np.zeros(3)
+    return hc_finish(
+        out, ddot, q, w, J, prm[P_KAP], prm[P_KAD], f_c, qd, xi, dt, floor, integrate, B, F,
+        protect, A_f, A_tau, u_max,
+    )  # fmt: skip
+
+
+@njit(cache=True)
 def _rot3(q: Vec) -> Vec:
     """``dynamics.frames.quat_to_rot`` (same operations), as a 3 x 3 array."""
     return _rot(q[0], q[1], q[2], q[3]).reshape(3, 3)
@@ -289,6 +394,71 @@ def gc_wrench(
     )
     tau_B = J @ v_R + cw
     return f_B, tau_B, e_p, e_a
+
+
+@njit(cache=True)
+def gc_update(
+    p: Vec,
+    v: Vec,
+    q: Vec,
+    w: Vec,
+    r_p: Vec,
+    r_v: Vec,
+    r_a: Vec,
+    r_q: Vec,
+    r_w: Vec,
+    r_w_dot: Vec,
+    k: Vec,
+    m: float,
+    g: float,
+    J: Vec,
+    int_e_p: Vec,
+    int_e_a: Vec,
+    dt: float,
+    A_f: Vec,
+    A_tau: Vec,
+    protect: bool,
+    u_max: Vec,
+) -> tuple[Vec, bool]:
+    """The whole GC update: :func:`gc_wrench`, ``u = A^+ [f_B; tau_B]``, with ``protect`` the
+    bounded command and conditional integration (the integrals advance in place only while
+    the command is inside the box).  Returns ``(u, saturated)``."""
+    f_B, tau_B, e_p, e_a = gc_wrench(
+        p, v, q, w, r_p, r_v, r_a, r_q, r_w, r_w_dot, k, m, g, J, int_e_p, int_e_a
+    )
+    u = A_f @ f_B + A_tau @ tau_B
+    if protect:
+        u, saturated, _, _ = bounded_command(u, f_B, tau_B, A_f, A_tau, u_max)
+        if saturated:
+            return u, True
+    for i in range(3):
+        int_e_p[i] = int_e_p[i] + dt * e_p[i]
+        int_e_a[i] = int_e_a[i] + dt * e_a[i]
+    return u, False
+
+
+@njit(cache=True)
+def remainder_2pi(x: float) -> float:
+    """``math.remainder(x, 2 pi)``, exactly, for ``|x| <= 4 pi`` (the FC's yaw difference, two
+    angles of ``(-pi, pi]``, is within ``2 pi``): each subtraction of ``2 pi`` there is exact
+    (Sterbenz), a tie keeps the even multiple, a zero keeps the sign of ``x``.  Wider ``x``
+    (never an FC's) are first brought in by whole turns, not exactly."""
+    y = 2.0 * math.pi
+    x0 = x
+    while x > 2.0 * y or x < -2.0 * y:  # not exact; unreachable for the FC's angles
+        x = x - y if x > 0.0 else x + y
+    half = 0.5 * y
+    if x > half:
+        x = x - y
+        if x > half:  # x was in (1.5 y, 2 y]
+            x = x - y
+    elif x < -half:
+        x = x + y
+        if x < -half:
+            x = x + y
+    if x == 0.0:
+        return math.copysign(0.0, x0)  # a zero result has the sign of x, as IEEE's remainder
+    return x
 
 
 @njit(cache=True)
@@ -340,6 +510,39 @@ def fc_wrench(
     return f_B, mu[3:] + cw
 
 
+@njit(cache=True)
+def fc_update(
+    p: Vec,
+    v: Vec,
+    q: Vec,
+    w: Vec,
+    r_p: Vec,
+    r_v: Vec,
+    r_a: Vec,
+    r_q: Vec,
+    r_w: Vec,
+    r_w_dot: Vec,
+    K: Vec,
+    m: float,
+    g: float,
+    J: Vec,
+    A_f: Vec,
+    A_tau: Vec,
+    protect: bool,
+    u_max: Vec,
+) -> tuple[Vec, bool]:
+    """The whole FC update with gain ``K``: the attitude error (yaw wrapped), :func:`fc_wrench`,
+    ``u = A^+ [f_B; tau_B]``, with ``protect`` the bounded command.  Returns ``(u, saturated)``."""
+    e_delta, _ = fc_attitude_error(q, r_q)
+    e_delta[2] = remainder_2pi(e_delta[2])
+    f_B, tau_B = fc_wrench(p, v, q, w, r_p, r_v, r_a, r_w, r_w_dot, e_delta, K, m, g, J)
+    u = A_f @ f_B + A_tau @ tau_B
+    if protect:
+        u, saturated, _, _ = bounded_command(u, f_B, tau_B, A_f, A_tau, u_max)
+        return u, saturated
+    return u, False
+
+
 def warm_up() -> float:
     """Compile (or load from the cache) every law's kernels for the argument types the
     controllers pass; returns the seconds it took.  Called where a process starts, so that no
@@ -362,4 +565,24 @@ def warm_up() -> float:
     gc_wrench(z3, z3, q, z3, z3, z3, z3, q, z3, z3, np.ones((6, 3)), 1.0, 9.81, J, z3, z3)
     e, _ = fc_attitude_error(q, q)
     fc_wrench(z3, z3, q, z3, z3, z3, e3, z3, z3, e, np.zeros((6, 12)), 1.0, 9.81, J)
+    remainder_2pi(1.0)
+    n = 6
+    B, F, Af = np.ones((n, 6)), np.ones((3, n)), np.ones((n, 3))
+    umax = np.ones(n)
+    hc_update(
+        z3, z3, q, z3, z3, z3, z3, z3, q, z3, prm, 10.0, q.copy(), z3.copy(), out, 0, z3.copy(),
+        False, 0.01, 0.1, J9, 1e-3, 1.0, True, B, F, True, Af, Af, umax,
+    )  # fmt: skip
+    hc_finish(
+        out, z3, q, z3, J9, 1.0, 1.0, 10.0, q.copy(), z3.copy(), 1e-3, 1.0, True, B, F, True,
+        Af, Af, umax,
+    )  # fmt: skip
+    k6 = np.ones((6, 3))
+    gc_update(
+        z3, z3, q, z3, z3, z3, z3, q, z3, z3, k6, 1.0, 9.81, J, z3.copy(), z3.copy(), 1e-3, Af,
+        Af, True, umax,
+    )  # fmt: skip
+    fc_update(
+        z3, z3, q, z3, z3, z3, e3, q, z3, z3, np.zeros((6, 12)), 1.0, 9.81, J, Af, Af, True, umax
+    )
     return time.perf_counter() - t0

@@ -79,9 +79,10 @@ class RunConfig:
     # actuator protection (SPEC section 14: bounded allocation, anti-windup, lag-fit gains);
     # None: on whenever the rotors saturate or lag or PX4's inner loop flies (see protected)
     actuator_protection: bool | None = None
-    # the plant's engine: "pinocchio" (pin.aba, pin.integrate; the reference) or "compiled"
-    # (the same equations and integrator as Numba kernels, dynamics.kernels)
-    engine: str = "pinocchio"
+    # the engine: "compiled" (the plant's equations and integrator as Numba kernels,
+    # dynamics.kernels, and the whole loop compiled where the options allow: fused) or
+    # "pinocchio" (pin.aba, pin.integrate and the loop in Python; the reference)
+    engine: str = "compiled"
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
@@ -236,12 +237,31 @@ def build_controller(cfg: RunConfig, vehicle: VehicleModel, allocation: Allocati
     return make_controller(cfg.controller, vehicle, gains, dt, allocation, **opts)
 
 
+def fused(cfg: RunConfig) -> bool:
+    """Whether ``cfg`` flies the compiled loop (:mod:`flightstack.runtime.kernels`): the
+    compiled engine, rotor commands from the controller, and a law whose whole update is a
+    kernel (every option but the HC's ``analytic`` w_d_dot, which stays vector NumPy).  The
+    rest flies the Python loop, on the compiled plant when the engine is compiled."""
+    return (
+        cfg.engine == "compiled"
+        and cfg.setpoint == "motors"
+        and not (cfg.controller.startswith("hc") and cfg.w_d_dot == "analytic")
+    )
+
+
 def run_closed_loop(
     cfg: RunConfig,
     vehicle: VehicleModel | None = None,
     progress: Callable[[float], None] | None = None,
+    loop: str = "auto",
 ) -> RunResult:
-    """Fly ``cfg``; a diverging run stops early and is returned with ``diverged`` set."""
+    """Fly ``cfg``; a diverging run stops early and is returned with ``diverged`` set.
+
+    ``loop``: ``"auto"`` flies the compiled loop when :func:`fused` allows it, ``"python"``
+    the Python loop always (on the compiled plant with the compiled engine), which is what
+    tests hold the compiled loop to."""
+    if loop not in ("auto", "python"):
+        raise RunError(f"loop must be auto or python, got {loop!r}")
     vehicle = vehicle or load_vehicle(cfg.urdf or default_urdf_path())
     task = make_task(cfg.task, cfg.duration_s, cfg.nt02_attitude)
     dt = 1.0 / cfg.control_hz
@@ -252,7 +272,6 @@ def run_closed_loop(
     sim = build_plant(cfg, vehicle, task)
     controller = build_controller(cfg, vehicle, sim.allocation)  # one allocation per run
     noise = MeasurementNoise(NoiseConfig(), np.random.default_rng(cfg.seed)) if cfg.noise else None
-    sub = int(round(cfg.physics_hz / cfg.control_hz))
     sim.reset(
         task.initial_state,
         u_hz2=None
@@ -263,46 +282,12 @@ def run_closed_loop(
         k: np.zeros((n, m))
         for k, m in (("p", 3), ("v", 3), ("q", 4), ("w", 3), ("u", vehicle.n_rotors))
     }
-    diverged: str | None = None
     wall0 = time.perf_counter()
     state = sim.state
     controller.reset(0.0, noise.apply(state) if noise else state, reference_row(table, 0))
-    k = 0
-    # transport delays in whole control periods: the controller sees the sample taken
-    # ``d_meas`` periods ago; the rotors get the command given ``d_cmd`` periods ago
-    d_meas, d_cmd = cfg.delay_periods("delay_ms"), cfg.delay_periods("command_delay_ms")
-    samples: deque[State] = deque(maxlen=d_meas + 1)
-    commands: deque[Vec] = deque([sim.motors_command0()] * d_cmd, maxlen=d_cmd + 1)
-    px4 = _Px4Path(cfg, vehicle, sim) if cfg.setpoint == "attitude" else None
-    for k in range(n):
-        state = sim.state
-        log["p"][k], log["v"][k], log["q"][k], log["w"][k] = (
-            state.p_W,
-            state.v_W,
-            state.q_WB,
-            state.w_B,
-        )
-        samples.append(noise.apply(state) if noise else state)
-        ref_k = reference_row(table, k)
-        u = controller.update(t_grid[k], samples[0], ref_k)
-        log["u"][k] = u
-        commands.append(px4.setpoint(controller, u, ref_k) if px4 is not None else u)
-        # NaN in the state reaches u through every controller, so u is checked every cycle and
-        # the full state and the error bound every tenth.
-        if not math.isfinite(float(u.sum())) or k % 10 == 0:
-            diverged = _divergence(state, u, table["p"][k], cfg.divergence_bound_m, t_grid[k])
-            if diverged:
-                break
-        if px4 is not None:
-            px4.fly(commands[0], sub)
-        else:
-            u_rotors = commands[0]
-            for _ in range(sub):
-                sim.step(u_rotors)
-        if progress is not None and k % 1000 == 0:
-            progress(t_grid[k])
+    fly = _fly_compiled if loop == "auto" and fused(cfg) else _fly_python
+    m, diverged = fly(cfg, sim, controller, table, noise, log, progress)
     wall = time.perf_counter() - wall0
-    m = k + 1
     u_max = np.array([r.max_u_hz2 for r in vehicle.rotors])
     kpi = None
     if t_grid[m - 1] >= cfg.from_s:
@@ -331,6 +316,184 @@ def run_closed_loop(
         diverged,
         wall,
     )
+
+
+Flight = tuple[int, "str | None"]  # periods flown, divergence message
+
+
+def _fly_python(
+    cfg: RunConfig,
+    sim: Simulator,
+    controller: Any,
+    table: dict[str, Vec],
+    noise: MeasurementNoise | None,
+    log: dict[str, Vec],
+    progress: Callable[[float], None] | None,
+) -> Flight:
+    """The loop in Python: the reference (the Pinocchio engine), and every option."""
+    n = len(log["p"])
+    dt = 1.0 / cfg.control_hz
+    sub = int(round(cfg.physics_hz / cfg.control_hz))
+    # transport delays in whole control periods: the controller sees the sample taken
+    # ``d_meas`` periods ago; the rotors get the command given ``d_cmd`` periods ago
+    d_meas, d_cmd = cfg.delay_periods("delay_ms"), cfg.delay_periods("command_delay_ms")
+    samples: deque[State] = deque(maxlen=d_meas + 1)
+    commands: deque[Vec] = deque([sim.motors_command0()] * d_cmd, maxlen=d_cmd + 1)
+    px4 = _Px4Path(cfg, sim.vehicle, sim) if cfg.setpoint == "attitude" else None
+    diverged: str | None = None
+    k = 0
+    for k in range(n):
+        t = k * dt
+        state = sim.state
+        log["p"][k], log["v"][k], log["q"][k], log["w"][k] = (
+            state.p_W,
+            state.v_W,
+            state.q_WB,
+            state.w_B,
+        )
+        samples.append(noise.apply(state) if noise else state)
+        ref_k = reference_row(table, k)
+        u = controller.update(t, samples[0], ref_k)
+        log["u"][k] = u
+        commands.append(px4.setpoint(controller, u, ref_k) if px4 is not None else u)
+        # NaN in the state reaches u through every controller, so u is checked every cycle and
+        # the full state and the error bound every tenth.
+        if not math.isfinite(float(u.sum())) or k % 10 == 0:
+            diverged = _divergence(state, u, table["p"][k], cfg.divergence_bound_m, t)
+            if diverged:
+                break
+        if px4 is not None:
+            px4.fly(commands[0], sub)
+        else:
+            u_rotors = commands[0]
+            for _ in range(sub):
+                sim.step(u_rotors)
+        if progress is not None and k % 1000 == 0:
+            progress(t)
+    return k + 1, diverged
+
+
+CHUNK = 1000  # control periods per call of the compiled loop (progress, Ctrl-C between)
+
+
+def _fly_compiled(
+    cfg: RunConfig,
+    sim: Simulator,
+    controller: Any,
+    table: dict[str, Vec],
+    noise: MeasurementNoise | None,
+    log: dict[str, Vec],
+    progress: Callable[[float], None] | None,
+) -> Flight:
+    """The same loop as one compiled kernel (:func:`flightstack.runtime.kernels.fly_chunk`),
+    on the controller's own state arrays; the controller object is left where the flight
+    left its states."""
+    from flightstack.runtime import kernels as lk
+
+    n = len(log["p"])
+    dt = 1.0 / cfg.control_hz
+    sub = int(round(cfg.physics_hz / cfg.control_hz))
+    d_meas, d_cmd = cfg.delay_periods("delay_ms"), cfg.delay_periods("command_delay_ms")
+    draws = np.zeros((1, 1))
+    if noise is not None:  # the draws the Python loop takes, in its order: row k + 1 for k
+        draws = np.vstack([np.zeros((1, 12)), noise.rng.standard_normal((n, 12)) * noise.std])
+    wind = np.zeros((1, 3))
+    if sim.wind is not None:  # the wind does not depend on the state: drawn ahead, in order
+        wind = np.array([sim.wind.step() for _ in range(n * sub)])
+    pk = sim.kernel_arrays()
+    pk["flags"][5] = sim.on_ground
+    plant = tuple(pk[key] for key in ("motors", "A", "aero", "torque_B", "body", "J", "J_inv"))
+    plant = (*plant, pk["g_W"], pk["flags"])
+    ref = tuple(np.ascontiguousarray(table[key]) for key in ("p", "v", "a", "j", "q", "w", "w_dot"))
+    kind, hc, hc_state, gc, fc = _controller_pack(controller, table, n)
+    c = controller
+    bounded = getattr(c, "bounded", None)
+    common = (
+        float(c.m), float(c.g), np.ascontiguousarray(c.J, dtype=float), c._A_f, c._A_tau,
+        bounded is not None, c._u_max, float(dt),
+    )  # fmt: skip
+    M = np.zeros((n, 13))
+    logs = (log["p"], log["v"], log["q"], log["w"], log["u"], M)
+    x = np.concatenate([sim.q, sim.v])
+    speed = np.array(sim.motors.speed_hz, dtype=float)
+    cmd0 = np.array(sim.motors_command0(), dtype=float)
+    status = np.zeros(2, dtype=np.int64)
+    counts = np.zeros(3)
+    k = 0
+    while k < n:
+        k = lk.fly_chunk(
+            k, min(n, k + CHUNK), sub, kind, x, speed, plant, wind, ref, draws, d_meas, d_cmd,
+            cmd0, hc, hc_state, gc, fc, common, logs, float(cfg.divergence_bound_m), status,
+            counts,
+        )  # fmt: skip
+        if status[0] != lk.OK:
+            break
+        if progress is not None:
+            progress((k - 1) * dt)
+    sim.q, sim.v = x[:7].copy(), x[7:].copy()
+    sim.on_ground = bool(pk["flags"][5])
+    sim.motors.speed_hz = speed
+    if kind == lk.HC:
+        c.f_c = float(hc_state[0])
+        c._has_filt = bool(hc_state[1])
+        if counts[1] and not c.floor_hits:
+            from flightstack.control.hc import log as hc_log
+
+            hc_log.warning(
+                "%s: f_c floor %.3g N active (f_c would be %.3g N)", c.name, c.f_c_floor_n,
+                counts[2],
+            )  # fmt: skip
+        c.floor_hits += int(counts[1])
+    diverged = None
+    if status[0] != lk.OK:
+        kd = int(status[1])
+        state = State(log["p"][kd], log["v"][kd], log["q"][kd], log["w"][kd])
+        diverged = _divergence(state, log["u"][kd], table["p"][kd], cfg.divergence_bound_m, kd * dt)
+        return kd + 1, diverged
+    return k, None
+
+
+def _controller_pack(controller: Any, table: dict[str, Vec], n: int) -> tuple:
+    """The compiled loop's view of a controller: (kind, hc, hc_state, gc, fc) with the
+    controller's own state arrays (advanced in place) and dummies for the other kinds."""
+    from flightstack.control.fc import FlatnessController
+    from flightstack.control.gc import GeometricController
+    from flightstack.control.hc import HierarchicalController
+    from flightstack.control.kernels import W_D_DOT_CODES, fc_attitude_error
+    from flightstack.runtime import kernels as lk
+
+    z3, one = np.zeros(3), np.zeros(1)
+    hc = (
+        one, one, z3, one, z3, one, np.zeros((1, 6)), np.zeros((3, 1)), 0, 1.0, 1.0, 0.0, False,
+    )  # fmt: skip
+    hc_state = np.zeros(2)
+    gc = (np.zeros((6, 3)), z3.copy(), z3.copy())
+    fc = (np.zeros((1, 6, 12)), np.zeros(1, dtype=np.int64))
+    c = controller
+    if isinstance(c, HierarchicalController):
+        hc = (
+            c._prm, c._qd_arr, c._xi_arr, c._out, c._filt, c._J, c._B, c._F,
+            W_D_DOT_CODES[c.options.w_d_dot], float(c.options.w_d_dot_tau_s), float(c._alpha),
+            float(c.f_c_floor_n), bool(c.use_integral),
+        )  # fmt: skip
+        hc_state[:] = (c.f_c, c._has_filt)
+        return lk.HC, hc, hc_state, gc, fc
+    if isinstance(c, GeometricController):
+        return lk.GC, hc, hc_state, (c._k, c.int_e_p, c.int_e_a), fc
+    if isinstance(c, FlatnessController):
+        if not c.schedule:
+            return lk.FC, hc, hc_state, gc, (c.K[None].copy(), np.zeros(n, dtype=np.int64))
+        # the scheduled gain depends on the reference attitude alone: chosen ahead, row by
+        # row, by the controller's own rule
+        gains, index, last = [], np.zeros(n, dtype=np.int64), None
+        for k in range(n):
+            K = c._gain(fc_attitude_error(table["q"][k], table["q"][k])[1])
+            if K is not last:
+                gains.append(K)
+                last = K
+            index[k] = len(gains) - 1
+        return lk.FC, hc, hc_state, gc, (np.ascontiguousarray(np.array(gains)), index)
+    raise RunError(f"no compiled loop for {type(c).__name__}")
 
 
 def _divergence(state: State, u: Vec, p_r: Vec, bound_m: float, t: float) -> str | None:

@@ -177,7 +177,10 @@ def test_protection_off_flies_the_laws_bit_for_bit(case):
     to 1e-9 elsewhere (another libm/BLAS may round differently)."""
     g = GOLDEN[case]
     r = run_closed_loop(
-        RunConfig(task="nt01", duration_s=12.5, actuator_protection=False, **g["config"])
+        RunConfig(
+            task="nt01", duration_s=12.5, actuator_protection=False, engine="pinocchio",
+            **g["config"],
+        )  # fmt: skip
     )
     got = r.u_hz2[g["rows"]]
     want = np.array(g["u_hz2"])
