@@ -119,7 +119,8 @@ def test_real_time_nt03_answers_nearly_every_control_cycle(tmp_path, rate_hz):
 def test_killing_the_offboard_stack_lands_and_disarms_the_vehicle(tmp_path):
     off, veh = fly(tmp_path, ["--task", "nt03"], ["--exit-when-landed"], "kill_off")
     try:
-        time.sleep(9.0)  # climbed to 2 m by t = 5 s, rolled at 5 s
+        veh.wait_event("offboard", 30)  # the flight starts (slowly on a loaded machine)
+        time.sleep(7.0)  # climbed to 2 m by t = 5 s of flight, rolled at 5 s
         assert off.popen.poll() is None
         off.popen.send_signal(signal.SIGKILL)
         descent = veh.wait_event("descent", 5)
@@ -136,7 +137,9 @@ def test_killing_the_offboard_stack_lands_and_disarms_the_vehicle(tmp_path):
 def test_killing_the_vehicle_stops_the_stack_within_half_a_second(tmp_path):
     off, veh = fly(tmp_path, ["--task", "nt03"], [], "kill_veh")
     try:
-        time.sleep(3.0)
+        # in flight first (a loaded machine may take seconds to start both processes)
+        veh.wait_event("offboard", 30)
+        time.sleep(1.0)
         veh.popen.send_signal(signal.SIGKILL)
         t_kill = time.monotonic()
         rc = off.wait(10)
