@@ -9,7 +9,7 @@ STAMP := $(VENV)/.installed
 
 # Numba compiles the kernels once per machine into their caches (a few seconds), here, so that
 # no process compiles them in flight.
-WARM_UP := from dynamics.kernels import warm_up as a; from flightstack.control.kernels import warm_up as b; print('kernels compiled in %.1f s' % (a() + b()))
+WARM_UP := from flightstack.runtime.runner import warm_up; print('kernels compiled in %.1f s' % warm_up())
 
 # pip's and setuptools' chatter goes to .venv/install.log; a failure prints its tail.
 $(STAMP): pyproject.toml

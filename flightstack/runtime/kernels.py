@@ -153,3 +153,4 @@ def fly_chunk(
         k += 1
     x[:7], x[7:] = q, v
     return k
+

@@ -237,6 +237,20 @@ def build_controller(cfg: RunConfig, vehicle: VehicleModel, allocation: Allocati
     return make_controller(cfg.controller, vehicle, gains, dt, allocation, **opts)
 
 
+def warm_up() -> float:
+    """Compile (or load from the cache, beside the sources) every kernel a flight calls: the
+    plant's, the laws' and the compiled loop; returns the seconds it took.  ``make`` runs it
+    once at set-up, so that no timed figure and no test waits for the compiler."""
+    from dynamics.kernels import warm_up as plant_kernels
+    from flightstack.control.kernels import warm_up as law_kernels
+
+    t0 = time.perf_counter()
+    plant_kernels()
+    law_kernels()
+    run_closed_loop(RunConfig(duration_s=0.01))  # one specialisation serves every controller
+    return time.perf_counter() - t0
+
+
 def fused(cfg: RunConfig) -> bool:
     """Whether ``cfg`` flies the compiled loop (:mod:`flightstack.runtime.kernels`): the
     compiled engine, rotor commands from the controller, and a law whose whole update is a

@@ -146,13 +146,15 @@ def test_dryden_turbulence_has_the_spec_intensity_and_is_seeded():
 
 
 def test_with_every_effect_off_the_physics_flights_are_unchanged():
-    # KPIs of physics_nt03 before the aerodynamics, wind and delays existed (lockstep-exact)
+    # KPIs of physics_nt03 before the aerodynamics, wind and delays existed (lockstep-exact),
+    # recorded on the Pinocchio engine (the compiled one agrees to round-off: test_engines)
     before = {
         "hc": (0.014824973667292083, 0.4119824661637662),
         "fc": (0.0020561111135713565, 0.04471894962359261),
     }
     for controller, (ep, ea) in before.items():
-        k = run_closed_loop(physics_nt03(controller, aero=False)).kpi
+        cfg = dataclasses.replace(physics_nt03(controller, aero=False), engine="pinocchio")
+        k = run_closed_loop(cfg).kpi
         assert k.ep_norm_m == pytest.approx(ep, rel=1e-9) and k.ea_deg == pytest.approx(
             ea, rel=1e-9
         )
