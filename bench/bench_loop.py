@@ -39,12 +39,12 @@ from rotorpy.environments import Environment
 from rotorpy.vehicles.multirotor import Multirotor
 from rotorpy.vehicles.crazyflie_params import quad_params
 from rotorpy.controllers.quadrotor_control import SE3Control
-from rotorpy.trajectories.circular_traj import CircularTraj
+from rotorpy.trajectories.circular_traj import ThreeDCircularTraj
 t_final, repeat = float(sys.argv[1]), int(sys.argv[2])
 walls = []
 for _ in range(repeat):
     env = Environment(vehicle=Multirotor(quad_params), controller=SE3Control(quad_params),
-                      trajectory=CircularTraj(radius=1.0), sim_rate=1000)
+                      trajectory=ThreeDCircularTraj(radius=np.array([1.0, 1.0, 0.0])), sim_rate=1000)
     t0 = time.perf_counter()
     env.run(t_final=t_final, use_mocap=False, terminate=False, plot=False)
     walls.append(time.perf_counter() - t0)

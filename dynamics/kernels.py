@@ -253,6 +253,33 @@ def bounded_command(
 
 
 @njit(cache=True)
+def _quat_from_euler(phi: float, theta: float, psi: float) -> Vec:
+    """:func:`dynamics.frames.quat_from_euler_zyx` (the same operations)."""
+    hr, hp, hy = 0.5 * phi, 0.5 * theta, 0.5 * psi
+    cr, sr = math.cos(hr), math.sin(hr)
+    cp, sp = math.cos(hp), math.sin(hp)
+    cy, sy = math.cos(hy), math.sin(hy)
+    return np.array(
+        [
+            cy * cp * cr + sy * sp * sr,
+            cy * cp * sr - sy * sp * cr,
+            cy * sp * cr + sy * cp * sr,
+            sy * cp * cr - cy * sp * sr,
+        ]
+    )
+
+
+@njit(cache=True)
+def quats_from_euler_zyx(rpy: Vec) -> Vec:
+    """Row-wise :func:`dynamics.frames.quat_from_euler_zyx`: ``[w, x, y, z]`` (N, 4) of ZYX
+    angles (N, 3), the same numbers as the scalar function row by row."""
+    out = np.empty((rpy.shape[0], 4))
+    for k in range(rpy.shape[0]):
+        out[k] = _quat_from_euler(rpy[k, 0], rpy[k, 1], rpy[k, 2])
+    return out
+
+
+@njit(cache=True)
 def noisy_state(
     p: Vec, v: Vec, q: Vec, w: Vec, n: Vec
 ) -> tuple[Vec, Vec, Vec, Vec]:
@@ -263,19 +290,7 @@ def noisy_state(
     theta = -math.asin(max(-1.0, min(1.0, R[2, 0]))) + n[4]
     phi = math.atan2(R[2, 1], R[2, 2]) + n[3]
     psi = math.atan2(R[1, 0], R[0, 0]) + n[5]
-    hr, hp, hy = 0.5 * phi, 0.5 * theta, 0.5 * psi
-    cr, sr = math.cos(hr), math.sin(hr)
-    cp, sp = math.cos(hp), math.sin(hp)
-    cy, sy = math.cos(hy), math.sin(hy)
-    q_n = np.array(
-        [
-            cy * cp * cr + sy * sp * sr,
-            cy * cp * sr - sy * sp * cr,
-            cy * sp * cr + sy * cp * sr,
-            sy * cp * cr - cy * sp * sr,
-        ]
-    )
-    return p + n[0:3], v + n[6:9], q_n, w + n[9:12]
+    return p + n[0:3], v + n[6:9], _quat_from_euler(phi, theta, psi), w + n[9:12]
 
 
 KERNEL_STEPS = {"rk4": rk4_step, "semi_implicit": semi_implicit_step}
@@ -375,6 +390,9 @@ def warm_up() -> float:
     for step in KERNEL_STEPS.values():
         step(q, v, 1e-3, np.zeros(6), 1.0, J, J, np.array([0.0, 0.0, -9.81]))
     priority_shares(np.ones(2), -np.ones(2), np.ones(2))
+    quats_from_euler_zyx(np.zeros((1, 3)))
+    n1 = np.ones(1)
+    motors_step(n1, n1.copy(), n1, n1, n1, True, True, n1.copy())
     noisy_state(v[:3], v[:3], np.array([1.0, 0.0, 0.0, 0.0]), v[:3], np.zeros(12))
     cols = np.ones((2, 3))
     bounded_command(-np.ones(2), np.ones(3), np.ones(3), cols, cols, np.ones(2))

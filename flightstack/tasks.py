@@ -406,7 +406,10 @@ def _euler(task: Task, t: Vec, wn: float | None) -> tuple[Vec, Vec, Vec]:
 
 
 def _quats(delta: Vec) -> Vec:
-    return np.array([quat_from_euler_zyx(row) for row in delta])
+    # quat_from_euler_zyx row by row, compiled (the same numbers; a test holds it)
+    from dynamics.kernels import quats_from_euler_zyx
+
+    return quats_from_euler_zyx(np.ascontiguousarray(delta, dtype=float))
 
 
 def _body_rate_from_quats(q_prev: Vec, q_now: Vec, dt: float) -> Vec:

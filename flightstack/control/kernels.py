@@ -448,14 +448,13 @@ def remainder_2pi(x: float) -> float:
     while x > 2.0 * y or x < -2.0 * y:  # not exact; unreachable for the FC's angles
         x = x - y if x > 0.0 else x + y
     half = 0.5 * y
-    if x > half:
-        x = x - y
-        if x > half:  # x was in (1.5 y, 2 y]
-            x = x - y
-    elif x < -half:
-        x = x + y
-        if x < -half:
-            x = x + y
+    turns = 0
+    while x > half:
+        x, turns = x - y, turns + 1
+    while x < -half:
+        x, turns = x + y, turns - 1
+    if (x == half or x == -half) and turns % 2 != 0:  # a tie goes to the even multiple
+        x = x - y if x > 0.0 else x + y
     if x == 0.0:
         return math.copysign(0.0, x0)  # a zero result has the sign of x, as IEEE's remainder
     return x

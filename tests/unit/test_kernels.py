@@ -88,13 +88,57 @@ def test_a_tumbling_body_keeps_its_angular_momentum_on_the_compiled_engine(hr01)
 
 def test_warm_up_compiles_every_kernel_the_flights_call():
     from flightstack.control import kernels as laws
+    from flightstack.runtime import kernels as loop
+    from flightstack.runtime.runner import warm_up
 
-    assert kernels.warm_up() >= 0.0 and laws.warm_up() >= 0.0
+    assert warm_up() >= 0.0
     called = {
-        kernels: ("rk4_step", "semi_implicit_step", "rotor_aero_wrench", "priority_shares"),
+        kernels: ("rk4_step", "semi_implicit_step", "rotor_aero_wrench", "priority_shares",
+                  "motors_step", "plant_step", "bounded_command", "noisy_state",
+                  "quats_from_euler_zyx"),
         laws: ("hc_law", "hc_w_d_dot_filtered", "hc_torque", "hc_advance", "quat_error",
-               "gc_wrench", "fc_attitude_error", "fc_wrench"),
+               "hc_finish", "hc_update", "gc_wrench", "gc_update", "fc_attitude_error",
+               "fc_wrench", "fc_update", "remainder_2pi"),
+        loop: ("fly_chunk",),
     }  # fmt: skip
     for module, names in called.items():
         for name in names:
             assert getattr(module, name).signatures, f"{module.__name__}.{name}: not compiled"
+
+
+def test_the_noise_kernel_is_the_python_noise_to_the_last_bit(hr01):
+    from dynamics.sensors import MeasurementNoise, NoiseConfig
+
+    compiled = MeasurementNoise(NoiseConfig(), np.random.default_rng(3))
+    python = MeasurementNoise(NoiseConfig(), np.random.default_rng(3))
+    rng = np.random.default_rng(9)
+    for _ in range(300):
+        p, v, w = rng.normal(size=3), rng.normal(size=3), rng.normal(size=3)
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        a = compiled.apply(State(p, v, q, w))
+        b = python.apply_python(State(p, v, q, w))
+        for name in ("p_W", "v_W", "q_WB", "w_B"):
+            assert np.array_equal(getattr(a, name), getattr(b, name)), name
+
+
+def test_batch_euler_to_quaternions_equal_the_scalar_conversion():
+    from dynamics.frames import quat_from_euler_zyx
+
+    rpy = np.random.default_rng(4).uniform(-4.0, 4.0, (2000, 3))
+    got = kernels.quats_from_euler_zyx(rpy)
+    assert np.array_equal(got, np.array([quat_from_euler_zyx(r) for r in rpy]))
+
+
+def test_the_yaw_remainder_is_ieee_remainder_exactly():
+    import math
+
+    from flightstack.control.kernels import remainder_2pi
+
+    pi = math.pi
+    edge = [pi, -pi, 2 * pi, -2 * pi, 3 * pi, -3 * pi, 4 * pi, 0.0, -0.0]
+    edge += [np.nextafter(x, d) for x in (pi, -pi, 3 * pi) for d in (-10.0, 10.0)]
+    xs = np.concatenate([np.random.default_rng(5).uniform(-4 * pi, 4 * pi, 50_000), edge])
+    for x in xs:
+        got, want = remainder_2pi(float(x)), math.remainder(float(x), 2 * pi)
+        assert got == want and math.copysign(1.0, got) == math.copysign(1.0, want), x
