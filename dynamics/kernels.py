@@ -117,24 +117,143 @@ def _bracket(a: Vec, b: Vec) -> Vec:
 
 
 @njit(cache=True)
+def _accel_t(q, v, wrench, m, J, J_inv, g_W):
+    """:func:`free_flyer_accel` on tuples (no arrays made): the same operations."""
+    x, y, z, w = q[3], q[4], q[5], q[6]
+    r00 = 1.0 - 2.0 * (y * y + z * z)
+    r01 = 2.0 * (x * y - w * z)
+    r02 = 2.0 * (x * z + w * y)
+    r10 = 2.0 * (x * y + w * z)
+    r11 = 1.0 - 2.0 * (x * x + z * z)
+    r12 = 2.0 * (y * z - w * x)
+    r20 = 2.0 * (x * z - w * y)
+    r21 = 2.0 * (y * z + w * x)
+    r22 = 1.0 - 2.0 * (x * x + y * y)
+    vx, vy, vz, wx, wy, wz = v
+    a0 = wrench[0] / m + r00 * g_W[0] + r10 * g_W[1] + r20 * g_W[2]
+    a1 = wrench[1] / m + r01 * g_W[0] + r11 * g_W[1] + r21 * g_W[2]
+    a2 = wrench[2] / m + r02 * g_W[0] + r12 * g_W[1] + r22 * g_W[2]
+    a0 -= wy * vz - wz * vy
+    a1 -= wz * vx - wx * vz
+    a2 -= wx * vy - wy * vx
+    jw0 = J[0, 0] * wx + J[0, 1] * wy + J[0, 2] * wz
+    jw1 = J[1, 0] * wx + J[1, 1] * wy + J[1, 2] * wz
+    jw2 = J[2, 0] * wx + J[2, 1] * wy + J[2, 2] * wz
+    t0 = wrench[3] - (wy * jw2 - wz * jw1)
+    t1 = wrench[4] - (wz * jw0 - wx * jw2)
+    t2 = wrench[5] - (wx * jw1 - wy * jw0)
+    a3 = J_inv[0, 0] * t0 + J_inv[0, 1] * t1 + J_inv[0, 2] * t2
+    a4 = J_inv[1, 0] * t0 + J_inv[1, 1] * t1 + J_inv[1, 2] * t2
+    a5 = J_inv[2, 0] * t0 + J_inv[2, 1] * t1 + J_inv[2, 2] * t2
+    return (a0, a1, a2, a3, a4, a5)
+
+
+@njit(cache=True)
+def _integrate_t(q, dq):
+    """:func:`se3_integrate` on tuples (no arrays made): the same operations."""
+    ux, uy, uz, wx, wy, wz = dq
+    th2 = wx * wx + wy * wy + wz * wz
+    th = math.sqrt(th2)
+    if th < 1e-6:
+        b = 0.5 - th2 / 24.0
+        c = 1.0 / 6.0 - th2 / 120.0
+        s_half = 0.5 - th2 / 48.0
+    else:
+        b = (1.0 - math.cos(th)) / th2
+        c = (th - math.sin(th)) / (th2 * th)
+        s_half = math.sin(0.5 * th) / th
+    cx, cy, cz = wy * uz - wz * uy, wz * ux - wx * uz, wx * uy - wy * ux
+    ccx, ccy, ccz = wy * cz - wz * cy, wz * cx - wx * cz, wx * cy - wy * cx
+    tx = ux + b * cx + c * ccx
+    ty = uy + b * cy + c * ccy
+    tz = uz + b * cz + c * ccz
+    x, y, z, w = q[3], q[4], q[5], q[6]
+    r00 = 1.0 - 2.0 * (y * y + z * z)
+    r01 = 2.0 * (x * y - w * z)
+    r02 = 2.0 * (x * z + w * y)
+    r10 = 2.0 * (x * y + w * z)
+    r11 = 1.0 - 2.0 * (x * x + z * z)
+    r12 = 2.0 * (y * z - w * x)
+    r20 = 2.0 * (x * z - w * y)
+    r21 = 2.0 * (y * z + w * x)
+    r22 = 1.0 - 2.0 * (x * x + y * y)
+    p0 = q[0] + r00 * tx + r01 * ty + r02 * tz
+    p1 = q[1] + r10 * tx + r11 * ty + r12 * tz
+    p2 = q[2] + r20 * tx + r21 * ty + r22 * tz
+    ew, ex, ey, ez = math.cos(0.5 * th), s_half * wx, s_half * wy, s_half * wz
+    nw = w * ew - x * ex - y * ey - z * ez
+    nx = w * ex + x * ew + y * ez - z * ey
+    ny = w * ey - x * ez + y * ew + z * ex
+    nz = w * ez + x * ey - y * ex + z * ew
+    n = math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+    return (p0, p1, p2, nx / n, ny / n, nz / n, nw / n)
+
+
+@njit(cache=True)
+def _bracket_t(a, b):
+    return (
+        a[4] * b[2] - a[5] * b[1] + a[1] * b[5] - a[2] * b[4],
+        a[5] * b[0] - a[3] * b[2] + a[2] * b[3] - a[0] * b[5],
+        a[3] * b[1] - a[4] * b[0] + a[0] * b[4] - a[1] * b[3],
+        a[4] * b[5] - a[5] * b[4],
+        a[5] * b[3] - a[3] * b[5],
+        a[3] * b[4] - a[4] * b[3],
+    )
+
+
+@njit(cache=True)
+def _axpy(x, k, y):
+    """``x + k y`` of two 6-tuples."""
+    return (
+        x[0] + k * y[0], x[1] + k * y[1], x[2] + k * y[2],
+        x[3] + k * y[3], x[4] + k * y[4], x[5] + k * y[5],
+    )  # fmt: skip
+
+
+@njit(cache=True)
+def _scale(k, x):
+    return (k * x[0], k * x[1], k * x[2], k * x[3], k * x[4], k * x[5])
+
+
+@njit(cache=True)
 def rk4_step(
     q: Vec, v: Vec, dt: float, wrench: Vec, m: float, J: Vec, J_inv: Vec, g_W: Vec
 ) -> tuple[Vec, Vec]:
     """One RKMK4 step, the scheme of :func:`dynamics.integrate.rk4_step` (Munthe-Kaas'
-    two-commutator form) with the wrench held over the step."""
+    two-commutator form) with the wrench held over the step.  Stages on tuples: the same
+    operations as the array form, without its small arrays."""
     h = 0.5 * dt
-    a1 = free_flyer_accel(q, v, wrench, m, J, J_inv, g_W)
-    v2 = v + h * a1
-    a2 = free_flyer_accel(se3_integrate(q, h * v), v2, wrench, m, J, J_inv, g_W)
-    v3 = v + h * a2
-    t3 = h * v2 + (dt * dt / 8.0) * _bracket(v, v2)
-    a3 = free_flyer_accel(se3_integrate(q, t3), v3, wrench, m, J, J_inv, g_W)
-    v4 = v + dt * a3
-    a4 = free_flyer_accel(se3_integrate(q, dt * v3), v4, wrench, m, J, J_inv, g_W)
+    q0 = (q[0], q[1], q[2], q[3], q[4], q[5], q[6])
+    v1 = (v[0], v[1], v[2], v[3], v[4], v[5])
+    a1 = _accel_t(q0, v1, wrench, m, J, J_inv, g_W)
+    v2 = _axpy(v1, h, a1)
+    a2 = _accel_t(_integrate_t(q0, _scale(h, v1)), v2, wrench, m, J, J_inv, g_W)
+    v3 = _axpy(v1, h, a2)
+    t3 = _axpy(_scale(h, v2), dt * dt / 8.0, _bracket_t(v1, v2))
+    a3 = _accel_t(_integrate_t(q0, t3), v3, wrench, m, J, J_inv, g_W)
+    v4 = _axpy(v1, dt, a3)
+    a4 = _accel_t(_integrate_t(q0, _scale(dt, v3)), v4, wrench, m, J, J_inv, g_W)
     s = dt / 6.0
-    tangent = s * (v + 2.0 * (v2 + v3) + v4) + (dt * dt / 12.0) * _bracket(v, v4)
-    v_next = v + s * (a1 + 2.0 * (a2 + a3) + a4)
-    return se3_integrate(q, tangent), v_next
+    c = dt * dt / 12.0
+    b14 = _bracket_t(v1, v4)
+    qn = _integrate_t(
+        q0,
+        (
+            s * (v1[0] + 2.0 * (v2[0] + v3[0]) + v4[0]) + c * b14[0],
+            s * (v1[1] + 2.0 * (v2[1] + v3[1]) + v4[1]) + c * b14[1],
+            s * (v1[2] + 2.0 * (v2[2] + v3[2]) + v4[2]) + c * b14[2],
+            s * (v1[3] + 2.0 * (v2[3] + v3[3]) + v4[3]) + c * b14[3],
+            s * (v1[4] + 2.0 * (v2[4] + v3[4]) + v4[4]) + c * b14[4],
+            s * (v1[5] + 2.0 * (v2[5] + v3[5]) + v4[5]) + c * b14[5],
+        ),
+    )
+    q_out = np.empty(7)
+    v_out = np.empty(6)
+    for i in range(7):
+        q_out[i] = qn[i]
+    for i in range(6):
+        v_out[i] = v1[i] + s * (a1[i] + 2.0 * (a2[i] + a3[i]) + a4[i])
+    return q_out, v_out
 
 
 @njit(cache=True)
@@ -227,6 +346,43 @@ def priority_shares(u_f: Vec, u_tau: Vec, u_max: Vec) -> tuple[float, float]:
             r_hi = mid
     lo, hi = _force_interval(u_f, u_tau, u_max, r_lo)
     return max(hi, lo), r_lo
+
+
+@njit(cache=True)
+def plant_steps(
+    n: int,
+    q: Vec,
+    v: Vec,
+    u_cmd: Vec,
+    speed: Vec,
+    motors: Vec,
+    A: Vec,
+    aero: Vec,
+    winds: Vec,
+    torque_B: Vec,
+    body: Vec,
+    J: Vec,
+    J_inv: Vec,
+    g_W: Vec,
+    flags: Vec,
+) -> tuple[Vec, Vec, Vec, float, int]:
+    """``n`` :func:`plant_step` under one held command, the wind of step i in ``winds[i]``
+    (one row: the same wind throughout); ``flags[5]`` (on the ground) is kept in place.
+    Returns ``(q, v, u applied at the last step, touchdown speed or -1, the step it happened
+    in or -1)``."""
+    u_applied = np.empty(u_cmd.shape[0])
+    touch, touch_at = -1.0, -1
+    for i in range(n):
+        wind_W = winds[i] if winds.shape[0] > 1 else winds[0]
+        u_applied = np.empty(u_cmd.shape[0])
+        q, v, on_ground, t = plant_step(
+            q, v, u_cmd, speed, u_applied, motors, A, aero, wind_W, torque_B, body, J, J_inv,
+            g_W, flags,
+        )  # fmt: skip
+        flags[5] = 1.0 if on_ground else 0.0
+        if t >= 0.0:
+            touch, touch_at = t, i
+    return q, v, u_applied, touch, touch_at
 
 
 @njit(cache=True)
@@ -394,6 +550,10 @@ def warm_up() -> float:
     n1 = np.ones(1)
     motors_step(n1, n1.copy(), n1, n1, n1, True, True, n1.copy())
     noisy_state(v[:3], v[:3], np.array([1.0, 0.0, 0.0, 0.0]), v[:3], np.zeros(12))
+    plant_steps(
+        2, q.copy(), v.copy(), n1, n1.copy(), np.ones((3, 1)), np.ones((6, 1)), np.ones((1, 10)),
+        np.zeros((1, 3)), v[:3], np.ones(5), J, J, np.array([0.0, 0.0, -9.81]), np.zeros(7),
+    )  # fmt: skip
     cols = np.ones((2, 3))
     bounded_command(-np.ones(2), np.ones(3), np.ones(3), cols, cols, np.ones(2))
     one = np.ones((1, 3))

@@ -143,6 +143,7 @@ class Simulator:
         self.v = np.zeros(6)
         self.on_ground = False
         self.touchdown_speed_m_s: float | None = None
+        self.touchdown_t_s: float | None = None
         self.u_applied_hz2 = np.zeros(vehicle.n_rotors)
 
     # --- state in and out -----------------------------------------------------------------
@@ -162,6 +163,7 @@ class Simulator:
             self.q[2] = 0.0
             self.v[:] = 0.0
         self.touchdown_speed_m_s = None
+        self.touchdown_t_s = None
         n = self.vehicle.n_rotors
         self.motors.reset(np.zeros(n) if u_hz2 is None else np.asarray(u_hz2, dtype=float))
         self.u_applied_hz2 = np.zeros(n)
@@ -257,6 +259,34 @@ class Simulator:
         if self.config.ground and self.q[2] < 0.0:
             self._touch_down()
 
+    def step_many(self, u_cmd_hz2: Vec, n: int) -> None:
+        """``n`` :meth:`step` under one held command; with the compiled engine one kernel call
+        (:func:`dynamics.kernels.plant_steps`), the same numbers as ``n`` steps."""
+        if self._kernel is None:
+            for _ in range(n):
+                self.step(u_cmd_hz2)
+            return
+        from dynamics.kernels import plant_steps
+
+        k = self._kernel_args
+        winds = np.zeros((1, 3))
+        if self.wind is not None:
+            winds = np.array([self.wind.step() for _ in range(n)])
+            self.wind_W = winds[-1]
+        k["flags"][5] = self.on_ground
+        speed = self.motors.speed_hz = np.array(self.motors.speed_hz, dtype=float)
+        self.q, self.v, self.u_applied_hz2, touch, at = plant_steps(
+            n, self.q, self.v, np.asarray(u_cmd_hz2, dtype=float), speed, k["motors"], k["A"],
+            k["aero"], winds, k["torque_B"], k["body"], k["J"], k["J_inv"], k["g_W"], k["flags"],
+        )  # fmt: skip
+        self.on_ground = bool(k["flags"][5])
+        dt = self.config.dt_s
+        if touch >= 0.0:
+            self.touchdown_speed_m_s = touch
+            self.touchdown_t_s = self.t_s + (at + 1) * dt
+        for _ in range(n):  # the same sum as n steps
+            self.t_s += dt
+
     def _kernel_step(self, u_cmd_hz2: Vec) -> None:
         """The compiled engine's step: everything of :meth:`step` in one kernel."""
         k = self._kernel_args
@@ -274,6 +304,7 @@ class Simulator:
         self.t_s += self.config.dt_s
         if touch >= 0.0:
             self.touchdown_speed_m_s = touch
+            self.touchdown_t_s = self.t_s
 
     def _lifts_off(self, wrench: Vec) -> bool:
         q = self.q
@@ -285,6 +316,7 @@ class Simulator:
         q = self.q
         R = quat_to_rot(np.array([q[6], q[3], q[4], q[5]]))
         self.touchdown_speed_m_s = float(np.linalg.norm(R @ self.v[:3]))
+        self.touchdown_t_s = self.t_s
         self.q[2] = 0.0
         self.v = np.zeros(6)
         self.on_ground = True

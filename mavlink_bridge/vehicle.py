@@ -734,6 +734,16 @@ class SimulatedVehicle:
             )
         return np.zeros(self.vehicle.n_rotors)
 
+    def _command_held(self) -> bool:
+        """Whether :meth:`_rotor_command` holds one value over the whole control period: the
+        offboard rotor commands (or none), not PX4's inner loop or a position controller."""
+        c = self.commander
+        if not c.armed:
+            return True
+        if c.offboard:
+            return not self.commanding or self.sp_kind not in ("attitude", "position")
+        return not (c.auto_flying(self.sim.on_ground) and c.setpoint is not None)
+
     def _inner_command(self) -> np.ndarray:
         """PX4's inner loop (attitude, rates, allocator) at IMU_GYRO_RATEMAX, held between."""
         every = int(round(self.cfg.physics_hz / self.params["IMU_GYRO_RATEMAX"]))
@@ -751,13 +761,25 @@ class SimulatedVehicle:
     def tick(self) -> None:
         """Advance one control period."""
         t0 = time.perf_counter()
-        for _ in range(self.sub):
+        if self._command_held():  # one kernel call for the whole period
             u = self._rotor_command()
-            was_flying = not self.sim.on_ground
-            self.sim.step(u)
+            before = self.sim.touchdown_t_s
+            self.sim.step_many(u, self.sub)
             self.u_applied = u
-            if was_flying and self.sim.on_ground:
-                self.event("touchdown", speed_m_s=self.sim.touchdown_speed_m_s, t_s=self.sim.t_s)
+            if self.sim.touchdown_t_s is not None and self.sim.touchdown_t_s != before:
+                self.event(
+                    "touchdown", speed_m_s=self.sim.touchdown_speed_m_s, t_s=self.sim.touchdown_t_s
+                )
+        else:
+            for _ in range(self.sub):
+                u = self._rotor_command()
+                was_flying = not self.sim.on_ground
+                self.sim.step(u)
+                self.u_applied = u
+                if was_flying and self.sim.on_ground:
+                    self.event(
+                        "touchdown", speed_m_s=self.sim.touchdown_speed_m_s, t_s=self.sim.t_s
+                    )
         period = 1.0 / self.cfg.rate_hz
         self.battery.update(period, self.vehicle, self.u_applied)
         self.commander.update(self.sim.t_s, self.sim.state, self.sim.on_ground, None)

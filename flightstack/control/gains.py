@@ -20,6 +20,7 @@ are errors that name the key.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -288,6 +289,7 @@ def fit_axis_for_lag(
     return lo, _best_damping(lo, k_i, tau_s)[0]
 
 
+@functools.lru_cache(maxsize=64)
 def fit_gc_for_lag(gains: GCGains, tau_s: float, damping: float = LAG_DAMPING) -> GCGains:
     """The geometric controller's gains with every axis fit for the lag (see
     :func:`fit_axis_for_lag`): position axes (k_p1, k_p2, k_p3) and attitude axes
@@ -312,9 +314,12 @@ def lag_time_constant_s(vehicle: Any, control_hz: float) -> float:
     return float(max(taus)) + 0.5 / control_hz
 
 
-def fit_for_lag(gains: GainSet, tau_s: float) -> GainSet:
+def fit_for_lag(gains: GainSet, tau_s: float, controller: str | None = None) -> GainSet:
     """``gains`` fit for a rotor lag ``tau_s``: the geometric controller's axes by
     :func:`fit_gc_for_lag`.  The hierarchical and flatness-based controllers keep theirs: with
     the thesis' gains every one of their flights in the actuator campaign stays stable behind
-    the lag (docs/actuators.md)."""
+    the lag (docs/actuators.md).  ``controller``: the one that will fly; the fit (about 2 s
+    of root finding, kept per process) is done only when it is the GC (or not given)."""
+    if controller is not None and controller != "gc":
+        return gains
     return dataclasses.replace(gains, gc=fit_gc_for_lag(gains.gc, tau_s))

@@ -6,7 +6,7 @@ kernels: log the true state, take the measurement (pre-drawn noise through
 :func:`dynamics.kernels.noisy_state`), pick the delayed sample, run the controller's whole
 update (:func:`flightstack.control.kernels.hc_update`, ``gc_update`` or ``fc_update``), check
 for divergence, hand the (delayed) command to the rotors and step the plant
-(:func:`dynamics.kernels.plant_step`) ``sub`` times.  Nothing of a law lives here: a change to
+(:func:`dynamics.kernels.plant_steps`, ``sub`` steps).  Nothing of a law lives here: a change to
 a law is a change to its kernel, which the controller classes call too, and a test holds this
 loop to the Python one (:mod:`tests.integration.test_engines`).
 
@@ -22,7 +22,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from dynamics.kernels import _rot_xyzw, noisy_state, plant_step
+from dynamics.kernels import _rot_xyzw, noisy_state, plant_steps
 from flightstack.control.kernels import fc_update, gc_update, hc_update
 
 Vec = NDArray[Any]  # float arrays; shapes are given in the docstrings
@@ -142,14 +142,11 @@ def fly_chunk(
                 x[:7], x[7:] = q, v
                 return k + 1
         u_rot = U[k - d_cmd] if k >= d_cmd else cmd0
-        for s in range(sub):
-            wind_W = wind[k * sub + s] if windy else wind[0]
-            u_applied = np.empty(n_rot)
-            q, v, on_ground, touch = plant_step(
-                q, v, u_rot, speed, u_applied, motors, A, aero, wind_W, torque_B, body, J_p,
-                J_inv_p, g_W, flags,
-            )  # fmt: skip
-            flags[5] = 1.0 if on_ground else 0.0
+        winds = wind[k * sub : (k + 1) * sub] if windy else wind
+        q, v, _, _, _ = plant_steps(
+            sub, q, v, u_rot, speed, motors, A, aero, winds, torque_B, body, J_p, J_inv_p, g_W,
+            flags,
+        )  # fmt: skip
         k += 1
     x[:7], x[7:] = q, v
     return k

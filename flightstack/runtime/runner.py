@@ -227,7 +227,7 @@ def build_controller(cfg: RunConfig, vehicle: VehicleModel, allocation: Allocati
     """The controller of ``cfg``, sharing ``allocation`` with the plant when given."""
     gains = load_gains(cfg.gains)
     if cfg.protected:  # gains fit for the URDF's motor lag, whether or not this run models it
-        gains = fit_for_lag(gains, lag_time_constant_s(vehicle, cfg.control_hz))
+        gains = fit_for_lag(gains, lag_time_constant_s(vehicle, cfg.control_hz), cfg.controller)
     dt = 1.0 / cfg.control_hz
     opts: dict[str, Any] = {"protection": cfg.protected}
     if cfg.controller.startswith("hc"):

@@ -138,3 +138,30 @@ def test_noise_is_seeded_reproducible_and_has_the_table_variances():
     np.testing.assert_allclose(off.apply(s).p_W, s.p_W)
     with pytest.raises(ValueError, match="p_var_m2"):
         NoiseConfig(p_var_m2=(-1.0, 0.0, 0.0))
+
+
+def test_step_many_is_n_steps_to_the_last_bit(hr01):
+    """The vehicle steps a held command over a control period in one kernel call: the same
+    numbers as step by step, through lift-off, flight in turbulence and a touchdown."""
+    from dynamics.motors import MotorConfig
+    from dynamics.wind import WindConfig
+
+    cfg = SimulatorConfig(
+        motors=MotorConfig(lag=True, saturate=True), ground=True, aero=True,
+        wind=WindConfig((1.0, 0.5, 0.0), "light", altitude_m=2.0), engine="compiled",
+    )  # fmt: skip
+    sims = [Simulator(hr01, cfg, rng=np.random.default_rng(7)) for _ in range(2)]
+    hover = sims[0].allocation.hover_u(hr01.mass_kg, 9.81)
+    for sim in sims:
+        sim.reset(State.at_rest([0.0, 0.0, 0.0]))
+    for u, periods in ((1.3 * hover, 40), (0.5 * hover, 200)):
+        for _ in range(periods):
+            for _ in range(10):
+                sims[0].step(u)
+            sims[1].step_many(u, 10)
+            a, b = sims[0], sims[1]
+            assert np.array_equal(a.q, b.q) and np.array_equal(a.v, b.v)
+            assert np.array_equal(a.motors.speed_hz, b.motors.speed_hz) and a.t_s == b.t_s
+            assert a.on_ground == b.on_ground and np.array_equal(a.u_applied_hz2, b.u_applied_hz2)
+    assert sims[1].touchdown_speed_m_s == sims[0].touchdown_speed_m_s is not None
+    assert sims[1].touchdown_t_s == pytest.approx(sims[0].touchdown_t_s, abs=1e-12)
