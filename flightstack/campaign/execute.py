@@ -132,6 +132,12 @@ def execute(
             file=sys.stderr,
         )
     by_key = {run.key: run for run in todo}
+    if todo and scheduler is None:
+        # compiled (or loaded from the cache) once here, before any worker starts: with a cold
+        # cache every worker would otherwise compile the same kernels at the same time
+        from flightstack.runtime.runner import warm_up
+
+        warm_up()
     bar = tqdm(
         total=len(todo), unit="run", disable=not progress or None, file=sys.stderr, smoothing=0.1
     )
