@@ -378,21 +378,26 @@ def gc_wrench(
     R, R_r = _rot3(q), _rot3(r_q)
     e_p = p - r_p
     e_v = v - r_v
-    RtRr = R.T @ R_r
-    S = RtRr.T - RtRr
-    e_a = 0.5 * np.array([S[2, 1] - S[1, 2], S[0, 2] - S[2, 0], S[1, 0] - S[0, 1]])
-    e_a = 0.5 * e_a
-    e_w = w - RtRr @ r_w
+    M = R.T @ R_r
+    # e_a = 1/2 (1/2 vee(S)), S = M^T - M, element by element (the same operations)
+    e_a = np.empty(3)
+    e_a[0] = 0.5 * (0.5 * ((M[1, 2] - M[2, 1]) - (M[2, 1] - M[1, 2])))
+    e_a[1] = 0.5 * (0.5 * ((M[2, 0] - M[0, 2]) - (M[0, 2] - M[2, 0])))
+    e_a[2] = 0.5 * (0.5 * ((M[0, 1] - M[1, 0]) - (M[1, 0] - M[0, 1])))
+    e_w = M @ r_w
+    for i in range(3):
+        e_w[i] = w[i] - e_w[i]
     v_p = r_a - k[0] * e_p - k[1] * e_v - k[2] * int_e_p
     v_R = r_w_dot - k[3] * e_a - k[4] * e_w - k[5] * int_e_a
-    gz = v_p.copy()
-    gz[2] = v_p[2] + g
-    f_B = m * (R.T @ gz)
+    v_p[2] = v_p[2] + g  # (v_p + g e3)
+    f_B = R.T @ v_p
+    for i in range(3):
+        f_B[i] = m * f_B[i]
     Jw = J @ w
-    cw = np.array(
-        [w[1] * Jw[2] - w[2] * Jw[1], w[2] * Jw[0] - w[0] * Jw[2], w[0] * Jw[1] - w[1] * Jw[0]]
-    )
-    tau_B = J @ v_R + cw
+    tau_B = J @ v_R
+    tau_B[0] += w[1] * Jw[2] - w[2] * Jw[1]
+    tau_B[1] += w[2] * Jw[0] - w[0] * Jw[2]
+    tau_B[2] += w[0] * Jw[1] - w[1] * Jw[0]
     return f_B, tau_B, e_p, e_a
 
 
