@@ -8,6 +8,7 @@ from the loader lets both import it without importing each other.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -114,7 +115,11 @@ class VehicleModel:
 
     @property
     def max_speed_hz(self) -> Vec:
-        """Per-rotor speed limits [rev/s]."""
+        """Per-rotor speed limits [rev/s] (a fresh array: callers may change it)."""
+        return self._max_speed_hz.copy()
+
+    @functools.cached_property
+    def _max_speed_hz(self) -> Vec:
         return np.array([r.max_speed_hz for r in self.rotors])
 
     def with_turning_directions_flipped(self) -> VehicleModel:

@@ -29,7 +29,6 @@ from typing import Any
 
 import numpy as np
 import scipy.linalg
-import scipy.signal
 from numpy.typing import NDArray
 
 Vec = NDArray[Any]
@@ -109,6 +108,8 @@ class Wind:
             sigma, L = dryden_parameters(config.turbulence, config.altitude_m)
             V = max(float(np.linalg.norm(mean)), MIN_ADVECTION_M_S)
             for num, den in dryden_filters(sigma, L, V):
+                import scipy.signal  # here: 0.7 s to import, paid only by turbulent flights
+
                 A, B, C, D, _ = scipy.signal.cont2discrete(
                     scipy.signal.tf2ss(num, den), dt_s, method="zoh"
                 )
