@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import errno
 import hashlib
+import os
 import select
 import socket
 import struct
@@ -326,6 +327,31 @@ def load_signing_key(path: str | Path) -> bytes:
     return hashlib.sha256(text.encode("utf-8")).digest()
 
 
+def wait_any(objs: list[Any], timeout_s: float, spin_s: float = 0.0) -> list[Any]:
+    """The readable ones of ``objs`` (sockets, endpoints) within ``timeout_s``.
+
+    With ``spin_s`` > 0 it first polls for up to ``spin_s``, yielding the CPU between polls
+    (``sched_yield``), then blocks in ``select`` for the rest.  Two processes that take turns
+    (lockstep) each otherwise fall asleep at every turn and wake on a cold core: on this
+    project's 2-core machine a bare UDP ping-pong with ~90 µs of Python on each side costs
+    ~490 µs a turn with ``select`` and ~200 µs polling, and the yield keeps it so when more
+    processes than cores share the machine (a pure busy-wait then takes ~3.8 ms).
+    """
+    timeout_s = max(0.0, timeout_s)
+    if spin_s > 0.0 and timeout_s > 0.0:
+        end = time.perf_counter() + min(spin_s, timeout_s)
+        while True:
+            ready, _, _ = select.select(objs, [], [], 0.0)
+            if ready:
+                return ready
+            if time.perf_counter() >= end:
+                break
+            os.sched_yield()
+        timeout_s = max(0.0, timeout_s - spin_s)
+    ready, _, _ = select.select(objs, [], [], timeout_s)
+    return ready
+
+
 class MavEndpoint:
     """A MAVLink 2 endpoint over one transport.
 
@@ -359,6 +385,9 @@ class MavEndpoint:
         self._sink = _Sink()
         self._mav = mavlink2.MAVLink(self._sink, srcSystem=system, srcComponent=component)
         self._mav.robust_parsing = True
+        # > 0: wait for a message by polling (and yielding the CPU) this long before blocking
+        # (see wait_any); set by the lockstep loops, where the two processes take turns
+        self.spin_s = 0.0
         if signing_key is not None:
             if len(signing_key) != 32:
                 raise LinkError(f"a MAVLink 2 signing key has 32 bytes, got {len(signing_key)}")
@@ -489,8 +518,7 @@ class MavEndpoint:
 
     def wait_readable(self, timeout_s: float) -> bool:
         assert self._transport is not None, "open() first"
-        r, _, _ = select.select([self._transport], [], [], max(0.0, timeout_s))
-        return bool(r)
+        return bool(wait_any([self._transport], timeout_s, self.spin_s))
 
     def poll(self, timeout_s: float = 0.0) -> list[Any]:
         """Messages from the peer system that arrived within ``timeout_s`` (0: no waiting)."""

@@ -24,7 +24,6 @@ import gc
 import json
 import math
 import resource
-import select
 import signal
 import sys
 import time
@@ -48,7 +47,7 @@ from dynamics.vehicle import VehicleModel, default_urdf_path, load_vehicle
 from dynamics.wind import WindConfig
 from mavlink_bridge import codec
 from mavlink_bridge.clock import GcWatch
-from mavlink_bridge.link import LinkError, MavEndpoint, load_signing_key
+from mavlink_bridge.link import LinkError, MavEndpoint, load_signing_key, wait_any
 from mavlink_bridge.px4 import telemetry as tm
 from mavlink_bridge.px4.airframe import airframe_values, mav_type
 from mavlink_bridge.px4.commander import COMMANDER_COMMANDS, Commander
@@ -161,6 +160,8 @@ class _Link:
         self.param_queue: deque[str] = deque()
 
 
+# lockstep: how long the vehicle polls for the stack's answer before it blocks (link.wait_any)
+LOCKSTEP_SPIN_S = 0.002
 # lockstep: with no answer for this long (wall clock), the last sample is sent again; half the
 # stack's default odometry timeout (0.2 s), so that one lost sample does not stop the stack
 LOCKSTEP_RESEND_S = 0.1
@@ -963,6 +964,8 @@ class SimulatedVehicle:
                 if due is not None:
                     timeout = min(timeout, due - now)
             ticked = False
+            for ep in eps:  # in lockstep the two processes take turns: poll, then block
+                ep.spin_s = LOCKSTEP_SPIN_S if lock else 0.0
             msgs = _poll_all(self.links, eps, max(0.0, timeout))
             for link, msg in msgs:
                 try:
@@ -1089,7 +1092,7 @@ def _poll_all(
     if len(links) == 1:
         return [(links[0], m) for m in eps[0].poll(timeout_s)]
     if timeout_s > 0:
-        select.select(eps, [], [], timeout_s)
+        wait_any(eps, timeout_s, eps[0].spin_s)
     out: list[tuple[_Link, Any]] = []
     for link, ep in zip(links, eps):
         out.extend((link, m) for m in ep.poll(0.0))

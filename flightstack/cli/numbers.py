@@ -154,3 +154,5 @@ SIM_RATE_HZ = Number(float, low=1.0, high=20000.0)  # RunConfig's range
 SEED = Number(int, low=0)
 COUNT = Number(int, low=1)
 RT_PRIORITY = Number(int, low=0, high=99)
+SPIN_WAIT_MS = Number(float, low=0.0, high=10.0)  # offboard --spin-wait-ms
+PRESTREAM_S = Number(float, low=0.05, high=10.0)  # offboard --prestream-s

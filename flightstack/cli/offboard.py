@@ -16,7 +16,7 @@ from flightstack.cli.common import (
     request_realtime,
     result_json,
 )
-from flightstack.cli.numbers import POSITIVE, RATE_HZ
+from flightstack.cli.numbers import POSITIVE, PRESTREAM_S, RATE_HZ, SPIN_WAIT_MS
 
 NAME = "offboard"
 
@@ -40,6 +40,20 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--heartbeat-timeout-s", type=POSITIVE, default=10.0)
     p.add_argument(
         "--odometry-timeout-s", type=POSITIVE, default=0.2, help="stop when odometry is older"
+    )
+    p.add_argument(
+        "--prestream-s",
+        type=PRESTREAM_S,
+        default=1.0,
+        help="stream idle setpoints this long before asking for OFFBOARD (PX4 enters OFFBOARD "
+        "only while setpoints stream; 0.05-10 s, default 1)",
+    )
+    p.add_argument(
+        "--spin-wait-ms",
+        type=SPIN_WAIT_MS,
+        default=0.0,
+        help="poll this long for odometry before blocking (0-10 ms; for a --lockstep vehicle: "
+        "the turns get faster; in real time it costs CPU)",
     )
     p.add_argument("--no-land", action="store_true", help="do not command a landing at the end")
     p.add_argument(
@@ -92,6 +106,8 @@ def run(args: argparse.Namespace) -> int:
             log_dir=str(args.log) if args.log else None,
             heartbeat_timeout_s=args.heartbeat_timeout_s,
             odometry_timeout_s=args.odometry_timeout_s,
+            spin_wait_s=args.spin_wait_ms / 1000.0,
+            prestream_s=args.prestream_s,
             land_at_end=not args.no_land,
             urdf=str(args.urdf),
             signing_key=str(args.signing_key) if args.signing_key else None,

@@ -86,10 +86,15 @@ class OffboardConfig:
     prestream_s: float = 1.0  # setpoints streamed before OFFBOARD is asked for (PX4's rule)
     # a vehicle's rotors are bounded and lag: protection on (SPEC section 14) unless asked off
     actuator_protection: bool = True
+    # > 0: wait for odometry by polling this long before blocking (mavlink_bridge.link.wait_any;
+    # for lockstep, where the stack and the vehicle take turns; it costs CPU in real time)
+    spin_wait_s: float = 0.0
 
     def __post_init__(self) -> None:
         if self.setpoint not in ("motors", "attitude"):
             raise ValueError(f"setpoint must be motors or attitude, got {self.setpoint!r}")
+        if not 0.0 <= self.spin_wait_s <= 0.01:
+            raise ValueError(f"spin_wait_s must be in [0, 0.01] s, got {self.spin_wait_s!r}")
 
     def run_config(self) -> RunConfig:
         return RunConfig(
@@ -146,6 +151,7 @@ class OffboardSession:
             tlog=log_dir / "offboard.tlog" if log_dir else None,
             signing_key=load_signing_key(cfg.signing_key) if cfg.signing_key else None,
         )
+        self.ep.spin_s = cfg.spin_wait_s
         self.announce = announce
         nrot = self.vehicle.n_rotors
         self.log = {

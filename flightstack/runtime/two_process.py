@@ -68,6 +68,8 @@ def _port_from(proc: subprocess.Popen, timeout_s: float = 30.0) -> int:
 
 
 LOCKSTEP_ODOMETRY_TIMEOUT_S = 5.0
+LOCKSTEP_SPIN_WAIT_MS = 2.0
+LOCKSTEP_PRESTREAM_S = 0.1
 
 
 def mavlink_flight(
@@ -118,6 +120,12 @@ def mavlink_flight(
             # not running the vehicle for a moment) is not stale odometry
             "--odometry-timeout-s",
             str(LOCKSTEP_ODOMETRY_TIMEOUT_S),
+            # the two processes take turns: poll for the next sample before blocking
+            "--spin-wait-ms",
+            str(LOCKSTEP_SPIN_WAIT_MS),
+            # the simulated vehicle, like PX4's commander, asks for one recent setpoint
+            "--prestream-s",
+            str(LOCKSTEP_PRESTREAM_S),
             *extra,
         ]
     )
