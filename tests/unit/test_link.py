@@ -109,3 +109,24 @@ def test_signing_key_files(tmp_path):
         load_signing_key(empty)
     with pytest.raises(LinkError, match="cannot read"):
         load_signing_key(tmp_path / "missing.key")
+
+
+def test_wait_any_finds_a_datagram_while_polling_and_after_it():
+    import socket
+    import threading
+
+    from mavlink_bridge.link import wait_any
+
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    with rx, tx:
+        rx.bind(("127.0.0.1", 0))
+        assert wait_any([rx], 0.02, spin_s=0.01) == []  # nothing: polls, then blocks, then gives up
+        tx.sendto(b"x", rx.getsockname())
+        assert wait_any([rx], 1.0, spin_s=0.01) == [rx]  # already there: found while polling
+        rx.recv(16)
+        # arriving after the polling time: the blocking select still sees it
+        timer = threading.Timer(0.05, lambda: tx.sendto(b"y", rx.getsockname()))
+        timer.start()
+        assert wait_any([rx], 30.0, spin_s=0.005) == [rx]  # a timeout would give []
+        timer.join()
