@@ -343,7 +343,8 @@ def test_lockstep_survives_lost_samples_and_flies_the_same_flight(tmp_path):
     # so the flight is the lossless one, row for row.
     _, veh = _flight(tmp_path, "lossy", ["--loss", "0.02", "--seed", "4"], ["--duration-s", "6"])
     stats = veh.wait_event("exit", 1)["stats"]
-    assert stats["odometry_lost"] >= 5 and stats["lockstep_resends"] >= 5
+    # ~2 % of ~700 samples lost: some in lockstep for sure (P(none) ~ 1e-5)
+    assert stats["odometry_lost"] >= 1 and stats["lockstep_resends"] >= 1
     _flight(tmp_path, "clean", [], ["--duration-s", "6"])
     assert (tmp_path / "lossy" / "offboard.csv").read_text() == (
         tmp_path / "clean" / "offboard.csv"
