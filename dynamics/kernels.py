@@ -47,72 +47,28 @@ def _rot_xyzw(x: float, y: float, z: float, w: float) -> Vec:
 
 @njit(cache=True)
 def free_flyer_accel(q: Vec, v: Vec, wrench: Vec, m: float, J: Vec, J_inv: Vec, g_W: Vec) -> Vec:
-    """``pin.aba`` of the one-body free-flyer: ``q = [p, quat_xyzw]``, ``v = [v_B, w_B]``."""
-    R = _rot_xyzw(q[3], q[4], q[5], q[6])
-    vx, vy, vz, wx, wy, wz = v[0], v[1], v[2], v[3], v[4], v[5]
-    a = np.empty(6)
-    for i in range(3):
-        a[i] = wrench[i] / m + R[0, i] * g_W[0] + R[1, i] * g_W[1] + R[2, i] * g_W[2]
-    a[0] -= wy * vz - wz * vy
-    a[1] -= wz * vx - wx * vz
-    a[2] -= wx * vy - wy * vx
-    jw0 = J[0, 0] * wx + J[0, 1] * wy + J[0, 2] * wz
-    jw1 = J[1, 0] * wx + J[1, 1] * wy + J[1, 2] * wz
-    jw2 = J[2, 0] * wx + J[2, 1] * wy + J[2, 2] * wz
-    t0 = wrench[3] - (wy * jw2 - wz * jw1)
-    t1 = wrench[4] - (wz * jw0 - wx * jw2)
-    t2 = wrench[5] - (wx * jw1 - wy * jw0)
-    for i in range(3):
-        a[3 + i] = J_inv[i, 0] * t0 + J_inv[i, 1] * t1 + J_inv[i, 2] * t2
-    return a
-
-
-@njit(cache=True)
-def se3_integrate(q: Vec, dq: Vec) -> Vec:
-    """``pin.integrate`` on the free-flyer: ``q (+) dq = q exp6(dq)`` (body-frame twist)."""
-    ux, uy, uz, wx, wy, wz = dq[0], dq[1], dq[2], dq[3], dq[4], dq[5]
-    th2 = wx * wx + wy * wy + wz * wz
-    th = math.sqrt(th2)
-    if th < 1e-6:  # series of (1 - cos t)/t^2, (t - sin t)/t^3, sin(t/2)/t
-        b = 0.5 - th2 / 24.0
-        c = 1.0 / 6.0 - th2 / 120.0
-        s_half = 0.5 - th2 / 48.0
-    else:
-        b = (1.0 - math.cos(th)) / th2
-        c = (th - math.sin(th)) / (th2 * th)
-        s_half = math.sin(0.5 * th) / th
-    # V(w) u = u + b (w x u) + c (w x (w x u))
-    cx, cy, cz = wy * uz - wz * uy, wz * ux - wx * uz, wx * uy - wy * ux
-    ccx, ccy, ccz = wy * cz - wz * cy, wz * cx - wx * cz, wx * cy - wy * cx
-    tx = ux + b * cx + c * ccx
-    ty = uy + b * cy + c * ccy
-    tz = uz + b * cz + c * ccz
-    x, y, z, w = q[3], q[4], q[5], q[6]
-    R = _rot_xyzw(x, y, z, w)
-    out = np.empty(7)
-    out[0] = q[0] + R[0, 0] * tx + R[0, 1] * ty + R[0, 2] * tz
-    out[1] = q[1] + R[1, 0] * tx + R[1, 1] * ty + R[1, 2] * tz
-    out[2] = q[2] + R[2, 0] * tx + R[2, 1] * ty + R[2, 2] * tz
-    # q_new = q * exp(w / 2) (Hamilton product, xyzw storage), then normalised
-    ew, ex, ey, ez = math.cos(0.5 * th), s_half * wx, s_half * wy, s_half * wz
-    nw = w * ew - x * ex - y * ey - z * ez
-    nx = w * ex + x * ew + y * ez - z * ey
-    ny = w * ey - x * ez + y * ew + z * ex
-    nz = w * ez + x * ey - y * ex + z * ew
-    n = math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
-    out[3], out[4], out[5], out[6] = nx / n, ny / n, nz / n, nw / n
+    """``pin.aba`` of the one-body free-flyer: ``q = [p, quat_xyzw]``, ``v = [v_B, w_B]``
+    (:func:`_accel_t` on arrays)."""
+    a = _accel_t(
+        (q[0], q[1], q[2], q[3], q[4], q[5], q[6]), (v[0], v[1], v[2], v[3], v[4], v[5]),
+        wrench, m, J, J_inv, g_W,
+    )  # fmt: skip
+    out = np.empty(6)
+    for i in range(6):
+        out[i] = a[i]
     return out
 
 
 @njit(cache=True)
-def _bracket(a: Vec, b: Vec) -> Vec:
-    out = np.empty(6)
-    out[0] = a[4] * b[2] - a[5] * b[1] + a[1] * b[5] - a[2] * b[4]
-    out[1] = a[5] * b[0] - a[3] * b[2] + a[2] * b[3] - a[0] * b[5]
-    out[2] = a[3] * b[1] - a[4] * b[0] + a[0] * b[4] - a[1] * b[3]
-    out[3] = a[4] * b[5] - a[5] * b[4]
-    out[4] = a[5] * b[3] - a[3] * b[5]
-    out[5] = a[3] * b[4] - a[4] * b[3]
+def se3_integrate(q: Vec, dq: Vec) -> Vec:
+    """``pin.integrate`` on the free-flyer: ``q (+) dq = q exp6(dq)`` (body-frame twist;
+    :func:`_integrate_t` on arrays)."""
+    r = _integrate_t(
+        (q[0], q[1], q[2], q[3], q[4], q[5], q[6]), (dq[0], dq[1], dq[2], dq[3], dq[4], dq[5])
+    )
+    out = np.empty(7)
+    for i in range(7):
+        out[i] = r[i]
     return out
 
 

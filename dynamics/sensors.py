@@ -14,7 +14,6 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from dynamics.frames import euler_zyx_from_quat, quat_from_euler_zyx
 from dynamics.state import State
 
 Vec = NDArray[Any]  # float arrays; shapes are given in the docstrings
@@ -83,14 +82,3 @@ class MeasurementNoise:
                 np.asarray(state.q_WB, dtype=float), np.asarray(state.w_B, dtype=float), n,
             )
         )  # fmt: skip
-
-    def apply_python(self, state: State) -> State:
-        """:meth:`apply` in :mod:`dynamics.frames`' Python (the reference a test holds it to)."""
-        n = self.rng.standard_normal(12) * self._std
-        rpy = euler_zyx_from_quat(state.q_WB) + n[3:6]
-        return State(
-            state.p_W + n[0:3],
-            state.v_W + n[6:9],
-            quat_from_euler_zyx(rpy),
-            state.w_B + n[9:12],
-        )

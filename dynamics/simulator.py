@@ -127,11 +127,13 @@ class Simulator:
         self._model, self._data = self.body.model, self.body.data
         self.aero = RotorAero(vehicle) if self.config.aero else None
         self._kernel: Any = None
+        self.kernel_args: dict[str, Vec] = {}
         if self.config.engine == "compiled":
             from dynamics.kernels import plant_step
 
             self._kernel = plant_step
-            self._kernel_args = self.kernel_arrays()
+            # the packed arrays of plant_step, built once (the compiled loop uses them too)
+            self.kernel_args = self.kernel_arrays()
         self.wind = (
             Wind(self.config.wind, self.config.dt_s, rng or np.random.default_rng(0))
             if self.config.wind.active
@@ -268,7 +270,7 @@ class Simulator:
             return
         from dynamics.kernels import plant_steps
 
-        k = self._kernel_args
+        k = self.kernel_args
         winds = np.zeros((1, 3))
         if self.wind is not None:
             winds = np.array([self.wind.step() for _ in range(n)])
@@ -289,7 +291,7 @@ class Simulator:
 
     def _kernel_step(self, u_cmd_hz2: Vec) -> None:
         """The compiled engine's step: everything of :meth:`step` in one kernel."""
-        k = self._kernel_args
+        k = self.kernel_args
         if self.wind is not None:
             self.wind_W = self.wind.step()
         k["flags"][5] = self.on_ground

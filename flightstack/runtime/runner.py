@@ -335,6 +335,15 @@ def run_closed_loop(
 Flight = tuple[int, "str | None"]  # periods flown, divergence message
 
 
+def _loop_shape(cfg: RunConfig, log: dict[str, Vec]) -> tuple[int, float, int, int, int]:
+    """(periods, control period, physics steps per period, measurement delay, command delay):
+    the delays in whole control periods; the controller sees the sample taken ``d_meas``
+    periods ago, the rotors get the command given ``d_cmd`` periods ago."""
+    sub = int(round(cfg.physics_hz / cfg.control_hz))
+    d_meas, d_cmd = cfg.delay_periods("delay_ms"), cfg.delay_periods("command_delay_ms")
+    return len(log["p"]), 1.0 / cfg.control_hz, sub, d_meas, d_cmd
+
+
 def _fly_python(
     cfg: RunConfig,
     sim: Simulator,
@@ -345,12 +354,7 @@ def _fly_python(
     progress: Callable[[float], None] | None,
 ) -> Flight:
     """The loop in Python: the reference (the Pinocchio engine), and every option."""
-    n = len(log["p"])
-    dt = 1.0 / cfg.control_hz
-    sub = int(round(cfg.physics_hz / cfg.control_hz))
-    # transport delays in whole control periods: the controller sees the sample taken
-    # ``d_meas`` periods ago; the rotors get the command given ``d_cmd`` periods ago
-    d_meas, d_cmd = cfg.delay_periods("delay_ms"), cfg.delay_periods("command_delay_ms")
+    n, dt, sub, d_meas, d_cmd = _loop_shape(cfg, log)
     samples: deque[State] = deque(maxlen=d_meas + 1)
     commands: deque[Vec] = deque([sim.motors_command0()] * d_cmd, maxlen=d_cmd + 1)
     px4 = _Px4Path(cfg, sim.vehicle, sim) if cfg.setpoint == "attitude" else None
@@ -404,17 +408,14 @@ def _fly_compiled(
     left its states."""
     from flightstack.runtime import kernels as lk
 
-    n = len(log["p"])
-    dt = 1.0 / cfg.control_hz
-    sub = int(round(cfg.physics_hz / cfg.control_hz))
-    d_meas, d_cmd = cfg.delay_periods("delay_ms"), cfg.delay_periods("command_delay_ms")
+    n, dt, sub, d_meas, d_cmd = _loop_shape(cfg, log)
     draws = np.zeros((1, 1))
     if noise is not None:  # the draws the Python loop takes, in its order: row k + 1 for k
         draws = np.vstack([np.zeros((1, 12)), noise.rng.standard_normal((n, 12)) * noise.std])
     wind = np.zeros((1, 3))
     if sim.wind is not None:  # the wind does not depend on the state: drawn ahead, in order
         wind = np.array([sim.wind.step() for _ in range(n * sub)])
-    pk = sim.kernel_arrays()
+    pk = sim.kernel_args  # the compiled engine's own arrays (flags[5] kept in place)
     pk["flags"][5] = sim.on_ground
     plant = tuple(pk[key] for key in ("motors", "A", "aero", "torque_B", "body", "J", "J_inv"))
     plant = (*plant, pk["g_W"], pk["flags"])

@@ -108,6 +108,7 @@ def test_warm_up_compiles_every_kernel_the_flights_call():
 
 def test_the_noise_kernel_is_the_python_noise_to_the_last_bit(hr01):
     from dynamics.sensors import MeasurementNoise, NoiseConfig
+    from tests.reference.noise_python import apply_python
 
     compiled = MeasurementNoise(NoiseConfig(), np.random.default_rng(3))
     python = MeasurementNoise(NoiseConfig(), np.random.default_rng(3))
@@ -117,7 +118,7 @@ def test_the_noise_kernel_is_the_python_noise_to_the_last_bit(hr01):
         q = rng.normal(size=4)
         q /= np.linalg.norm(q)
         a = compiled.apply(State(p, v, q, w))
-        b = python.apply_python(State(p, v, q, w))
+        b = apply_python(python, State(p, v, q, w))
         for name in ("p_W", "v_W", "q_WB", "w_B"):
             assert np.array_equal(getattr(a, name), getattr(b, name)), name
 
