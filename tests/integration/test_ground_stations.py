@@ -115,6 +115,7 @@ def test_a_loss_counts_only_when_the_kernel_did_not_drop_it():
     with rx, tx:
         rx.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
         rx.bind(("127.0.0.1", 0))
+        tx.bind(("127.0.0.1", 0))
         for _ in range(200):  # nobody reads: the kernel drops most of them
             tx.sendto(bytes(200), rx.getsockname())
     _assert_no_loss_but_the_readers(line, before)

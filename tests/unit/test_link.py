@@ -121,6 +121,7 @@ def test_wait_any_finds_a_datagram_while_polling_and_after_it():
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     with rx, tx:
         rx.bind(("127.0.0.1", 0))
+        tx.bind(("127.0.0.1", 0))
         assert wait_any([rx], 0.02, spin_s=0.01) == []  # nothing: polls, then blocks, then gives up
         tx.sendto(b"x", rx.getsockname())
         assert wait_any([rx], 1.0, spin_s=0.01) == [rx]  # already there: found while polling
