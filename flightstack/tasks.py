@@ -13,12 +13,18 @@ turns that into ``q_r, w_r, w_r_dot`` under one of the ``reference_derivatives``
     Each step passes a critically damped second-order prefilter (natural frequency
     ``smooth_wn_rad_s``); errors are measured against the filtered reference.
 
+``numeric`` takes an optional filter, ``derivative_filter_hz``: each backward difference then
+passes a first-order low-pass (corner ``f``), the discrete form of the filtered derivative
+``c s / (s + c)``, c = 2 pi f, that a Simulink model gets from a Derivative block followed by a
+filter; the reference ``q_r`` itself keeps its steps.
+
 Everything is vectorised over time so a closed loop samples its whole reference at once.
 """
 
 from __future__ import annotations
 
 import csv
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,7 +35,7 @@ import tomllib
 from numpy.typing import ArrayLike, NDArray
 from scipy.interpolate import BPoly
 
-from dynamics.frames import quat_conj, quat_from_euler_zyx, quat_mul
+from dynamics.frames import quat_from_euler_zyx
 from dynamics.state import State
 from flightstack.reference import Reference
 
@@ -358,6 +364,21 @@ def make_task(
     )
 
 
+def shift_steps(task: Task, shift_s: float) -> Task:
+    """The task with every attitude step moved by ``shift_s`` [s] (later when positive)."""
+    if not math.isfinite(shift_s):
+        raise TaskError(f"step shift must be finite, got {shift_s!r}")
+    if shift_s == 0.0 or not task.steps.times_s:
+        return task
+    times = tuple(t + shift_s for t in task.steps.times_s)
+    if times[0] <= 0.0 or times[-1] >= task.duration_s:
+        raise TaskError(
+            f"a step shift of {shift_s:g} s moves steps out of (0, {task.duration_s:g}) s: "
+            f"the steps are at {', '.join(f'{t:g}' for t in task.steps.times_s)} s"
+        )
+    return dataclasses.replace(task, steps=Steps(times, task.steps.jumps_rad))
+
+
 # --- attitude references ------------------------------------------------------------------
 
 
@@ -413,15 +434,48 @@ def _quats(delta: Vec) -> Vec:
 
 
 def _body_rate_from_quats(q_prev: Vec, q_now: Vec, dt: float) -> Vec:
-    out = np.zeros((len(q_now), 3))
-    for k in range(len(q_now)):
-        e = quat_mul(quat_conj(q_prev[k]), q_now[k])
-        if e[0] < 0:
-            e = -e
-        angle = 2.0 * math.atan2(float(np.linalg.norm(e[1:])), e[0])
-        nrm = float(np.linalg.norm(e[1:]))
-        out[k] = (angle / dt) * (e[1:] / nrm) if nrm > 1e-15 else 2.0 * e[1:] / dt
-    return out
+    """Row-wise body rate that turns ``q_prev`` into ``q_now`` in ``dt``: the rotation vector of
+    ``q_prev^-1 q_now`` (shortest way) over ``dt``."""
+    pw, px, py, pz = (q_prev[:, i] for i in range(4))
+    qw, qx, qy, qz = (q_now[:, i] for i in range(4))
+    # conj(p) * q, the Hamilton product of dynamics.frames.quat_mul written out per component
+    e = np.column_stack(
+        [
+            pw * qw + px * qx + py * qy + pz * qz,
+            pw * qx - px * qw - py * qz + pz * qy,
+            pw * qy + px * qz - py * qw - pz * qx,
+            pw * qz - px * qy + py * qx - pz * qw,
+        ]
+    )
+    e[e[:, 0] < 0] *= -1.0
+    nrm = np.linalg.norm(e[:, 1:], axis=1)
+    angle = 2.0 * np.arctan2(nrm, e[:, 0])
+    safe = np.where(nrm > 1e-15, nrm, 1.0)
+    return np.where(
+        (nrm > 1e-15)[:, None],
+        (angle / dt)[:, None] * (e[:, 1:] / safe[:, None]),
+        2.0 * e[:, 1:] / dt,
+    )
+
+
+def check_reference_options(
+    policy: str, smooth_wn_rad_s: float, derivative_filter_hz: float
+) -> None:
+    """Refuse a reference-derivative policy or constant that :class:`ReferenceSampler` can't use."""
+    if policy not in REFERENCE_POLICIES:
+        raise TaskError(
+            f"reference_derivatives must be one of {REFERENCE_POLICIES}, got {policy!r}"
+        )
+    if not (math.isfinite(smooth_wn_rad_s) and smooth_wn_rad_s > 0):
+        raise TaskError(f"smooth_wn_rad_s must be positive, got {smooth_wn_rad_s!r}")
+    f = derivative_filter_hz
+    if not (math.isfinite(f) and f >= 0):
+        raise TaskError(f"derivative_filter_hz must be >= 0, got {f!r}")
+    if f > 0 and policy != "numeric":
+        raise TaskError(
+            "derivative_filter_hz filters the numeric policy's differences: "
+            f"use reference_derivatives numeric (got {policy!r})"
+        )
 
 
 @dataclass(frozen=True)
@@ -437,20 +491,20 @@ class ReferenceSampler:
         Control period: the backward-difference step of ``numeric``.
     smooth_wn_rad_s : float
         Natural frequency of the ``smooth`` prefilter [rad/s].
+    derivative_filter_hz : float
+        ``numeric`` only: corner of the first-order filter on each backward difference [Hz];
+        0 (default) leaves the differences raw.  With a filter, :meth:`sample` takes the
+        uniform grid ``k * dt_s`` from 0 (a filter has a history).
     """
 
     task: Task
     policy: str = "exact"
     dt_s: float = 1e-3
     smooth_wn_rad_s: float = 10.0
+    derivative_filter_hz: float = 0.0
 
     def __post_init__(self) -> None:
-        if self.policy not in REFERENCE_POLICIES:
-            raise TaskError(
-                f"reference_derivatives must be one of {REFERENCE_POLICIES}, got {self.policy!r}"
-            )
-        if not (self.smooth_wn_rad_s > 0 and math.isfinite(self.smooth_wn_rad_s)):
-            raise TaskError(f"smooth_wn_rad_s must be positive, got {self.smooth_wn_rad_s!r}")
+        check_reference_options(self.policy, self.smooth_wn_rad_s, self.derivative_filter_hz)
 
     def sample(self, t: Vec) -> dict[str, Vec]:
         """Arrays ``p, v, a, j, s`` (N, 3), ``q`` (N, 4), ``w, w_dot`` (N, 3) at times ``t``."""
@@ -465,13 +519,40 @@ class ReferenceSampler:
             q2 = _quats(_euler(self.task, t - 2 * self.dt_s, None)[0])
             w_now = _body_rate_from_quats(q1, out["q"], self.dt_s)
             w_prev = _body_rate_from_quats(q2, q1, self.dt_s)
-            out["w"], out["w_dot"] = w_now, (w_now - w_prev) / self.dt_s
+            if self.derivative_filter_hz > 0:
+                out["w"], out["w_dot"] = self._filtered(t, w_now)
+            else:
+                out["w"], out["w_dot"] = w_now, (w_now - w_prev) / self.dt_s
         else:
             out["w"], out["w_dot"] = euler_rates_to_body(delta, d1, d2)
         return out
 
+    def _filtered(self, t: Vec, w_raw: Vec) -> tuple[Vec, Vec]:
+        """The filtered derivative chain: ``w`` = low-pass of the angle differences, ``w_dot``
+        = low-pass of the differences of that ``w`` (each filter starts at its first input)."""
+        from scipy.signal import lfilter
+
+        k = np.rint(t / self.dt_s)
+        if t.size and (
+            k[0] != 0 or np.any(np.abs(t - k * self.dt_s) > 1e-9) or np.any(np.diff(k) != 1)
+        ):
+            raise TaskError(
+                "a filtered numeric derivative samples the control grid k * dt_s from 0 on"
+            )
+        a = math.exp(-2.0 * math.pi * self.derivative_filter_hz * self.dt_s)
+
+        def low_pass(x: Vec) -> Vec:
+            return lfilter([1.0 - a], [1.0, -a], x, axis=0, zi=a * x[:1])[0]
+
+        w = low_pass(w_raw)
+        d = np.diff(w, axis=0, prepend=w[:1]) / self.dt_s
+        return w, low_pass(d)
+
     def at(self, t_s: float) -> Reference:
         """The reference at one time."""
+        if self.derivative_filter_hz > 0:  # a filter's output depends on its history
+            k = int(round(t_s / self.dt_s))
+            return reference_row(self.sample(np.arange(k + 1) * self.dt_s), k)
         s = self.sample(np.array([t_s]))
         return reference_row(s, 0)
 

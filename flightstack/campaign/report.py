@@ -16,6 +16,8 @@ import numpy as np
 
 from flightstack.campaign.actuators import section as actuator_section
 from flightstack.campaign.gazebo import section as gazebo_section
+from flightstack.campaign.identify import IDENTIFIED
+from flightstack.campaign.identify_report import section as identify_section
 from flightstack.campaign.plan import (
     ACTUATOR_GROUP,
     GAZEBO_GROUP,
@@ -48,6 +50,9 @@ class Lookup:
 
     def planned(self, group: str, row: str, policy: str) -> bool:
         return any(g == group and r == row and p == policy for (g, r, p, _) in self.index)
+
+    def group_planned(self, group: str, policy: str) -> bool:
+        return any(g == group and p == policy for (g, _, p, _) in self.index)
 
     def values(self, group: str, row: str, policy: str, col: str) -> list[float]:
         out = []
@@ -100,6 +105,8 @@ def _table(
         if tv is not None:
             lines.append(f"| {row.label} | thesis | " + " | ".join(f"{x:.7g}" for x in tv) + " |")
         for p in policies:
+            if not look.planned(group.name, row.thesis_key, p):
+                continue
             cells = []
             for c in cols:
                 col = "omega_norm_rad_s" if (physics_u and c == "u_norm_hz") else c
@@ -254,6 +261,8 @@ def _claims() -> list[Claim]:
 def _verdicts(look: Lookup, claim: Claim, policies: tuple[str, ...]) -> list[str]:
     lines = [f"- {claim.text}"]
     for p in policies:
+        if not look.group_planned(claim.group, p):
+            continue
         try:
             ok, why = claim.decide(look, p)
             mark = "reproduced" if ok else "not reproduced"
@@ -320,6 +329,17 @@ def _replays(group: Any, results: dict[str, dict[str, Any]], index, out: Path) -
     return made
 
 
+def _copy_figure(identified: dict[str, Any], out: Path) -> str | None:
+    """The search's figure, copied beside the report when it lies beside its json."""
+    import shutil
+
+    src = Path(identified.get("path", "")).parent / "fig_identify.png"
+    if not src.is_file():
+        return None
+    shutil.copyfile(src, out / src.name)
+    return src.name
+
+
 def write_csv(results: dict[str, dict[str, Any]], runs, path: Path) -> None:
     from flightstack.runtime.runner import RunConfig
 
@@ -371,8 +391,12 @@ def write_report(
     quick: bool,
     seeds: int,
     policies: tuple[str, ...] = REFERENCE_POLICIES,
+    identified: dict[str, Any] | None = None,
 ) -> Path:
     """``report.md``, ``kpis.csv`` and the figures in ``out``.
+
+    ``identified``: a setup search's result (``identified.json``): its best setup is the
+    policy ``identified`` of the numerical tables, and its section goes into the report.
 
     The report depends on the results only (no wall time), so a campaign resumed from its
     store writes the same report as one that ran through."""
@@ -401,6 +425,16 @@ def write_report(
         "Noisy rows are mean ± standard deviation over the seeds.",
         "",
     ]
+    standard = tuple(p for p in policies if p != IDENTIFIED)
+    if identified is not None and identified.get("best"):
+        b = identified["best"][0]
+        lines += [
+            f"`{IDENTIFIED}`: the best setup of a search over the thesis' unknown Simulink setup "
+            f"({identified.get('path', 'identified.json')}; score {b['score']:.3f} decades against "
+            f"Tables {', '.join(identified['tables'])}): {b['described']}. It is a fourth column of "
+            "the numerical tables (4.3–4.16) and their claims; its section closes the report.",
+            "",
+        ]
     claims = _claims()
     for group in thesis_groups():
         lines += [f"## {group.name}", ""]
@@ -409,13 +443,13 @@ def write_report(
                 functools.partial(look.mean, group.name),
                 functools.partial(look.errors, group.name),
                 functools.partial(look.planned, group.name),
-                policies,
+                standard,
                 out,
                 quick,
             )
             continue
         if group.name == GAZEBO_GROUP:
-            lines += gazebo_section(functools.partial(look.mean, group.name), policies, out)
+            lines += gazebo_section(functools.partial(look.mean, group.name), standard, out)
             continue
         physics = group.kpi_table == "4.18"
         if group.kpi_table:
@@ -437,6 +471,8 @@ def write_report(
             for c in mine:
                 lines += _verdicts(look, c, policies)
             lines.append("")
+    if identified is not None:
+        lines += identify_section(identified, 2, _copy_figure(identified, out))
     if failed:
         lines += ["## Failed runs", ""] + [f"- `{r['key']}`: {r['error']}" for r in failed] + [""]
     path = out / "report.md"

@@ -88,9 +88,17 @@ def _file_sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
+# configuration fields added after stores were first written: left out at their default, so
+# that a stored run keeps its key
+LATER_FIELDS = {"derivative_filter_hz": 0.0, "step_shift_s": 0.0}
+
+
 def canonical_config(config: Any, **extra: Any) -> dict[str, Any]:
     """The configuration as plain JSON data, the URDF by content (``urdf_sha256``)."""
     data = dataclasses.asdict(config)
+    for name, default in LATER_FIELDS.items():
+        if name in data and data[name] == default:
+            del data[name]
     urdf = data.pop("urdf", None)
     data["urdf_sha256"] = _file_sha256(Path(urdf) if urdf else default_urdf_path())
     data.update(extra)

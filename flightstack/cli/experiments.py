@@ -1,4 +1,5 @@
-"""``flightstack experiments``: rerun the thesis' validation campaign and write a report."""
+"""``flightstack experiments``: rerun the thesis' validation campaign and write a report
+(``thesis``), or search for the setup that explains the thesis' numbers (``identify``)."""
 
 from __future__ import annotations
 
@@ -8,17 +9,23 @@ import time
 from pathlib import Path
 
 from flightstack.cli.common import UsageError
-from flightstack.cli.numbers import COUNT
+from flightstack.cli.numbers import COUNT, SEED
 
 NAME = "experiments"
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
-    p = sub.add_parser(NAME, help="rerun the thesis' validation campaign and write a report")
-    p.add_argument("campaign", choices=("thesis",))
-    p.add_argument("--out", type=Path, default=Path("runs/thesis"), help="report folder")
+    p = sub.add_parser(
+        NAME,
+        help="rerun the thesis' validation campaign (thesis) or search for the setup that "
+        "explains its numbers (identify)",
+    )
+    p.add_argument("campaign", choices=("thesis", "identify"))
+    p.add_argument("--out", type=Path, default=None, help="report folder (default runs/CAMPAIGN)")
     p.add_argument(
-        "--quick", action="store_true", help="short durations (CI); numbers not comparable"
+        "--quick",
+        action="store_true",
+        help="short durations (CI); numbers not comparable. identify: a small space, enumerated",
     )
     p.add_argument(
         "--seeds", type=COUNT, default=1, help="seeds per noisy run (mean ± std in the report)"
@@ -46,10 +53,98 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument(
         "--rerun-failed", action="store_true", help="fly again the runs the store holds as failed"
     )
+    p.add_argument(
+        "--setup",
+        type=Path,
+        default=None,
+        help="thesis: an identified.json of `experiments identify`; its best setup becomes a "
+        "fourth column (`identified`) of the numerical tables and claims",
+    )
+    g = p.add_argument_group("identify")
+    g.add_argument(
+        "--budget",
+        type=COUNT,
+        default=None,
+        help="setups to score (default 200; --quick 18), then a one-at-a-time sensitivity scan",
+    )
+    g.add_argument(
+        "--tables",
+        default="4.3,4.4,4.10,4.11",
+        help="thesis tables to fit (in-process numerical tables 4.3-4.16)",
+    )
+    g.add_argument("--seed", type=SEED, default=0, help="the sampler's seed")
+    g.add_argument(
+        "--sampler",
+        choices=("auto", "tpe", "exhaustive"),
+        default="auto",
+        help="auto: every setup when the space holds no more than the budget, else Optuna TPE",
+    )
+    g.add_argument(
+        "--no-sensitivity", action="store_true", help="skip the one-at-a-time scan after the search"
+    )
     return p
 
 
 def run(args: argparse.Namespace) -> int:
+    args.out = args.out or Path("runs") / args.campaign
+    if args.campaign == "identify":
+        return run_identify(args)
+    return run_thesis(args)
+
+
+def run_identify(args: argparse.Namespace) -> int:
+    from flightstack.campaign.identify import (
+        QUICK_BUDGET,
+        QUICK_DURATION_S,
+        IdentifyError,
+        Target,
+        parse_tables,
+        search,
+    )
+    from flightstack.campaign.identify_report import write_outputs
+    from flightstack.campaign.plan import thesis_values
+    from flightstack.campaign.store import ResultStore, StoreError
+
+    if args.setup is not None:
+        raise UsageError("--setup belongs to `experiments thesis` (it reads what identify wrote)")
+    try:
+        tables = parse_tables(args.tables)
+    except IdentifyError as exc:
+        raise UsageError(str(exc)) from exc
+    budget = args.budget or (QUICK_BUDGET if args.quick else 200)
+    target = Target(tables, thesis_values(), duration_s=QUICK_DURATION_S if args.quick else None)
+    where = f"Dask at {args.scheduler}" if args.scheduler else f"{args.workers} local worker(s)"
+    print(
+        f"identify: up to {budget} setups against Tables {', '.join(tables)} on {where}",
+        file=sys.stderr,
+    )
+    try:
+        with ResultStore(args.store or args.out / "results.sqlite") as store:
+            result = search(
+                target,
+                budget,
+                args.workers,
+                args.scheduler,
+                store,
+                args.quick,
+                args.seed,
+                args.out,
+                sensitivity=not args.no_sensitivity,
+                sampler=args.sampler,
+            )
+    except (StoreError, IdentifyError) as exc:
+        raise UsageError(str(exc)) from exc
+    report = write_outputs(args.out, result)
+    best = result.best(1)
+    line = f"best score {best[0].score:.3f} decades" if best else "no setup finished"
+    print(
+        f"identify: wrote {report} ({len(result.trials)} setups, {line}) in {result.wall_s:.0f} s",
+        file=sys.stderr,
+    )
+    return 130 if result.interrupted else 0
+
+
+def run_thesis(args: argparse.Namespace) -> int:
     from flightstack.campaign.execute import execute
     from flightstack.campaign.plan import plan
     from flightstack.campaign.report import write_report
@@ -64,6 +159,18 @@ def run(args: argparse.Namespace) -> int:
         )
     protection = {"auto": None, "on": True, "off": False}[args.actuator_protection]
     runs, index = plan(args.quick, args.seeds, policies, protection)
+    identified = None
+    if args.setup is not None:
+        from flightstack.campaign.identify import IDENTIFIED, IdentifyError, add_identified
+        from flightstack.campaign.identify_report import load_setup
+
+        try:
+            setup, identified = load_setup(args.setup)
+        except IdentifyError as exc:
+            raise UsageError(f"--setup: {exc}") from exc
+        identified["path"] = str(args.setup)
+        add_identified(runs, index, setup, args.quick, args.seeds)
+        policies = (*policies, IDENTIFIED)
     where = f"Dask at {args.scheduler}" if args.scheduler else f"{args.workers} local worker(s)"
     print(f"experiments: {len(runs)} runs on {where}", file=sys.stderr)
     t0 = time.perf_counter()
@@ -74,7 +181,9 @@ def run(args: argparse.Namespace) -> int:
             )
     except StoreError as exc:
         raise UsageError(str(exc)) from exc
-    report = write_report(args.out, results, runs, index, args.quick, args.seeds, policies)
+    report = write_report(
+        args.out, results, runs, index, args.quick, args.seeds, policies, identified
+    )
     failed = sum(1 for r in results.values() if r.get("error"))
     print(
         f"experiments: wrote {report} ({len(results)}/{len(runs)} runs, {failed} failed) "

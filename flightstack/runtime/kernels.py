@@ -150,4 +150,3 @@ def fly_chunk(
         k += 1
     x[:7], x[7:] = q, v
     return k
-

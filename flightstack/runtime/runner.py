@@ -30,7 +30,15 @@ from dynamics.wind import WindConfig
 from flightstack.control import CONTROLLERS, make_controller
 from flightstack.control.gains import fit_for_lag, lag_time_constant_s, load_gains
 from flightstack.kpi import Kpis, compute_kpis
-from flightstack.tasks import REFERENCE_POLICIES, ReferenceSampler, Task, make_task, reference_row
+from flightstack.tasks import (
+    ReferenceSampler,
+    Task,
+    TaskError,
+    check_reference_options,
+    make_task,
+    reference_row,
+    shift_steps,
+)
 
 Vec = NDArray[Any]  # float arrays; shapes are given in the docstrings
 
@@ -56,6 +64,10 @@ class RunConfig:
     motor_lag: bool = False
     reference_derivatives: str = "exact"
     smooth_wn_rad_s: float = 10.0
+    # numeric policy: the corner of a first-order filter on each difference [Hz] (0: raw)
+    derivative_filter_hz: float = 0.0
+    # every attitude step of the task moved by this much [s] (the thesis gives no step times)
+    step_shift_s: float = 0.0
     control_hz: float = 1000.0
     physics_hz: float = 1000.0
     duration_s: float | None = None
@@ -87,8 +99,6 @@ class RunConfig:
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
             raise RunError(f"controller must be one of {CONTROLLERS}, got {self.controller!r}")
-        if self.reference_derivatives not in REFERENCE_POLICIES:
-            raise RunError(f"reference_derivatives must be one of {REFERENCE_POLICIES}")
         for name in ("control_hz", "physics_hz"):
             v = getattr(self, name)
             if not (math.isfinite(v) and 1.0 <= v <= 20000.0):
@@ -102,6 +112,14 @@ class RunConfig:
             self.duration_s > 0 and math.isfinite(self.duration_s)
         ):
             raise RunError(f"duration_s must be positive, got {self.duration_s!r}")
+        try:
+            check_reference_options(
+                self.reference_derivatives, self.smooth_wn_rad_s, self.derivative_filter_hz
+            )
+        except TaskError as exc:
+            raise RunError(str(exc)) from exc
+        if not math.isfinite(self.step_shift_s):
+            raise RunError(f"step_shift_s must be finite, got {self.step_shift_s!r}")
         if not self.divergence_bound_m > 0:
             raise RunError("divergence_bound_m must be positive")
         try:
@@ -277,10 +295,15 @@ def run_closed_loop(
     if loop not in ("auto", "python"):
         raise RunError(f"loop must be auto or python, got {loop!r}")
     vehicle = vehicle or load_vehicle(cfg.urdf or default_urdf_path())
-    task = make_task(cfg.task, cfg.duration_s, cfg.nt02_attitude)
+    try:
+        task = shift_steps(make_task(cfg.task, cfg.duration_s, cfg.nt02_attitude), cfg.step_shift_s)
+    except TaskError as exc:
+        raise RunError(str(exc)) from exc
     dt = 1.0 / cfg.control_hz
     n = int(round(task.duration_s * cfg.control_hz))
-    sampler = ReferenceSampler(task, cfg.reference_derivatives, dt, cfg.smooth_wn_rad_s)
+    sampler = ReferenceSampler(
+        task, cfg.reference_derivatives, dt, cfg.smooth_wn_rad_s, cfg.derivative_filter_hz
+    )
     t_grid = np.arange(n) * dt
     table = sampler.sample(t_grid)
     sim = build_plant(cfg, vehicle, task)
