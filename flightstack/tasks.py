@@ -371,9 +371,9 @@ def shift_steps(task: Task, shift_s: float) -> Task:
     if shift_s == 0.0 or not task.steps.times_s:
         return task
     times = tuple(t + shift_s for t in task.steps.times_s)
-    if times[0] <= 0.0 or times[-1] >= task.duration_s:
+    if times[0] <= 0.0:
         raise TaskError(
-            f"a step shift of {shift_s:g} s moves steps out of (0, {task.duration_s:g}) s: "
+            f"a step shift of {shift_s:g} s moves the first step to or before t = 0: "
             f"the steps are at {', '.join(f'{t:g}' for t in task.steps.times_s)} s"
         )
     return dataclasses.replace(task, steps=Steps(times, task.steps.jumps_rad))

@@ -22,7 +22,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dynamics.allocation import Allocation, BoundedAllocation, shared_allocation
-from dynamics.frames import cross, quat_to_rot
 from dynamics.rigid_body import STANDARD_GRAVITY_M_S2
 from dynamics.state import State
 from dynamics.vehicle import VehicleModel
@@ -161,37 +160,21 @@ class HierarchicalController:
         self.floor_hits = 0
 
     def update(self, t_s: float, state: State, ref: Reference) -> Vec:
-        # The law runs in compiled kernels (flightstack.control.kernels: hc_update, or hc_law and
-        # hc_finish around the analytic w_d_dot), the same operations in the same order as the
-        # scalar Python it replaced; tests/reference/hc_numpy.py holds it in vector form and a
+        # The law runs in a compiled kernel (flightstack.control.kernels.hc_update), the same
+        # operations in the same order as the scalar Python it replaced (array products where
+        # the vector form has them); tests/reference/hc_numpy.py holds it in vector form and a
         # test checks both give the same command.
         o, f_c, kn = self._out, float(self.f_c), hc_kernels
         protect = self.bounded is not None
         policy = self.options.w_d_dot
-        if policy == "analytic":
-            kn.hc_law(
-                state.p_W, state.v_W, state.q_WB, state.w_B, ref.p_W, ref.v_W, ref.a_W, ref.j_W,
-                ref.q_WB, ref.w_B, self._prm, f_c, self._qd_arr, self._xi_arr, o,
-            )  # fmt: skip
-            ddot = self._analytic_w_d_dot(
-                o[13:16].copy(), state, ref, o[0:3].copy(), o[3:6].copy(), o[6:9].copy(),
-                float(o[9]), o[10:13].copy(), o[26:29].copy(), o[33:42].reshape(3, 3).copy(),
-                o[29:33].copy(),
-            )  # fmt: skip
-            u, f_c_new, hit, self.saturated, unfloored = kn.hc_finish(
-                o, ddot, state.q_WB, state.w_B, self._J, self._k_ap, self._k_ad, f_c,
-                self._qd_arr, self._xi_arr, float(self.dt_s), self.f_c_floor_n,
-                self.use_integral, self._B, self._F, protect, self._A_f, self._A_tau, self._u_max,
-            )  # fmt: skip
-        else:
-            u, f_c_new, hit, self.saturated, unfloored = kn.hc_update(
-                state.p_W, state.v_W, state.q_WB, state.w_B, ref.p_W, ref.v_W, ref.a_W, ref.j_W,
-                ref.q_WB, ref.w_B, self._prm, f_c, self._qd_arr, self._xi_arr, o,
-                kn.W_D_DOT_CODES[policy], self._filt, self._has_filt, self.options.w_d_dot_tau_s,
-                self._alpha, self._J, float(self.dt_s), self.f_c_floor_n, self.use_integral,
-                self._B, self._F, protect, self._A_f, self._A_tau, self._u_max,
-            )  # fmt: skip
-            self._has_filt = True
+        u, f_c_new, hit, self.saturated, unfloored = kn.hc_update(
+            state.p_W, state.v_W, state.q_WB, state.w_B, ref.p_W, ref.v_W, ref.a_W, ref.j_W,
+            ref.q_WB, ref.w_B, ref.s_W, self._prm, f_c, self._qd_arr, self._xi_arr, o,
+            kn.W_D_DOT_CODES[policy], self._filt, self._has_filt, self.options.w_d_dot_tau_s,
+            self._alpha, self._J, float(self.dt_s), self.f_c_floor_n, self.use_integral,
+            self._B, self._F, protect, self._A_f, self._A_tau, self._u_max,
+        )  # fmt: skip
+        self._has_filt = True
         self.last = {
             "f_c": f_c,
             "f_delta": tuple(o[10:13].tolist()),
@@ -234,52 +217,6 @@ class HierarchicalController:
         return (
             self.m * (self.g * E3 + ref.a_W) - g_.k_pp * e_p - g_.k_pd * e_v - self._k_pi * self.xi
         )
-
-    def _analytic_w_d_dot(
-        self,
-        w_d: Vec,
-        state: State,
-        ref: Reference,
-        d_s: Vec,
-        d_s_dot: Vec,
-        nu: Vec,
-        f_c_dot: float,
-        f_delta: Vec,
-        e_v: Vec,
-        R_d: Vec,
-        q_dr: Vec,
-    ) -> Vec:
-        """d(w_d)/dt along the nominal model: the plant force is R(q) d* f_c (F u = d* f_c).
-
-        Neglected: the second derivative of d* and w_r_dot inside q'_Delta.
-        """
-        g_, m, f_c = self.gains, self.m, self.f_c
-        R = quat_to_rot(state.q_WB)
-        e_p = state.p_W - ref.p_W
-        e_v_dot = R @ d_s * (f_c / m) - self.g * E3 - ref.a_W
-        f_r_dot = m * ref.j_W - g_.k_pp * e_v - g_.k_pd * e_v_dot - self._k_pi * e_p
-        f_delta_dot = R_d @ (cross(w_d, d_s) * f_c + d_s_dot * f_c + d_s * f_c_dot) - f_r_dot
-        nu_dot = (
-            self._c_ep * e_v
-            + self._c_ev * e_v_dot
-            + self._c_xi * e_p
-            - self._c_fd * f_delta_dot
-            + m * ref.s_W
-            - R_d @ (cross(w_d, d_s_dot) * f_c + d_s_dot * f_c_dot)
-        )
-        RdT_nu = R_d.T @ nu
-        RdT_nu_dot = -cross(w_d, RdT_nu) + R_d.T @ nu_dot
-        w0_dot = (
-            -f_c_dot / f_c**2 * cross(d_s, RdT_nu)
-            + (cross(d_s_dot, RdT_nu) + cross(d_s, RdT_nu_dot)) / f_c
-        )
-        eta, eps = q_dr[0], q_dr[1:]
-        w_rel = w_d - quat_to_rot(q_dr).T @ ref.w_B
-        eps_dot = 0.5 * (eta * w_rel + cross(eps, w_rel))
-        w1_dot = -g_.k_q * (
-            d_s_dot * float(d_s @ eps) + d_s * float(d_s_dot @ eps) + d_s * float(d_s @ eps_dot)
-        )
-        return w0_dot + w1_dot
 
 
 __all__ = ["HC_VARIANTS", "HCOptions", "HierarchicalController"]

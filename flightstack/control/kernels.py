@@ -27,7 +27,7 @@ P_M, P_G, P_KPP, P_KPD, P_KPI, P_KAP, P_KAD, P_KQ = range(8)
 P_CEP, P_CEV, P_CXI, P_CFD, P_USE_DDOT, P_ROTATED = range(8, 14)
 N_PARAMS = 14
 OUT = 42  # the size of hc_law's result vector
-W_D_DOT_CODES = {"filtered": 0, "zero": 1}  # the policies hc_update computes itself
+W_D_DOT_CODES = {"filtered": 0, "zero": 1, "analytic": 2}
 # anti-windup by back-calculation (actuator protection): the time constant that pulls f_c to
 # the force achieved [s] and the rate that pulls q_d to the attitude flown [1/s]; chosen on
 # the actuator campaign (docs/actuators.md): faster than the position loop, slower than the
@@ -203,6 +203,58 @@ def hc_w_d_dot_filtered(
 
 
 @njit(cache=True)
+def _cross(a: Vec, b: Vec) -> Vec:
+    return np.array(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
+
+
+@njit(cache=True)
+def hc_w_d_dot_analytic(
+    o: Vec, q: Vec, r_a: Vec, r_j: Vec, r_s: Vec, r_w: Vec, prm: Vec, f_c: float
+) -> Vec:
+    """d(w_d)/dt along the nominal model (the ``analytic`` policy; ``o``: :func:`hc_law`'s
+    result): the plant force is R(q) d* f_c (F u = d* f_c).  Neglected: the second derivative
+    of d* and w_r_dot inside q'_Delta.  Array products where the vector form has them, so both
+    round alike."""
+    m, g = prm[P_M], prm[P_G]
+    R = _rot(q[0], q[1], q[2], q[3]).reshape(3, 3)
+    d_s, d_s_dot, nu = o[0:3].copy(), o[3:6].copy(), o[6:9].copy()
+    f_c_dot = o[9]
+    w_d = o[13:16].copy()
+    e_p, e_v = o[23:26].copy(), o[26:29].copy()
+    q_dr = o[29:33].copy()
+    R_d = o[33:42].copy().reshape(3, 3)
+    g_e3 = np.array([0.0, 0.0, g])
+    e_v_dot = R @ d_s * (f_c / m) - g_e3 - r_a
+    f_r_dot = m * r_j - prm[P_KPP] * e_v - prm[P_KPD] * e_v_dot - prm[P_KPI] * e_p
+    f_delta_dot = R_d @ (_cross(w_d, d_s) * f_c + d_s_dot * f_c + d_s * f_c_dot) - f_r_dot
+    nu_dot = (
+        prm[P_CEP] * e_v
+        + prm[P_CEV] * e_v_dot
+        + prm[P_CXI] * e_p
+        - prm[P_CFD] * f_delta_dot
+        + m * r_s
+        - R_d @ (_cross(w_d, d_s_dot) * f_c + d_s_dot * f_c_dot)
+    )
+    # R.T @ x on the transposed view, as NumPy does (a copied transpose sums in another order)
+    RdT_nu = R_d.T @ nu
+    RdT_nu_dot = -_cross(w_d, RdT_nu) + R_d.T @ nu_dot
+    w0_dot = (
+        -f_c_dot / f_c**2 * _cross(d_s, RdT_nu)
+        + (_cross(d_s_dot, RdT_nu) + _cross(d_s, RdT_nu_dot)) / f_c
+    )
+    eta, eps = q_dr[0], q_dr[1:].copy()
+    R_dr = _rot(q_dr[0], q_dr[1], q_dr[2], q_dr[3]).reshape(3, 3)
+    w_rel = w_d - R_dr.T @ r_w
+    eps_dot = 0.5 * (eta * w_rel + _cross(eps, w_rel))
+    w1_dot = -prm[P_KQ] * (
+        d_s_dot * np.dot(d_s, eps) + d_s * np.dot(d_s_dot, eps) + d_s * np.dot(d_s, eps_dot)
+    )
+    return w0_dot + w1_dot
+
+
+@njit(cache=True)
 def hc_torque(
     w: Vec, J: Vec, k_ap: float, k_ad: float, e2: Vec, w_e: Vec, ddot: Vec
 ) -> tuple[float, float, float]:
@@ -314,6 +366,7 @@ def hc_update(
     r_j: Vec,
     r_q: Vec,
     r_w: Vec,
+    r_s: Vec,
     prm: Vec,
     f_c: float,
     qd: Vec,
@@ -335,11 +388,14 @@ def hc_update(
     A_tau: Vec,
     u_max: Vec,
 ) -> tuple[Vec, float, bool, bool, float]:
-    """The whole HC update for the ``filtered`` (policy 0) and ``zero`` (1) w_d_dot:
-    :func:`hc_law`, w_d_dot, :func:`hc_finish` (its result)."""
+    """The whole HC update with a ``filtered`` (policy 0), ``zero`` (1) or ``analytic`` (2)
+    w_d_dot: :func:`hc_law`, w_d_dot, :func:`hc_finish` (its result).  ``r_s``: the reference
+    snap (the analytic policy's feed-forward)."""
     hc_law(p, v, q, w, r_p, r_v, r_a, r_j, r_q, r_w, prm, f_c, qd, xi, out)
     if policy == 0:
         ddot = np.array(hc_w_d_dot_filtered(out[13:16], filt, has_filt, tau_s, alpha))
+    elif policy == 2:
+        ddot = hc_w_d_dot_analytic(out, q, r_a, r_j, r_s, r_w, prm, f_c)
     else:
         ddot = np.zeros(3)
     return hc_finish(
@@ -574,8 +630,8 @@ def warm_up() -> float:
     B, F, Af = np.ones((n, 6)), np.ones((3, n)), np.ones((n, 3))
     umax = np.ones(n)
     hc_update(
-        z3, z3, q, z3, z3, z3, z3, z3, q, z3, prm, 10.0, q.copy(), z3.copy(), out, 0, z3.copy(),
-        False, 0.01, 0.1, J9, 1e-3, 1.0, True, B, F, True, Af, Af, umax,
+        z3, z3, q, z3, z3, z3, z3, z3, q, z3, z3, prm, 10.0, q.copy(), z3.copy(), out, 2,
+        z3.copy(), False, 0.01, 0.1, J9, 1e-3, 1.0, True, B, F, True, Af, Af, umax,
     )  # fmt: skip
     hc_finish(
         out, z3, q, z3, J9, 1.0, 1.0, 10.0, q.copy(), z3.copy(), 1e-3, 1.0, True, B, F, True,

@@ -71,7 +71,7 @@ def fly_chunk(
     ``counts`` = [saturated periods, f_c floor hits, f_c before the first floor hit].
     """
     motors, A, aero, torque_B, body, J_p, J_inv_p, g_W, flags = plant
-    r_p, r_v, r_a, r_j, r_q, r_w, r_wd = ref
+    r_p, r_v, r_a, r_j, r_q, r_w, r_wd, r_s = ref
     P, V, Q, W, U, M = logs
     prm, qd, xi, out, filt, J9, B, F, policy, tau_s, alpha, floor, integrate = hc
     k_gc, int_e_p, int_e_a = gc
@@ -99,7 +99,7 @@ def fly_chunk(
         sp, sv, sq, sw = M[j, 0:3].copy(), M[j, 3:6].copy(), M[j, 6:10].copy(), M[j, 10:13].copy()
         if kind == HC:
             u, f_c, hit, sat, unfloored = hc_update(
-                sp, sv, sq, sw, r_p[k], r_v[k], r_a[k], r_j[k], r_q[k], r_w[k], prm,
+                sp, sv, sq, sw, r_p[k], r_v[k], r_a[k], r_j[k], r_q[k], r_w[k], r_s[k], prm,
                 hc_state[0], qd, xi, out, policy, filt, hc_state[1] != 0.0, tau_s, alpha, J9, dt,
                 floor, integrate, B, F, protect, A_f, A_tau, u_max,
             )  # fmt: skip

@@ -271,9 +271,11 @@ def warm_up() -> float:
 
 def fused(cfg: RunConfig) -> bool:
     """Whether ``cfg`` flies the compiled loop (:mod:`flightstack.runtime.kernels`): the
-    compiled engine, rotor commands from the controller, and a law whose whole update is a
-    kernel (every option but the HC's ``analytic`` w_d_dot, which stays vector NumPy).  The
-    rest flies the Python loop, on the compiled plant when the engine is compiled."""
+    compiled engine, rotor commands from the controller, and not the HC's ``analytic``
+    w_d_dot.  That law is a kernel too (``hc_update``), but called from inside the compiled
+    loop its last bits differ from the same kernel called from Python, and the two loops
+    must fly the same numbers; it flies the Python loop (on the compiled plant), ~3x slower.
+    PX4's inner loop (``setpoint="attitude"``) flies the Python loop as well."""
     return (
         cfg.engine == "compiled"
         and cfg.setpoint == "motors"
@@ -442,7 +444,9 @@ def _fly_compiled(
     pk["flags"][5] = sim.on_ground
     plant = tuple(pk[key] for key in ("motors", "A", "aero", "torque_B", "body", "J", "J_inv"))
     plant = (*plant, pk["g_W"], pk["flags"])
-    ref = tuple(np.ascontiguousarray(table[key]) for key in ("p", "v", "a", "j", "q", "w", "w_dot"))
+    ref = tuple(
+        np.ascontiguousarray(table[key]) for key in ("p", "v", "a", "j", "q", "w", "w_dot", "s")
+    )
     kind, hc, hc_state, gc, fc = _controller_pack(controller, table, n)
     c = controller
     bounded = getattr(c, "bounded", None)

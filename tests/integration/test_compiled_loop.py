@@ -10,6 +10,11 @@ from flightstack.runtime.runner import RunConfig, RunError, fused, run_closed_lo
 
 CASES = {
     "hc, noise": dict(controller="hc", noise=True, seed=3, duration_s=10.0),
+    "hc, numeric references with a filter, 5 kHz, steps shifted": dict(
+        controller="hc", reference_derivatives="numeric",
+        derivative_filter_hz=30.0, control_hz=5000.0, physics_hz=5000.0, step_shift_s=0.3,
+        duration_s=13.0,
+    ),  # fmt: skip
     "gc, both delays": dict(controller="gc", delay_ms=2.0, command_delay_ms=3.0, duration_s=10.0),
     "fc, scheduled gain": dict(controller="fc", fc_schedule=True, duration_s=20.0),
     "hc-revised, mismatch, disturbance, semi-implicit": dict(
@@ -57,7 +62,7 @@ def test_a_diverging_flight_stops_at_the_same_period_with_the_same_message(hr01)
 def test_the_loop_is_chosen_by_the_options_it_takes():
     assert fused(RunConfig())
     assert not fused(RunConfig(engine="pinocchio"))
-    assert not fused(RunConfig(w_d_dot="analytic"))  # vector NumPy, in the class
+    assert not fused(RunConfig(w_d_dot="analytic"))  # see fused()
     assert not fused(RunConfig(setpoint="attitude", saturate=True, motor_lag=True))
     with pytest.raises(RunError, match="loop must be"):
         run_closed_loop(RunConfig(duration_s=0.1), loop="fused")

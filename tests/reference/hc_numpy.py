@@ -96,6 +96,53 @@ class ReferenceHC(HierarchicalController):
             w_d, state, ref, d_s, d_s_dot, nu, f_c_dot, f_delta, e_v, R_d, q_dr
         )
 
+    def _analytic_w_d_dot(
+        self,
+        w_d: Vec,
+        state: State,
+        ref: Reference,
+        d_s: Vec,
+        d_s_dot: Vec,
+        nu: Vec,
+        f_c_dot: float,
+        f_delta: Vec,
+        e_v: Vec,
+        R_d: Vec,
+        q_dr: Vec,
+    ) -> Vec:
+        """d(w_d)/dt along the nominal model (the ``analytic`` policy, vector form): the plant
+        force is R(q) d* f_c (F u = d* f_c).
+
+        Neglected: the second derivative of d* and w_r_dot inside q'_Delta.
+        """
+        g_, m, f_c = self.gains, self.m, self.f_c
+        R = quat_to_rot(state.q_WB)
+        e_p = state.p_W - ref.p_W
+        e_v_dot = R @ d_s * (f_c / m) - self.g * E3 - ref.a_W
+        f_r_dot = m * ref.j_W - g_.k_pp * e_v - g_.k_pd * e_v_dot - self._k_pi * e_p
+        f_delta_dot = R_d @ (cross(w_d, d_s) * f_c + d_s_dot * f_c + d_s * f_c_dot) - f_r_dot
+        nu_dot = (
+            self._c_ep * e_v
+            + self._c_ev * e_v_dot
+            + self._c_xi * e_p
+            - self._c_fd * f_delta_dot
+            + m * ref.s_W
+            - R_d @ (cross(w_d, d_s_dot) * f_c + d_s_dot * f_c_dot)
+        )
+        RdT_nu = R_d.T @ nu
+        RdT_nu_dot = -cross(w_d, RdT_nu) + R_d.T @ nu_dot
+        w0_dot = (
+            -f_c_dot / f_c**2 * cross(d_s, RdT_nu)
+            + (cross(d_s_dot, RdT_nu) + cross(d_s, RdT_nu_dot)) / f_c
+        )
+        eta, eps = q_dr[0], q_dr[1:]
+        w_rel = w_d - quat_to_rot(q_dr).T @ ref.w_B
+        eps_dot = 0.5 * (eta * w_rel + cross(eps, w_rel))
+        w1_dot = -g_.k_q * (
+            d_s_dot * float(d_s @ eps) + d_s * float(d_s_dot @ eps) + d_s * float(d_s @ eps_dot)
+        )
+        return w0_dot + w1_dot
+
     def _advance_np(self, f_c_dot, w_d, e_p):
         dt = self.dt_s
         f_c = self.f_c + dt * f_c_dot
