@@ -76,6 +76,8 @@ def test_tune_lag_fit_writes_the_preset_it_documents(tmp_path):
     assert load_gains(out).gc == PRESETS["numerical-lag"].gc
     at_100 = run("tune", "--lag-fit", "--rate-hz", "100", "--gains", "physics",
                  "--out", str(tmp_path / "p.toml"))  # fmt: skip
-    assert at_100.returncode == 0 and load_gains(tmp_path / "p.toml").gc == PRESETS["physics-lag"].gc
+    assert (
+        at_100.returncode == 0 and load_gains(tmp_path / "p.toml").gc == PRESETS["physics-lag"].gc
+    )
     bad = run("tune", "--lag-fit", "--controller", "fc")
     assert bad.returncode == 2 and "--lag-fit fits the GC" in bad.stderr

@@ -11,27 +11,49 @@ from flightstack.runtime.runner import RunConfig, RunError, fused, run_closed_lo
 CASES = {
     "hc, noise": dict(controller="hc", noise=True, seed=3, duration_s=10.0),
     "hc, numeric references with a filter, 5 kHz, steps shifted": dict(
-        controller="hc", reference_derivatives="numeric",
-        derivative_filter_hz=30.0, control_hz=5000.0, physics_hz=5000.0, step_shift_s=0.3,
+        controller="hc",
+        reference_derivatives="numeric",
+        derivative_filter_hz=30.0,
+        control_hz=5000.0,
+        physics_hz=5000.0,
+        step_shift_s=0.3,
         duration_s=13.0,
     ),  # fmt: skip
     "gc, both delays": dict(controller="gc", delay_ms=2.0, command_delay_ms=3.0, duration_s=10.0),
     "fc, scheduled gain": dict(controller="fc", fc_schedule=True, duration_s=20.0),
     "hc-revised, mismatch, disturbance, semi-implicit": dict(
-        controller="hc-revised", task="nt02", mass_scale=1.2, inertia_scale=0.8, force_n=1.0,
-        torque_nm=0.1, integrator="semi_implicit", duration_s=10.0,
+        controller="hc-revised",
+        task="nt02",
+        mass_scale=1.2,
+        inertia_scale=0.8,
+        force_n=1.0,
+        torque_nm=0.1,
+        integrator="semi_implicit",
+        duration_s=10.0,
     ),  # fmt: skip
     "hc-original, zero w_d_dot, rotors saturate and lag (protected)": dict(
         controller="hc-original", w_d_dot="zero", saturate=True, motor_lag=True, duration_s=20.0
     ),
     "fc, smooth references, rotors saturate and lag (protected)": dict(
-        controller="fc", reference_derivatives="smooth", saturate=True, motor_lag=True,
+        controller="fc",
+        reference_derivatives="smooth",
+        saturate=True,
+        motor_lag=True,
         duration_s=20.0,
     ),  # fmt: skip
     "gc, physics NT03 at 100 Hz, aero, wind and turbulence": dict(
-        controller="gc", task="nt03", gains="physics", control_hz=100.0, physics_hz=1000.0,
-        saturate=True, motor_lag=True, aero=True, wind_m_s=(2.0, -1.0, 0.0),
-        turbulence="light", seed=5, duration_s=20.0,
+        controller="gc",
+        task="nt03",
+        gains="physics",
+        control_hz=100.0,
+        physics_hz=1000.0,
+        saturate=True,
+        motor_lag=True,
+        aero=True,
+        wind_m_s=(2.0, -1.0, 0.0),
+        turbulence="light",
+        seed=5,
+        duration_s=20.0,
     ),  # fmt: skip
 }
 

@@ -76,7 +76,9 @@ def _loss_lines(tlog: Path) -> list[str]:
 def _udp_receive_drops() -> int:
     """Datagrams the kernel dropped at a full receive buffer (``RcvbufErrors`` in /proc/net/snmp,
     counted for this network namespace)."""
-    rows = [r.split() for r in Path("/proc/net/snmp").read_text().splitlines() if r.startswith("Udp:")]
+    rows = [
+        r.split() for r in Path("/proc/net/snmp").read_text().splitlines() if r.startswith("Udp:")
+    ]
     return int(dict(zip(rows[0][1:], rows[1][1:]))["RcvbufErrors"])
 
 

@@ -178,7 +178,10 @@ def test_protection_off_flies_the_laws_bit_for_bit(case):
     g = GOLDEN[case]
     r = run_closed_loop(
         RunConfig(
-            task="nt01", duration_s=12.5, actuator_protection=False, engine="pinocchio",
+            task="nt01",
+            duration_s=12.5,
+            actuator_protection=False,
+            engine="pinocchio",
             **g["config"],
         )  # fmt: skip
     )
