@@ -590,10 +590,20 @@ def _suggest(trial: Any, space: list[Unknown]) -> Setup:
 
 
 def fly_runs(runs: list[CampaignRun]) -> list[dict[str, Any]]:
-    """One job of the pool: a trial's runs, flown one after the other."""
+    """One job of the pool: a trial's runs, flown one after the other.  The controllers'
+    warnings (the HC's f_c floor, say) are held back: thousands of flights would bury the
+    progress bar under them, and a flight's score already shows what went wrong."""
+    import logging
+
     from flightstack.campaign.execute import run_one
 
-    return [run_one(r) for r in runs]
+    quiet = logging.getLogger("flightstack.control")
+    level = quiet.level
+    quiet.setLevel(logging.ERROR)
+    try:
+        return [run_one(r) for r in runs]
+    finally:
+        quiet.setLevel(level)
 
 
 class _Jobs:

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from flightstack.cli.common import (
+    UsageError,
     add_air_args,
     add_flight_args,
     add_vehicle_args,
@@ -70,6 +71,25 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         default=0.0,
         help="controller -> rotors transport delay, whole control periods",
     )
+    p.add_argument(
+        "--derivative-filter-hz",
+        type=NON_NEGATIVE,
+        default=0.0,
+        help="numeric references: first-order filter on each difference (0: raw)",
+    )
+    p.add_argument(
+        "--step-shift-s",
+        type=FINITE,
+        default=0.0,
+        help="move every attitude step of the task by this much [s]",
+    )
+    p.add_argument(
+        "--setup",
+        type=Path,
+        default=None,
+        help="fly the best setup of `experiments identify` (its identified.json): solver, "
+        "rates, reference derivatives, actuators, delay ... replace the options given here",
+    )
     p.add_argument("--from-s", type=NON_NEGATIVE, default=0.0, help="KPIs over t >= from_s")
     p.add_argument("--plot", type=Path, default=None, help="write the tracking figure (PNG)")
     p.add_argument("--csv", type=Path, default=None, help="write the time series (CSV)")
@@ -113,7 +133,22 @@ def run(args: argparse.Namespace) -> int:
             turbulence=args.turbulence,
             delay_ms=args.delay_ms,
             command_delay_ms=args.command_delay_ms,
+            derivative_filter_hz=args.derivative_filter_hz,
+            step_shift_s=args.step_shift_s,
         )
+    if args.setup is not None:
+        import dataclasses
+
+        from flightstack.campaign.identify import IdentifyError, describe, setup_changes
+        from flightstack.campaign.identify_report import load_setup
+
+        try:
+            setup, _ = load_setup(args.setup)
+            with options_checked():
+                cfg = dataclasses.replace(cfg, **setup_changes(setup))
+        except IdentifyError as exc:
+            raise UsageError(f"--setup: {exc}") from exc
+        print(f"flightstack sim: the setup of {args.setup}: {describe(setup)}", file=sys.stderr)
     total = make_task(args.task, args.duration_s, args.nt02_attitude).duration_s
     vehicle = load_vehicle(args.urdf, args.rotor_params)
     with tqdm(

@@ -142,6 +142,22 @@ def test_the_command_line_search_and_the_fourth_column_of_the_report(tmp_path):
         assert (found / name).is_file(), name
     data = json.loads((found / "identified.json").read_text())
     assert data["sampler"] == "exhaustive" and data["trials"] >= QUICK_BUDGET
+    # `sim --setup` flies the best setup: the KPIs of the search's own Table 4.10 HC cells
+    proc = subprocess.run(
+        [
+            sys.executable, "-m", "flightstack", "sim", "--setup", str(found / "identified.json"),
+            "--duration-s", str(QUICK_DURATION_S), "--json",
+        ],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    kpi = json.loads(proc.stdout)["kpi"]
+    cells = {
+        c["column"]: c["ours"]
+        for c in data["best"][0]["cells"]
+        if c["table"] == "4.10" and c["row"] == "HC"
+    }
+    assert kpi["ep_norm_m"] == cells["ep_norm_m"] and kpi["ea_deg"] == cells["ea_deg"]
     report_dir = tmp_path / "thesis"
     proc = _cli(
         "thesis", "--quick", "--policies", "exact", "--setup", str(found / "identified.json"),
