@@ -658,8 +658,9 @@ TRIAL_FIELDS = ("number", "origin", "score", "flights", "wall_s", "setup")
 
 
 class TrialLog:
-    """``trials.csv``: one row per finished trial, written as it finishes (nothing is lost on
-    Ctrl-C)."""
+    """``trials.csv`` (one row per finished trial: its score and setup) and ``cells.csv`` (one
+    row per trial and table cell: the thesis' value, ours, the residual), both written as each
+    trial finishes (nothing is lost on Ctrl-C)."""
 
     def __init__(self, path: Path) -> None:
         self.path = path
@@ -668,6 +669,9 @@ class TrialLog:
         self._w = csv.writer(self._fh)
         self._w.writerow([*TRIAL_FIELDS[:-1], *(u.name for u in UNKNOWNS)])
         self._fh.flush()
+        self._cells_fh = (path.parent / "cells.csv").open("w", newline="")
+        self._c = csv.writer(self._cells_fh)
+        self._c.writerow(["number", "table", "row", "column", "thesis", "ours", "residual"])
 
     def write(self, t: Trial) -> None:
         full = full_setup(t.setup)
@@ -676,9 +680,15 @@ class TrialLog:
             + [full.get(u.name, "") for u in UNKNOWNS]
         )
         self._fh.flush()
+        for c in t.cells:
+            self._c.writerow(
+                [t.number, c.table, c.row, c.column, c.thesis, f"{c.ours:.9g}", f"{c.residual:.6g}"]
+            )
+        self._cells_fh.flush()
 
     def close(self) -> None:
         self._fh.close()
+        self._cells_fh.close()
 
 
 class Evaluator:
@@ -974,17 +984,37 @@ def sensitivity_setups(best: Setup, space: list[Unknown]) -> list[tuple[Setup, s
 
 
 def sensitivity_table(best: Trial, scan: list[Trial]) -> list[dict[str, Any]]:
-    """Per unknown: the score at each value tried, and the largest rise over the best."""
+    """Per unknown: the score at each value tried, and the largest and smallest rise over
+    the setup the scan started from (``base_score``; a negative rise is a better setup the
+    search itself had missed)."""
     rows: dict[str, dict[str, Any]] = {}
     base = full_setup(best.setup)
     for t in scan:
         name = t.origin.split(":", 1)[1]
-        r = rows.setdefault(name, {"unknown": name, "best_value": base.get(name), "tried": []})
+        r = rows.setdefault(
+            name,
+            {"unknown": name, "best_value": base.get(name), "base_score": best.score, "tried": []},
+        )
         r["tried"].append({"value": full_setup(t.setup)[name], "score": t.score})
     for r in rows.values():
         r["max_rise"] = max(x["score"] for x in r["tried"]) - best.score
         r["min_rise"] = min(x["score"] for x in r["tried"]) - best.score
     return sorted(rows.values(), key=lambda r: -r["max_rise"])
+
+
+def per_table_best(trials: list[Trial]) -> dict[str, dict[str, Any]]:
+    """For each table, the trial that fits it best on its own (RMS of its cells): whether the
+    tables could each be met by some setup, only not by the same one."""
+    out: dict[str, dict[str, Any]] = {}
+    for t in trials:
+        by: dict[str, list[float]] = {}
+        for c in t.cells:
+            by.setdefault(c.table, []).append(c.residual)
+        for table, r in by.items():
+            rms = math.sqrt(float(np.mean(np.square(r))))
+            if table not in out or rms < out[table]["rms"]:
+                out[table] = {"rms": rms, "number": t.number, "described": describe(t.setup)}
+    return out
 
 
 # --- the identified setup as a column of the thesis campaign ------------------------------------

@@ -23,6 +23,7 @@ from flightstack.campaign.identify import (
     describe,
     full_setup,
     known_columns,
+    per_table_best,
 )
 
 # a table is reproduced when every cell lies within this many decades of the printed interval
@@ -105,6 +106,7 @@ def result_data(result: SearchResult, target_name: str = "thesis") -> dict[str, 
         "best": [_trial_data(t) for t in result.best(3)],
         "starts": starts,
         "sensitivity": result.sensitivity,
+        "per_table": per_table_best(result.trials),
     }
 
 
@@ -254,11 +256,32 @@ def section(data: dict[str, Any], level: int = 2, figure: str | None = None) -> 
                 f"within {REPRODUCED_DECADES:g} decades (RMS {rms:.2f} decades; {w})."
             )
     lines.append("")
-    if data["sensitivity"]:
+    per = data.get("per_table") or {}
+    if per:
         lines += [
-            "How sensitive the fit is to each unknown (one at a time from the best setup; the "
-            "rise of the score over the best, in decades; a negative rise would be a better "
-            "setup the search missed):",
+            "Each table on its own: the setup among all those scored that fits it best (RMS of "
+            "its cells), against the best setup's fit of it. Tables that each find a close "
+            "setup, but not the same one, contradict each other under any single setup:",
+            "",
+            "| table | best setup's RMS [decades] | best on its own [decades] | that setup |",
+            "|---|---|---|---|",
+        ]
+        rms_best = {t: rms for t, _, rms, _ in _verdicts(best)}
+        for table in data["tables"]:
+            if table in per:
+                p = per[table]
+                lines.append(
+                    f"| {table} | {rms_best.get(table, math.nan):.3f} | {p['rms']:.3f} | "
+                    f"trial {p['number']}: {p['described']} |"
+                )
+        lines.append("")
+    if data["sensitivity"]:
+        base = data["sensitivity"][0].get("base_score", best["score"])
+        lines += [
+            "How sensitive the fit is to each unknown (one at a time from the best setup the "
+            f"search found, score {base:.4f}; the rise of the score over it, in decades; a "
+            "negative rise is a better setup the search had missed, and the best setups "
+            "above include it):",
             "",
             "| unknown | best value | largest rise | scores at the values tried |",
             "|---|---|---|---|",
@@ -333,7 +356,8 @@ def write_outputs(out: Path, result: SearchResult, target_name: str = "thesis") 
         fig = figure(data, out / "trials.csv", out / "fig_identify.png").name
     lines = ["# HR01: which setup explains the thesis' numbers", ""] + section(data, 2, fig)
     lines += [
-        "Files: `trials.csv` (every setup scored, in the order it finished), `identified.json` "
+        "Files: `trials.csv` (every setup scored, in the order it finished), `cells.csv` (each "
+        "setup's value and residual in every cell), `identified.json` "
         "(this section as data). `flightstack experiments thesis --setup identified.json` adds "
         "the best setup as a fourth column beside `exact`/`numeric`/`smooth` and re-judges the "
         "thesis' claims under it.",

@@ -432,8 +432,6 @@ def gc_wrench(
     """The geometric controller's body wrench ``(f_B, tau_B)`` and its errors ``(e_p, e_a)``
     (eqs. 4.5-4.6; ``k`` rows: k_p1, k_p2, k_p3, k_r1, k_r2, k_r3)."""
     R, R_r = _rot3(q), _rot3(r_q)
-    e_p = p - r_p
-    e_v = v - r_v
     M = R.T @ R_r
     # e_a = 1/2 (1/2 vee(S)), S = M^T - M, element by element (the same operations)
     e_a = np.empty(3)
@@ -441,10 +439,14 @@ def gc_wrench(
     e_a[1] = 0.5 * (0.5 * ((M[2, 0] - M[0, 2]) - (M[0, 2] - M[2, 0])))
     e_a[2] = 0.5 * (0.5 * ((M[0, 1] - M[1, 0]) - (M[1, 0] - M[0, 1])))
     e_w = M @ r_w
+    # the vector expressions of the law, element by element in the same order (no temporaries)
+    e_p, v_p, v_R = np.empty(3), np.empty(3), np.empty(3)
     for i in range(3):
+        e_p[i] = p[i] - r_p[i]
+        e_v = v[i] - r_v[i]
         e_w[i] = w[i] - e_w[i]
-    v_p = r_a - k[0] * e_p - k[1] * e_v - k[2] * int_e_p
-    v_R = r_w_dot - k[3] * e_a - k[4] * e_w - k[5] * int_e_a
+        v_p[i] = r_a[i] - k[0, i] * e_p[i] - k[1, i] * e_v - k[2, i] * int_e_p[i]
+        v_R[i] = r_w_dot[i] - k[3, i] * e_a[i] - k[4, i] * e_w[i] - k[5, i] * int_e_a[i]
     v_p[2] = v_p[2] + g  # (v_p + g e3)
     f_B = R.T @ v_p
     for i in range(3):
