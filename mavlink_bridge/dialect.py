@@ -107,4 +107,6 @@ class MAVLink_set_attitude_target_message(mavlink2.MAVLink_message):  # noqa: N8
 
 
 mavlink2.MAVLink_set_attitude_target_message = MAVLink_set_attitude_target_message
-mavlink2.mavlink_map[mavlink2.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET] = MAVLink_set_attitude_target_message
+mavlink2.mavlink_map[mavlink2.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET] = (
+    MAVLink_set_attitude_target_message
+)

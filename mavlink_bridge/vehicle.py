@@ -47,7 +47,7 @@ from dynamics.vehicle import VehicleModel, default_urdf_path, load_vehicle
 from dynamics.wind import WindConfig
 from mavlink_bridge import codec
 from mavlink_bridge.clock import GcWatch
-from mavlink_bridge.link import LinkError, MavEndpoint, load_signing_key, wait_any
+from mavlink_bridge.link import LinkError, MavEndpoint, load_signing_key, parse_link, wait_any
 from mavlink_bridge.px4 import telemetry as tm
 from mavlink_bridge.px4.airframe import airframe_values, mav_type
 from mavlink_bridge.px4.commander import COMMANDER_COMMANDS, Commander
@@ -77,6 +77,10 @@ class VehicleConfig:
 
     link: str = "udpout:127.0.0.1:14550"
     extra_links: tuple[str, ...] = ()  # more MAVLink instances (a ground station's, say)
+    # take the port of ``link`` from the first line of stdin, read once the model is loaded
+    # and the kernels are warm: an orchestrator starts the vehicle beside a stack that is
+    # still starting and hands it the stack's port when the stack reports it
+    link_port_from_stdin: bool = False
     urdf: str | None = None
     rate_hz: float = 100.0
     physics_hz: float = 1000.0
@@ -278,7 +282,8 @@ class SimulatedVehicle:
         self._stop = False
         key = load_signing_key(config.signing_key) if config.signing_key else None
         self.links: list[_Link] = []
-        for i, link in enumerate((config.link, *config.extra_links)):
+        first = _port_from_stdin(config.link) if config.link_port_from_stdin else config.link
+        for i, link in enumerate((first, *config.extra_links)):
             tlog = config.tlog
             if tlog and i > 0:
                 tlog = str(Path(tlog).with_suffix(f".{i}{Path(tlog).suffix or '.tlog'}"))
@@ -1096,6 +1101,21 @@ def _poll_all(
     out: list[tuple[_Link, Any]] = []
     for link, ep in zip(links, eps):
         out.extend((link, m) for m in ep.poll(0.0))
+    return out
+
+
+def _port_from_stdin(link: str) -> str:
+    """``link`` with its port replaced by the number on the first line of stdin."""
+    import sys
+
+    spec = parse_link(link)
+    if spec.kind not in ("udpin", "udpout", "tcp"):
+        raise ValueError(f"--link-port-from-stdin needs a UDP or TCP link, got {link!r}")
+    line = sys.stdin.readline().strip()
+    if not line.isdigit() or not 0 < int(line) <= 65535:
+        raise ValueError(f"--link-port-from-stdin: expected a port on stdin, got {line!r}")
+    out = f"{link.partition(':')[0]}:{spec.host}:{int(line)}"
+    parse_link(out)
     return out
 
 

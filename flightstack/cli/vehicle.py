@@ -34,6 +34,12 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = sub.add_parser(NAME, help="run the simulated vehicle (physics + MAVLink, like PX4 SITL)")
     p.add_argument("--link", default="udpout:127.0.0.1:14550", help="MAVLink link string")
     p.add_argument(
+        "--link-port-from-stdin",
+        action="store_true",
+        help="replace the port of --link by the first line of stdin, read once the vehicle is "
+        "loaded (lets a script start the vehicle while the stack it talks to still starts)",
+    )
+    p.add_argument(
         "--gcs-link",
         action="append",
         default=[],
@@ -160,6 +166,7 @@ def run(args: argparse.Namespace) -> int:
     with options_checked():
         cfg = VehicleConfig(
             link=args.link,
+            link_port_from_stdin=args.link_port_from_stdin,
             extra_links=tuple(args.gcs_link),
             home=args.home or DEFAULT_HOME,
             allow_systems=args.allow_systems,
@@ -189,7 +196,8 @@ def run(args: argparse.Namespace) -> int:
             tlog=args.tlog,
             engine=args.engine,
         )
-    vehicle = SimulatedVehicle(cfg, load_vehicle(args.urdf, args.rotor_params))
+    with options_checked():  # a bad port on stdin (--link-port-from-stdin): exit 2
+        vehicle = SimulatedVehicle(cfg, load_vehicle(args.urdf, args.rotor_params))
     view = live_view(args.urdf, vehicle.vehicle.n_rotors) if args.view else None
     if view is not None:
         vehicle.observer = lambda t, s, u: view.publish(t, s.p_W, s.q_WB, u)

@@ -42,9 +42,10 @@ def read_run_csv(path: Path) -> SimpleNamespace:
     )
 
 
-def _start(args: list[str]) -> subprocess.Popen:
+def _start(args: list[str], stdin: int | None = None) -> subprocess.Popen:
     return subprocess.Popen(
         [sys.executable, "-m", "flightstack", *args],
+        stdin=stdin,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -132,20 +133,27 @@ def mavlink_flight(
     veh = None
     t0 = time.perf_counter()
     try:
-        port = _port_from(off)
+        # both processes start at once (each takes ~0.4 s to import and load): the vehicle
+        # reads the stack's port from its stdin when it is ready to open its link
         veh = _start(
             [
                 "vehicle",
                 "--link",
-                f"udpout:127.0.0.1:{port}",
+                "udpout:127.0.0.1:14550",
+                "--link-port-from-stdin",
                 "--lockstep",
                 "--rate-hz",
                 str(rate_hz),
                 "--exit-when-landed",
                 "--tlog",
                 str(out / "vehicle.tlog"),
-            ]
+            ],
+            stdin=subprocess.PIPE,
         )
+        port = _port_from(off)
+        assert veh.stdin is not None
+        veh.stdin.write(f"{port}\n")
+        veh.stdin.flush()  # left open: communicate() closes it
         stdout, stderr = off.communicate(timeout=timeout_s)
         wall = time.perf_counter() - t0
         try:

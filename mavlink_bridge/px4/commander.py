@@ -185,7 +185,9 @@ class Commander:
             self._set_mode(mode, state, "commanded")
             self.in_failsafe = False
             return ACCEPTED
-        if command == mavlink2.MAV_CMD_NAV_LOITER_UNLIM:  # Hold where it is (pymavlink's set_mode_loiter)
+        if (
+            command == mavlink2.MAV_CMD_NAV_LOITER_UNLIM
+        ):  # Hold where it is (pymavlink's set_mode_loiter)
             self._set_mode(FlightMode.HOLD, state, "commanded")
             return ACCEPTED
         if command == mavlink2.MAV_CMD_NAV_TAKEOFF:
@@ -239,4 +241,3 @@ class Commander:
                 self._ground_since = t_s
             if t_s - self._ground_since >= self.params["COM_DISARM_LAND"]:
                 self._disarm("landed")
-

@@ -108,7 +108,9 @@ class AttitudeControl:
         w = min(max(qd_dyaw[0], -1.0), 1.0)
         z = min(max(qd_dyaw[3], -1.0), 1.0)
         yw = self.yaw_w
-        qd = quat_mul(qd_red, np.array([math.cos(yw * math.acos(w)), 0.0, 0.0, math.sin(yw * math.asin(z))]))
+        qd = quat_mul(
+            qd_red, np.array([math.cos(yw * math.acos(w)), 0.0, 0.0, math.sin(yw * math.asin(z))])
+        )
         qe = _canonical(quat_mul(_conj(q), qd))
         rate_sp = 2.0 * qe[1:] * self.k
         if yawspeed_ff_rad_s:

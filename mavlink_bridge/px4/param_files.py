@@ -96,7 +96,9 @@ def read_param_file(path: str | Path) -> dict[str, tuple[float, int | None]]:
                     raise ValueError(f"type {kind} is neither 6 (int32) nor 9 (float)")
                 out[parts[2]] = (float(parts[3]), kind)
             else:
-                raise ValueError("expected `SYS COMP NAME VALUE TYPE` or `param set-default NAME VALUE`")
+                raise ValueError(
+                    "expected `SYS COMP NAME VALUE TYPE` or `param set-default NAME VALUE`"
+                )
         except ValueError as exc:
             raise ParamFileError(f"{p}:{no}: {exc}: {raw!r}") from None
     if not out:
@@ -104,7 +106,9 @@ def read_param_file(path: str | Path) -> dict[str, tuple[float, int | None]]:
     return out
 
 
-def apply_param_file(table: ParamTable, values: dict[str, tuple[float, int | None]], source: str) -> list[str]:
+def apply_param_file(
+    table: ParamTable, values: dict[str, tuple[float, int | None]], source: str
+) -> list[str]:
     """Set the file's writable parameters; the read-only ones must equal the vehicle's.
 
     Returns the names set.  Raises :class:`ParamFileError` naming every disagreement: a file

@@ -197,10 +197,19 @@ class Encoder:
     def sys_status(self, s: Snapshot) -> Any:
         b = s.battery
         return m2.MAVLink_sys_status_message(
-            SENSORS, SENSORS, HEALTH,
+            SENSORS,
+            SENSORS,
+            HEALTH,
             int(min(1000, max(0, s.load * 1000))),
-            int(b.voltage_v * 1000), int(b.current_a * 100), int(round(b.remaining * 100)),
-            0, 0, 0, 0, 0, 0,
+            int(b.voltage_v * 1000),
+            int(b.current_a * 100),
+            int(round(b.remaining * 100)),
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
         )
 
     @staticmethod
@@ -216,14 +225,23 @@ class Encoder:
         q, w = self._frd(s)
         rpy = euler_zyx_from_quat(q)
         return m2.MAVLink_attitude_message(
-            _ms(s.t_s), float(rpy[0]), float(rpy[1]), float(rpy[2]),
-            float(w[0]), float(w[1]), float(w[2]),
+            _ms(s.t_s),
+            float(rpy[0]),
+            float(rpy[1]),
+            float(rpy[2]),
+            float(w[0]),
+            float(w[1]),
+            float(w[2]),
         )
 
     def attitude_quaternion(self, s: Snapshot) -> Any:
         q, w = self._frd(s)
         return m2.MAVLink_attitude_quaternion_message(
-            _ms(s.t_s), *(float(x) for x in q), float(w[0]), float(w[1]), float(w[2]),
+            _ms(s.t_s),
+            *(float(x) for x in q),
+            float(w[0]),
+            float(w[1]),
+            float(w[2]),
             [0.0, 0.0, 0.0, 0.0],
         )
 
@@ -240,17 +258,31 @@ class Encoder:
         yaw = math.degrees(float(euler_zyx_from_quat(q)[2])) % 360.0
         rel = float(s.state.p_W[2] - self.geo.home_enu[2])
         return m2.MAVLink_global_position_int_message(
-            _ms(s.t_s), int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
-            int(round(rel * 1000)), _i16(v[0] * 100), _i16(v[1] * 100), _i16(v[2] * 100),
+            _ms(s.t_s),
+            int(round(lat * 1e7)),
+            int(round(lon * 1e7)),
+            int(round(alt * 1000)),
+            int(round(rel * 1000)),
+            _i16(v[0] * 100),
+            _i16(v[1] * 100),
+            _i16(v[2] * 100),
             int(round(yaw * 100)) % 36000,
         )
 
     def home_position(self, s: Snapshot) -> Any:
         h = enu_to_ned(self.geo.home_enu)
         return m2.MAVLink_home_position_message(
-            int(round(self.geo.lat0 * 1e7)), int(round(self.geo.lon0 * 1e7)),
-            int(round(self.geo.alt0 * 1000)), float(h[0]), float(h[1]), float(h[2]),
-            [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, int(s.t_s * 1e6),
+            int(round(self.geo.lat0 * 1e7)),
+            int(round(self.geo.lon0 * 1e7)),
+            int(round(self.geo.alt0 * 1000)),
+            float(h[0]),
+            float(h[1]),
+            float(h[2]),
+            [1.0, 0.0, 0.0, 0.0],
+            0.0,
+            0.0,
+            0.0,
+            int(s.t_s * 1e6),
         )
 
     def battery_status(self, s: Snapshot) -> Any:
@@ -258,15 +290,36 @@ class Encoder:
         cell_mv = int(b.voltage_v / b.cells * 1000)
         voltages = [cell_mv] * b.cells + [65535] * (10 - b.cells)
         return m2.MAVLink_battery_status_message(
-            0, m2.MAV_BATTERY_FUNCTION_ALL, m2.MAV_BATTERY_TYPE_LIPO, 32767, voltages,
-            int(b.current_a * 100), int(b.consumed_mah), -1, int(round(b.remaining * 100)),
-            0, m2.MAV_BATTERY_CHARGE_STATE_OK, [0, 0, 0, 0], 0, 0,
+            0,
+            m2.MAV_BATTERY_FUNCTION_ALL,
+            m2.MAV_BATTERY_TYPE_LIPO,
+            32767,
+            voltages,
+            int(b.current_a * 100),
+            int(b.consumed_mah),
+            -1,
+            int(round(b.remaining * 100)),
+            0,
+            m2.MAV_BATTERY_CHARGE_STATE_OK,
+            [0, 0, 0, 0],
+            0,
+            0,
         )
 
     def autopilot_version(self) -> Any:
         return m2.MAVLink_autopilot_version_message(
-            CAPABILITIES, version_word(), 0, 0, 0,
-            list(b"hr01sim\0"), [0] * 8, [0] * 8, 0, 0, self.uid, [0] * 18,
+            CAPABILITIES,
+            version_word(),
+            0,
+            0,
+            0,
+            list(b"hr01sim\0"),
+            [0] * 8,
+            [0] * 8,
+            0,
+            0,
+            self.uid,
+            [0] * 18,
         )
 
 

@@ -116,3 +116,26 @@ def test_unsupported_commands_are_acknowledged_as_such(hr01):
     finally:
         v.ep.close()
     assert sent[-1].result == mavlink2.MAV_RESULT_UNSUPPORTED
+
+
+def test_the_link_port_can_come_from_stdin(hr01, monkeypatch):
+    """``--link-port-from-stdin``: the port of the link is the first line of stdin (the
+    orchestrator of a lockstep flight starts the vehicle beside a stack still starting)."""
+    import io
+
+    port = free_udp_port()
+    monkeypatch.setattr("sys.stdin", io.StringIO(f"{port}\n"))
+    veh = SimulatedVehicle(
+        VehicleConfig(link="udpout:127.0.0.1:9", link_port_from_stdin=True), hr01
+    )
+    try:
+        assert veh.ep.spec.port == port and veh.ep.spec.host == "127.0.0.1"
+    finally:
+        for link in veh.links:
+            link.ep.close()
+    monkeypatch.setattr("sys.stdin", io.StringIO("not a port\n"))
+    with pytest.raises(ValueError, match="expected a port on stdin, got 'not a port'"):
+        SimulatedVehicle(VehicleConfig(link="udpout:127.0.0.1:9", link_port_from_stdin=True), hr01)
+    monkeypatch.setattr("sys.stdin", io.StringIO(""))  # the orchestrator died first: EOF
+    with pytest.raises(ValueError, match="expected a port on stdin, got ''"):
+        SimulatedVehicle(VehicleConfig(link="udpout:127.0.0.1:9", link_port_from_stdin=True), hr01)
