@@ -78,6 +78,9 @@ class Unknown:
     high: float = 0.0
     when: tuple[str, tuple[Any, ...]] | None = None
     unit: str = ""
+    # False: left out of the search (too dear to fly thousands of times) but scanned at the
+    # best setup like every other unknown
+    searched: bool = True
 
     def grid(self, n: int = 5) -> tuple[Any, ...]:
         """Values for a one-at-a-time sensitivity scan."""
@@ -233,8 +236,11 @@ UNKNOWNS: tuple[Unknown, ...] = (
         "choice",
         False,
         "the FC's LQR gain is computed once from the linearisation at δ = 0; recomputing it "
-        "at T(δ_r) is the option SPEC §5 allows",
+        "at T(δ_r) is the option SPEC §5 allows. Not searched, only scanned at the best setup: "
+        "under smooth or filtered references δ_r changes every sample and each one is a "
+        "Riccati solve (about a minute per flight)",
         values=(False, True),
+        searched=False,
     ),
     Unknown(
         "from_s",
@@ -541,7 +547,7 @@ class Trial:
 
 def _space(quick: bool) -> list[Unknown]:
     if not quick:
-        return list(UNKNOWNS)
+        return [u for u in UNKNOWNS if u.searched]
     return [
         dataclasses.replace(BY_NAME[n], values=QUICK_VALUES[n], kind="choice") for n in QUICK_SPACE
     ]
@@ -869,7 +875,7 @@ def search(
             if sensitivity and trials:
                 bar.set_description("sensitivity")
                 best = min(trials, key=lambda t: (t.score, t.number))
-                scan = sensitivity_setups(best.setup, space)
+                scan = sensitivity_setups(best.setup, space if quick else list(UNKNOWNS))
                 bar.total = bar.n + len(scan)
                 bar.refresh()
                 more = evaluate_many(scan, evaluator, log, len(trials), seen)
@@ -892,7 +898,7 @@ def search(
         budget,
         interrupted,
         time.perf_counter() - t_start,
-        space,
+        space if quick else list(UNKNOWNS),
     )
 
 

@@ -99,6 +99,7 @@ def result_data(result: SearchResult, target_name: str = "thesis") -> dict[str, 
                 "default": u.default,
                 "unit": u.unit,
                 "when": list(u.when) if u.when else None,
+                "searched": u.searched,
                 "thesis": u.thesis,
             }
             for u in result.space
@@ -189,6 +190,8 @@ def section(data: dict[str, Any], level: int = 2, figure: str | None = None) -> 
             + (" (log)" if u["kind"] == "log" else "")
         )
         cond = f" (when {u['when'][0]} is {', '.join(map(str, u['when'][1]))})" if u["when"] else ""
+        if not u.get("searched", True):
+            rng += " (not searched; scanned at the best setup)"
         lines.append(
             f"| {u['label']} (`{u['name']}`){cond} | {rng} | {u['default']} | {u['thesis']} |"
         )
