@@ -300,7 +300,7 @@ def section(data: dict[str, Any], level: int = 2, figure: str | None = None) -> 
 
 
 def _val(v: Any) -> str:
-    return f"{v:.3g}" if isinstance(v, float) else str(v)
+    return f"{v:.4g}" if isinstance(v, float) else str(v)
 
 
 def figure(data: dict[str, Any], trials_csv: Path, path: Path) -> Path:
@@ -357,6 +357,11 @@ def write_outputs(out: Path, result: SearchResult, target_name: str = "thesis") 
     fig = None
     if (out / "trials.csv").exists() and result.trials:
         fig = figure(data, out / "trials.csv", out / "fig_identify.png").name
+    return write_markdown(out, data, fig)
+
+
+def write_markdown(out: Path, data: dict[str, Any], fig: str | None) -> Path:
+    """``identify.md`` from the search's data (``identified.json``)."""
     lines = ["# HR01: which setup explains the thesis' numbers", ""] + section(data, 2, fig)
     lines += [
         "Files: `trials.csv` (every setup scored, in the order it finished), `cells.csv` (each "
