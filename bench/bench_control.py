@@ -47,8 +47,10 @@ def main() -> None:
     for k in range(n):
         p = table["p"][k] + rng.normal(0, 1e-3, 3)
         states.append(State(p, table["v"][k], table["q"][k], rng.normal(0, 1e-2, 3)))
-    for name in CONTROLLERS:
-        c = build_controller(RunConfig(controller=name), vehicle)
+    cases = [(name, RunConfig(controller=name)) for name in CONTROLLERS]
+    cases.insert(1, ("hc, analytic w_d_dot", RunConfig(controller="hc", w_d_dot="analytic")))
+    for name, cfg in cases:
+        c = build_controller(cfg, vehicle)
         c.reset(0.0, s, reference_row(table, 0))
         refs = [reference_row(table, k) for k in range(n)]
         t = np.empty(n)
