@@ -733,6 +733,41 @@ class Evaluator:
             )  # fmt: skip
 
 
+def _fly_setups(
+    evaluator: Evaluator,
+    propose: Callable[[], tuple[Any, Setup] | None],
+    done: Callable[[Any, Setup, dict, dict, int, float], None],
+) -> None:
+    """Keep ``workers`` setups in flight: ``propose()`` gives the next ``(tag, setup)`` (None:
+    no more), ``done(tag, setup, where, results, flights, t0)`` takes each as it finishes
+    (at once when the store holds all its flights)."""
+    pending: dict[Any, tuple[Any, Setup, dict, dict, int, float]] = {}
+    exhausted = False
+    while True:
+        while not exhausted and len(pending) < evaluator.jobs.workers:
+            nxt = propose()
+            if nxt is None:
+                exhausted = True
+                break
+            tag, setup = nxt
+            t0 = time.perf_counter()
+            fut, where, have, n = evaluator.start(setup)
+            if fut is None:
+                done(tag, setup, where, have, 0, t0)
+            else:
+                pending[fut] = (tag, setup, where, have, n, t0)
+        if not pending:
+            if exhausted:
+                return
+            continue
+        for fut in evaluator.jobs.wait_one(set(pending)):
+            tag, setup, where, have, n, t0 = pending.pop(fut)
+            res_list = fut.result()
+            runs, _ = trial_runs(evaluator.target, setup)
+            evaluator.finish(res_list, {r.key: r for r in runs})
+            done(tag, setup, where, {**have, **{r["key"]: r for r in res_list}}, n, t0)
+
+
 def evaluate_many(
     setups: list[tuple[Setup, str]],
     evaluator: Evaluator,
@@ -740,16 +775,19 @@ def evaluate_many(
     first_number: int,
     on_done: Callable[[Trial], None] | None = None,
 ) -> list[Trial]:
-    """Fly a fixed list of setups (the known columns, the sensitivity scan), keeping the pool
-    full; returns the finished trials in the order given."""
+    """Fly a fixed list of setups (the enumerated space, the sensitivity scan), keeping the
+    pool full; returns the finished trials in the order given."""
     out: dict[int, Trial] = {}
-    pending: dict[Any, tuple[int, Setup, str, dict, dict, int, float]] = {}
     queue = list(enumerate(setups))
-    jobs = evaluator.jobs
 
-    def finish(
-        i: int, setup: Setup, origin: str, where: dict, results: dict, n: int, t0: float
-    ) -> None:
+    def propose() -> tuple[Any, Setup] | None:
+        if not queue:
+            return None
+        i, (setup, origin) = queue.pop(0)
+        return (i, origin), setup
+
+    def done(tag: Any, setup: Setup, where: dict, results: dict, n: int, t0: float) -> None:
+        i, origin = tag
         c = cells(evaluator.target, kpis_of(where, results))
         t = Trial(first_number + i, setup, score(c), c, n, time.perf_counter() - t0, origin)
         out[i] = t
@@ -758,23 +796,7 @@ def evaluate_many(
         if on_done is not None:
             on_done(t)
 
-    while queue or pending:
-        while queue and len(pending) < jobs.workers:
-            i, (setup, origin) = queue.pop(0)
-            t0 = time.perf_counter()
-            fut, where, have, n = evaluator.start(setup)
-            if fut is None:
-                finish(i, setup, origin, where, have, 0, t0)
-            else:
-                pending[fut] = (i, setup, origin, where, have, n, t0)
-        if not pending:
-            continue
-        for fut in jobs.wait_one(set(pending)):
-            i, setup, origin, where, have, n, t0 = pending.pop(fut)
-            res_list = fut.result()
-            runs, _ = trial_runs(evaluator.target, setup)
-            evaluator.finish(res_list, {r.key: r for r in runs})
-            finish(i, setup, origin, where, {**have, **{r["key"]: r for r in res_list}}, n, t0)
+    _fly_setups(evaluator, propose, done)
     return [out[i] for i in sorted(out)]
 
 
@@ -911,31 +933,15 @@ def _ask_tell(
     seen: Callable[[Trial], None],
     n_starts: int,
 ) -> None:
-    """Keep ``workers`` setups in flight: ask, fly, tell, until ``budget`` setups finished
+    """Ask, fly, tell, with ``workers`` setups in flight, until ``budget`` setups finished
     (the first ``n_starts`` were enqueued: our campaign's columns)."""
     from optuna.trial import TrialState
 
-    jobs = evaluator.jobs
-    pending: dict[Any, tuple[Any, int, Setup, dict, dict, int, float]] = {}
     asked = refused = 0
-    done = 0
 
-    def told(
-        trial: Any, number: int, setup: Setup, where: dict, results: dict, n: int, t0: float
-    ) -> None:
-        nonlocal done
-        c = cells(evaluator.target, kpis_of(where, results))
-        s = score(c)
-        study.tell(trial, s)
-        origin = "start" if number < n_starts else "search"
-        t = Trial(number, setup, s, c, n, time.perf_counter() - t0, origin)
-        if log is not None:
-            log.write(t)
-        seen(t)
-        done += 1
-
-    while done < budget:
-        while asked < budget and len(pending) < jobs.workers:
+    def propose() -> tuple[Any, Setup] | None:
+        nonlocal asked, refused
+        while asked < budget:
             trial = study.ask()
             setup = _suggest(trial, space)
             try:
@@ -948,20 +954,21 @@ def _ask_tell(
                     raise IdentifyError("the sampler keeps proposing impossible setups") from None
                 continue
             number, asked = asked, asked + 1
-            t0 = time.perf_counter()
-            fut, where, have, n = evaluator.start(setup)
-            if fut is None:
-                told(trial, number, setup, where, have, 0, t0)
-            else:
-                pending[fut] = (trial, number, setup, where, have, n, t0)
-        if not pending:
-            continue
-        for fut in jobs.wait_one(set(pending)):
-            trial, number, setup, where, have, n, t0 = pending.pop(fut)
-            res_list = fut.result()
-            runs, _ = trial_runs(evaluator.target, setup)
-            evaluator.finish(res_list, {r.key: r for r in runs})
-            told(trial, number, setup, where, {**have, **{r["key"]: r for r in res_list}}, n, t0)
+            return (trial, number), setup
+        return None
+
+    def done(tag: Any, setup: Setup, where: dict, results: dict, n: int, t0: float) -> None:
+        trial, number = tag
+        c = cells(evaluator.target, kpis_of(where, results))
+        s = score(c)
+        study.tell(trial, s)
+        origin = "start" if number < n_starts else "search"
+        t = Trial(number, setup, s, c, n, time.perf_counter() - t0, origin)
+        if log is not None:
+            log.write(t)
+        seen(t)
+
+    _fly_setups(evaluator, propose, done)
 
 
 # --- sensitivity ----------------------------------------------------------------------------------
