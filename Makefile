@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test lint bench clean clean-cache
 
 # Numba compiles the kernels once per machine into their caches (a few seconds), here, so that
 # no process compiles them in flight.
@@ -50,5 +50,10 @@ bench: $(STAMP)
 	$(BIN)/python bench/bench_mavlink.py
 	$(BIN)/python bench/bench_campaign.py --quick
 
-clean:
+# Numba's kernel caches (beside the sources): a process killed while kernels were being edited
+# can leave entries that no longer match their source; `make clean-cache` drops them all.
+clean-cache:
+	find dynamics flightstack mavlink_bridge \( -name '*.nbi' -o -name '*.nbc' \) -delete
+
+clean: clean-cache
 	rm -rf $(VENV) demo_out .pytest_cache

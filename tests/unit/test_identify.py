@@ -193,3 +193,11 @@ def test_a_store_key_ignores_the_new_options_at_their_defaults():
     data = canonical_config(RunConfig())
     assert "derivative_filter_hz" not in data and "step_shift_s" not in data
     assert canonical_config(RunConfig(step_shift_s=0.5))["step_shift_s"] == 0.5
+
+
+def test_the_command_line_defaults_are_the_search_defaults():
+    from flightstack.cli import build_parser
+
+    args = build_parser().parse_args(["experiments", "identify"])
+    assert parse_tables(args.tables) == ident.DEFAULT_TABLES
+    assert args.budget is None and args.sampler == "auto" and args.seed == 0
