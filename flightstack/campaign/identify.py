@@ -810,6 +810,7 @@ class SearchResult:
     interrupted: bool
     wall_s: float
     space: list[Unknown]
+    space_size: float = math.inf  # distinct setups of the searched space (inf: continuous)
 
     def best(self, n: int = 3) -> list[Trial]:
         """The ``n`` best distinct setups (by score, ties by trial number)."""
@@ -921,6 +922,7 @@ def search(
         interrupted,
         time.perf_counter() - t_start,
         space if quick else list(UNKNOWNS),
+        size,
     )
 
 

@@ -86,6 +86,7 @@ def result_data(result: SearchResult, target_name: str = "thesis") -> dict[str, 
         "duration_s": result.target.duration_s,
         "sampler": result.sampler,
         "budget": result.budget,
+        "space_size": result.space_size if math.isfinite(result.space_size) else None,
         "trials": len(result.trials),
         "flights": sum(t.flights for t in result.trials),
         "interrupted": result.interrupted,
@@ -150,11 +151,13 @@ def section(data: dict[str, Any], level: int = 2, figure: str | None = None) -> 
     """The markdown section (heading at ``level``)."""
     h = "#" * level
     tables = ", ".join(data["tables"])
-    how = (
-        "every setup of the space"
-        if data["sampler"] == "exhaustive"
-        else "Optuna TPE, multivariate, starting from our three columns"
-    )
+    size = data.get("space_size")
+    if data["sampler"] != "exhaustive":
+        how = "Optuna TPE, multivariate, starting from our three columns"
+    elif size is not None and size > data["budget"]:
+        how = f"the first {data['budget']} of the space's {size:.0f} setups: `--budget` cut it"
+    else:
+        how = "every setup of the space"
     lines = [
         f"{h} Which setup explains the thesis' numbers",
         "",

@@ -22,7 +22,7 @@ from flightstack.campaign.identify import (
     planted_target,
     search,
 )
-from flightstack.campaign.identify_report import load_setup, write_outputs
+from flightstack.campaign.identify_report import load_setup, result_data, section, write_outputs
 from flightstack.campaign.store import ResultStore
 from tests.integration.procs import Proc
 
@@ -100,6 +100,8 @@ def test_a_repeated_search_flies_nothing_it_flew_before(planted, tmp_path):
                 )  # fmt: skip
             )
     first, again = runs
+    text = "\n".join(section(result_data(first)))
+    assert "the first 4 of the space's 18 setups: `--budget` cut it" in text
     assert sum(t.flights for t in first.trials) > 0
     assert sum(t.flights for t in again.trials) == 0
     assert [t.score for t in first.trials] == [t.score for t in again.trials]
