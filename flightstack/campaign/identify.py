@@ -38,6 +38,8 @@ import numpy as np
 from flightstack.campaign.plan import (
     ACTUATOR_GROUP,
     GAZEBO_GROUP,
+    KPI_COLS,
+    RMSE_COLS,
     CampaignRun,
     Group,
     run_key,
@@ -46,8 +48,6 @@ from flightstack.campaign.plan import (
 )
 from flightstack.runtime.runner import RunConfig, RunError
 
-KPI_COLS = ("u_norm_hz", "ep_norm_m", "ea_deg", "msi")
-RMSE_COLS = ("x_m", "y_m", "z_m", "roll_deg", "pitch_deg", "yaw_deg")
 # the tables of Test 01 and the HC comparison (ideal NT01): the default target
 DEFAULT_TABLES = ("4.3", "4.4", "4.10", "4.11")
 CAP_DECADES = 3.0

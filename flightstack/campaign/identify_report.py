@@ -25,22 +25,12 @@ from flightstack.campaign.identify import (
     known_columns,
     per_table_best,
 )
+from flightstack.campaign.plan import KPI_COLS, KPI_HEAD, RMSE_COLS, RMSE_HEAD
 
 # a table is reproduced when every cell lies within this many decades of the printed interval
 REPRODUCED_DECADES = 0.1  # a factor 1.26
 SCHEMA = "hr01-identified/1"
-COLUMN_HEAD = {
-    "u_norm_hz": "‖u‖",
-    "ep_norm_m": "‖e_p‖",
-    "ea_deg": "e_a",
-    "msi": "MSI",
-    "x_m": "x",
-    "y_m": "y",
-    "z_m": "z",
-    "roll_deg": "φ",
-    "pitch_deg": "θ",
-    "yaw_deg": "ψ",
-}
+COLUMN_HEAD = dict(zip(KPI_COLS + RMSE_COLS, KPI_HEAD + RMSE_HEAD))  # the thesis report's
 
 
 def _jsonable(v: Any) -> Any:

@@ -19,6 +19,11 @@ from flightstack.runtime.runner import RunConfig, physics_nt03
 from flightstack.tasks import REFERENCE_POLICIES
 
 QUICK_DURATION_S = {"nt01": 3.0, "nt02": 3.0, "nt03": 8.0}
+# the columns of the thesis' KPI and RMSE tables (data/thesis_tables.toml), with their headings
+KPI_COLS = ("u_norm_hz", "ep_norm_m", "ea_deg", "msi")
+KPI_HEAD = ("‖u‖ [Hz]", "‖e_p‖ [m]", "e_a [°]", "MSI")
+RMSE_COLS = ("x_m", "y_m", "z_m", "roll_deg", "pitch_deg", "yaw_deg")
+RMSE_HEAD = ("x [m]", "y [m]", "z [m]", "φ [°]", "θ [°]", "ψ [°]")
 
 
 @dataclass(frozen=True)

@@ -21,17 +21,16 @@ from flightstack.campaign.identify_report import section as identify_section
 from flightstack.campaign.plan import (
     ACTUATOR_GROUP,
     GAZEBO_GROUP,
+    KPI_COLS,
+    KPI_HEAD,
     QUICK_DURATION_S,
+    RMSE_COLS,
+    RMSE_HEAD,
     Group,
     thesis_groups,
     thesis_values,
 )
 from flightstack.tasks import REFERENCE_POLICIES
-
-KPI_COLS = ("u_norm_hz", "ep_norm_m", "ea_deg", "msi")
-KPI_HEAD = ("‖u‖ [Hz]", "‖e_p‖ [m]", "e_a [°]", "MSI")
-RMSE_COLS = ("x_m", "y_m", "z_m", "roll_deg", "pitch_deg", "yaw_deg")
-RMSE_HEAD = ("x [m]", "y [m]", "z [m]", "φ [°]", "θ [°]", "ψ [°]")
 
 
 class Lookup:

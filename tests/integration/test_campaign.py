@@ -136,7 +136,11 @@ def test_serial_pool_and_dask_give_identical_results():
     serial = execute(runs, workers=1, progress=False)
     pool = execute(runs, workers=2, progress=False)
     with LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+        n_workers=2,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=None,
+        host="127.0.0.1",
     ) as cluster:
         dask = execute(runs, scheduler=cluster.scheduler_address, progress=False)
     assert _kpis(serial) == _kpis(pool) == _kpis(dask)

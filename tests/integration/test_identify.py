@@ -62,8 +62,8 @@ def test_a_planted_setup_is_found_again(planted, tmp_path):
 
 def test_tpe_starts_from_our_columns_and_keeps_its_budget(planted, tmp_path):
     """On the full space (continuous unknowns, so TPE) the first three trials are our
-    campaign's columns, the budget counts only setups that could be flown, and the best found
-    is no worse than where the search started."""
+    campaign's columns, the budget counts only setups that could be flown, and the rest are
+    the sampler's own, distinct setups."""
     budget = 7
     result = search(
         planted, budget, workers=2, quick=False, out=tmp_path, progress=False,
@@ -77,7 +77,12 @@ def test_tpe_starts_from_our_columns_and_keeps_its_budget(planted, tmp_path):
     ]  # fmt: skip
     assert [t.number for t in starts] == [0, 1, 2]
     assert sorted(t.number for t in result.trials) == list(range(budget))
-    assert result.best(1)[0].score <= min(t.score for t in starts)
+    # after the three starts the sampler proposes setups of its own, each one different
+    searched = [json.dumps(full_setup(t.setup), sort_keys=True) for t in result.trials
+                if t.origin == "search"]  # fmt: skip
+    assert len(searched) == budget - 3 and len(set(searched)) == len(searched)
+    assert not any(s in searched for s in (json.dumps(full_setup(t.setup), sort_keys=True)
+                                           for t in starts))  # fmt: skip
     for t in result.trials:  # every trial scores every cell of the four tables
         assert {c.table for c in t.cells} == set(DEFAULT_TABLES)
 
@@ -112,7 +117,11 @@ def test_a_dask_cluster_scores_like_the_pool(planted):
 
     pool = search(planted, 3, workers=2, quick=True, progress=False, sensitivity=False)
     with LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+        n_workers=2,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=None,
+        host="127.0.0.1",
     ) as cluster:
         dask = search(
             planted, 3, scheduler=cluster.scheduler_address, quick=True, progress=False,
