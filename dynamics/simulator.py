@@ -271,17 +271,30 @@ class Simulator:
         from dynamics.kernels import plant_steps
 
         k = self.kernel_args
-        winds = np.zeros((1, 3))
-        if self.wind is not None:
-            winds = np.array([self.wind.step() for _ in range(n)])
-            self.wind_W = winds[-1]
+        winds = self.winds(n)
         k["flags"][5] = self.on_ground
         speed = self.motors.speed_hz = np.array(self.motors.speed_hz, dtype=float)
-        self.q, self.v, self.u_applied_hz2, touch, at = plant_steps(
+        q, v, u, touch, at = plant_steps(
             n, self.q, self.v, np.asarray(u_cmd_hz2, dtype=float), speed, k["motors"], k["A"],
             k["aero"], winds, k["torque_B"], k["body"], k["J"], k["J_inv"], k["g_W"], k["flags"],
         )  # fmt: skip
-        self.on_ground = bool(k["flags"][5])
+        self.after_steps(q, v, u, touch, at, n)
+
+    def winds(self, n: int) -> Vec:
+        """The wind of the next ``n`` steps, one row each (one zero row without wind), for a
+        kernel that runs them; the wind model advances."""
+        if self.wind is None:
+            return np.zeros((1, 3))
+        winds = np.array([self.wind.step() for _ in range(n)])
+        self.wind_W = winds[-1]
+        return winds
+
+    def after_steps(self, q: Vec, v: Vec, u: Vec, touch: float, at: int, n: int) -> None:
+        """Take the result of a kernel that ran ``n`` compiled steps from this plant's
+        ``kernel_args`` (``flags[5]`` kept current): the state, the last applied command, a
+        touchdown (its speed, or -1, and the step it happened in) and the clock."""
+        self.q, self.v, self.u_applied_hz2 = q, v, u
+        self.on_ground = bool(self.kernel_args["flags"][5])
         dt = self.config.dt_s
         if touch >= 0.0:
             self.touchdown_speed_m_s = touch

@@ -176,7 +176,7 @@ class SimulatedVehicle:
 
     def __init__(self, config: VehicleConfig, vehicle: VehicleModel | None = None) -> None:
         if config.engine == "compiled":
-            from dynamics.kernels import warm_up
+            from mavlink_bridge.px4.kernels import warm_up
 
             warm_up()  # before any link opens: a flight never waits for the compiler
         self.cfg = config
@@ -351,8 +351,8 @@ class SimulatedVehicle:
             except ValueError as exc:
                 self.event("param_refused", param=name, reason=str(exc))
                 return
-            self.inner.q_sp, self.inner.thrust_n = old.q_sp, old.thrust_n
-            self.inner.rates_sp = old.rates_sp
+            self.inner.sp[:] = old.sp  # the setpoint carries over
+            self.inner.u_hold[:] = old.u_hold
         self.event("param", param=name, value=value)
 
     def _snapshot(self) -> tm.Snapshot:
@@ -752,25 +752,49 @@ class SimulatedVehicle:
 
     def _inner_command(self) -> np.ndarray:
         """PX4's inner loop (attitude, rates, allocator) at IMU_GYRO_RATEMAX, held between."""
-        every = int(round(self.cfg.physics_hz / self.params["IMU_GYRO_RATEMAX"]))
+        every = self._inner_every()
         if self._inner_i % every == 0:
             s = self.sim.state
-            self._u_inner = self.inner.update(
+            self.inner.update(
                 q_enu_flu_to_ned_frd(s.q_WB),
                 flu_to_frd(s.w_B),
                 every / self.cfg.physics_hz,
                 landed=self.sim.on_ground,
             )
         self._inner_i += 1
-        return self._u_inner
+        return self.inner.u_hold
+
+    def _inner_every(self) -> int:
+        return int(round(self.cfg.physics_hz / self.params["IMU_GYRO_RATEMAX"]))
+
+    def _inner_flies(self) -> bool:
+        """Whether the whole control period is PX4's inner loop on the attitude path (armed,
+        OFFBOARD, commanding attitude), so one kernel call can fly it (compiled engine)."""
+        c = self.commander
+        return (
+            self.sim.kernel_args != {}
+            and c.armed
+            and c.offboard
+            and self.commanding
+            and self.sp_kind == "attitude"
+        )
 
     def tick(self) -> None:
         """Advance one control period."""
         t0 = time.perf_counter()
-        if self._command_held():  # one kernel call for the whole period
-            u = self._rotor_command()
+        held = self._command_held()
+        if held or self._inner_flies():  # one kernel call for the whole period
             before = self.sim.touchdown_t_s
-            self.sim.step_many(u, self.sub)
+            if held:
+                u = self._rotor_command()
+                self.sim.step_many(u, self.sub)
+            else:
+                every = self._inner_every()
+                self.inner.fly(
+                    self.sim, self.sub, self._inner_i, every, every / self.cfg.physics_hz
+                )
+                self._inner_i += self.sub
+                u = self.inner.u_hold.copy()
             self.u_applied = u
             if self.sim.touchdown_t_s is not None and self.sim.touchdown_t_s != before:
                 self.event(

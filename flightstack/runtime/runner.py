@@ -257,13 +257,13 @@ def build_controller(cfg: RunConfig, vehicle: VehicleModel, allocation: Allocati
 
 def warm_up() -> float:
     """Compile (or load from the cache, beside the sources) every kernel a flight calls: the
-    plant's, the laws' and the compiled loop; returns the seconds it took.  ``make`` runs it
+    plant's, PX4's inner loop, the laws' and the compiled loop; returns the seconds it took.  ``make`` runs it
     once at set-up, so that no timed figure and no test waits for the compiler."""
-    from dynamics.kernels import warm_up as plant_kernels
     from flightstack.control.kernels import warm_up as law_kernels
+    from mavlink_bridge.px4.kernels import warm_up as px4_kernels
 
     t0 = time.perf_counter()
-    plant_kernels()
+    px4_kernels()  # the plant's kernels and PX4's inner loop
     law_kernels()
     run_closed_loop(RunConfig(duration_s=0.01))  # one specialisation serves every controller
     return time.perf_counter() - t0
@@ -275,7 +275,9 @@ def fused(cfg: RunConfig) -> bool:
     w_d_dot.  That law is a kernel too (``hc_update``), but called from inside the compiled
     loop its last bits differ from the same kernel called from Python, and the two loops
     must fly the same numbers; it flies the Python loop (on the compiled plant), ~3x slower.
-    PX4's inner loop (``setpoint="attitude"``) flies the Python loop as well."""
+    PX4's inner loop (``setpoint="attitude"``) flies the Python loop as well, the physics
+    steps of a control period and the inner loop between them one kernel call
+    (:meth:`mavlink_bridge.px4.inner_loop.InnerLoop.fly`)."""
     return (
         cfg.engine == "compiled"
         and cfg.setpoint == "motors"
@@ -571,7 +573,6 @@ class _Px4Path:
         self.every = int(round(cfg.physics_hz / cfg.inner_hz))
         self.dt = 1.0 / cfg.inner_hz
         self._i = 0
-        self._u = np.zeros(vehicle.n_rotors)
 
     def setpoint(self, controller: Any, u: Vec, ref: Any) -> Any:
         return self.path.setpoint(controller, u, ref)
@@ -581,14 +582,18 @@ class _Px4Path:
 
         if not isinstance(sp, np.ndarray):  # the start-up command of a delay line is a u
             self.loop.set_attitude(sp.q_ned_frd, sp.thrust_body)
+        if self.sim.kernel_args:  # compiled engine: the period in one kernel call
+            self.loop.fly(self.sim, sub, self._i, self.every, self.dt)
+            self._i += sub
+            return
         for _ in range(sub):
             if self._i % self.every == 0:
                 s = self.sim.state
-                self._u = self.loop.update(
+                self.loop.update(
                     q_enu_flu_to_ned_frd(s.q_WB), flu_to_frd(s.w_B), self.dt, self.sim.on_ground
                 )
             self._i += 1
-            self.sim.step(self._u)
+            self.sim.step(self.loop.u_hold)
 
 
 def physics_nt03(controller: str = "hc", rate_hz: float = 100.0, aero: bool = True) -> RunConfig:

@@ -20,6 +20,10 @@ Three pure stages, each following one PX4 source file (v1.14, read on GitHub; no
   desaturation); then PX4's thrust model with THR_MDL_FAC: ``output = sqrt(x)`` for factor 1,
   the motor speed ``w = output w_max``.
 
+The arithmetic of every stage is a compiled kernel (:mod:`mavlink_bridge.px4.kernels`); the
+classes hold the parameters and the state and call it.  :meth:`InnerLoop.fly` runs the loop
+between the compiled plant's physics steps in one kernel call.
+
 Normalised torque and thrust are the allocator's inputs (what vehicle_torque_setpoint and
 vehicle_thrust_setpoint carry); :meth:`ControlAllocator.thrust_scale` converts Newtons.  All
 vectors are in PX4's FRD body frame; quaternions ``[w, x, y, z]`` body -> NED.
@@ -34,38 +38,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from dynamics.frames import quat_mul
+from mavlink_bridge.px4 import kernels as kern
 
 Vec = NDArray[Any]
-RATE_I_FACTOR_RAD_S = math.radians(400.0)  # rate_control.cpp: integrator shrinks for big errors
-
-
-def _conj(q: Vec) -> Vec:
-    return np.array([q[0], -q[1], -q[2], -q[3]])
-
-
-def _canonical(q: Vec) -> Vec:
-    return -q if q[0] < 0.0 else q
-
-
-def _z_axis(q: Vec) -> Vec:
-    w, x, y, z = q
-    return np.array([2 * (x * z + w * y), 2 * (y * z - w * x), w * w - x * x - y * y + z * z])
-
-
-def _quat_between(a: Vec, b: Vec) -> Vec:
-    """The shortest rotation taking unit vector ``a`` to unit vector ``b``."""
-    c = np.cross(a, b)
-    d = float(np.dot(a, b))
-    q = np.array([1.0 + d, c[0], c[1], c[2]])
-    n = float(np.linalg.norm(q))
-    if n < 1e-9:  # opposite: any perpendicular axis
-        axis = np.cross(a, [1.0, 0.0, 0.0])
-        if np.linalg.norm(axis) < 1e-6:
-            axis = np.cross(a, [0.0, 1.0, 0.0])
-        axis = axis / np.linalg.norm(axis)
-        return np.array([0.0, *axis])
-    return q / n
+RATE_I_FACTOR_RAD_S = (
+    kern.RATE_I_FACTOR_RAD_S
+)  # rate_control.cpp: integrator shrinks for big errors
 
 
 @dataclass(frozen=True)
@@ -96,27 +74,14 @@ class AttitudeControl:
         self.limit = np.array(gains.rate_max_rad_s, dtype=float)
 
     def update(self, q: Vec, q_sp: Vec, yawspeed_ff_rad_s: float = 0.0) -> Vec:
-        q = np.asarray(q, dtype=float)
-        qd = np.asarray(q_sp, dtype=float) / float(np.linalg.norm(q_sp))
-        e_z, e_z_d = _z_axis(q), _z_axis(qd)
-        qd_red = _quat_between(e_z, e_z_d)
-        if abs(qd_red[1]) > 1 - 1e-5 or abs(qd_red[2]) > 1 - 1e-5:
-            qd_red = qd  # thrust axes opposite: full attitude control
-        else:
-            qd_red = quat_mul(qd_red, q)  # world-frame tilt correction applied to q
-        qd_dyaw = _canonical(quat_mul(_conj(qd_red), qd))
-        w = min(max(qd_dyaw[0], -1.0), 1.0)
-        z = min(max(qd_dyaw[3], -1.0), 1.0)
-        yw = self.yaw_w
-        qd = quat_mul(
-            qd_red, np.array([math.cos(yw * math.acos(w)), 0.0, 0.0, math.sin(yw * math.asin(z))])
+        return kern.attitude_rates(
+            np.asarray(q, dtype=float),
+            np.asarray(q_sp, dtype=float),
+            self.k,
+            self.yaw_w,
+            self.limit,
+            float(yawspeed_ff_rad_s),
         )
-        qe = _canonical(quat_mul(_conj(q), qd))
-        rate_sp = 2.0 * qe[1:] * self.k
-        if yawspeed_ff_rad_s:
-            # the world yaw axis in the body frame, times the feed-forward yaw rate
-            rate_sp = rate_sp + _z_axis(_conj(q)) * yawspeed_ff_rad_s
-        return np.clip(rate_sp, -self.limit, self.limit)
 
 
 @dataclass(frozen=True)
@@ -138,12 +103,22 @@ class RateControl:
         self.g = gains
         self.p, self.i, self.d = (np.array(x, dtype=float) for x in (gains.p, gains.i, gains.d))
         self.ff, self.lim = np.array(gains.ff, dtype=float), np.array(gains.int_lim, dtype=float)
-        self.reset()
+        self.state = np.zeros(kern.RATE_STATE)
+
+    def gains_vector(self, att: AttitudeControl) -> Vec:
+        """The packed gains of :func:`~mavlink_bridge.px4.kernels.inner_update` (with the
+        attitude stage's; :data:`~mavlink_bridge.px4.kernels.GAINS`); THR_MDL_FAC left 0."""
+        return np.concatenate(
+            [att.k, [att.yaw_w], att.limit, self.p, self.i, self.d, self.ff, self.lim,
+             [self.g.d_cutoff_hz, 0.0]]
+        )  # fmt: skip
+
+    @property
+    def integral(self) -> Vec:
+        return self.state[0:3]
 
     def reset(self) -> None:
-        self.integral = np.zeros(3)
-        self._last_rate: Vec | None = None
-        self._accel = np.zeros(3)
+        self.state[:] = 0.0
 
     def update(
         self,
@@ -154,25 +129,20 @@ class RateControl:
         saturated_positive: Vec | None = None,
         saturated_negative: Vec | None = None,
     ) -> Vec:
-        rate = np.asarray(rate, dtype=float)
-        if self._last_rate is not None and dt_s > 0:
-            raw = (rate - self._last_rate) / dt_s
-            alpha = 1.0 - math.exp(-2.0 * math.pi * self.g.d_cutoff_hz * dt_s)
-            self._accel = self._accel + alpha * (raw - self._accel)
-        self._last_rate = rate
-        e = np.asarray(rate_sp, dtype=float) - rate
-        torque = self.p * e + self.integral - self.d * self._accel + self.ff * rate_sp
-        if not landed:
-            e_i = e.copy()
-            if saturated_positive is not None:
-                e_i = np.where(saturated_positive, np.minimum(e_i, 0.0), e_i)
-            if saturated_negative is not None:
-                e_i = np.where(saturated_negative, np.maximum(e_i, 0.0), e_i)
-            factor = np.maximum(0.0, 1.0 - (e_i / RATE_I_FACTOR_RAD_S) ** 2)
-            grown = self.integral + factor * self.i * e_i * dt_s
-            if np.all(np.isfinite(grown)):
-                self.integral = np.clip(grown, -self.lim, self.lim)
-        return torque
+        none = np.zeros(3)
+        g = np.zeros(kern.GAINS)
+        g[7:10], g[10:13], g[13:16], g[16:19], g[19:22] = self.p, self.i, self.d, self.ff, self.lim
+        g[22] = self.g.d_cutoff_hz
+        return kern.rate_torque(
+            np.asarray(rate, dtype=float),
+            np.asarray(rate_sp, dtype=float),
+            float(dt_s),
+            bool(landed),
+            none if saturated_positive is None else np.asarray(saturated_positive, dtype=float),
+            none if saturated_negative is None else np.asarray(saturated_negative, dtype=float),
+            g,
+            self.state,
+        )
 
 
 def effectiveness(values: dict[str, float]) -> Vec:
@@ -223,28 +193,29 @@ class ControlAllocator:
 
         Returns ``(x, clipped_high, clipped_low)``.
         """
-        c = np.concatenate([np.asarray(torque_n, dtype=float), np.asarray(thrust_n, dtype=float)])
-        x = self.mix @ c
-        return np.clip(x, 0.0, 1.0), x > 1.0, x < 0.0
+        n = self.n
+        x, hi, lo = np.empty(n), np.empty(n), np.empty(n)
+        kern.allocate(
+            self.mix,
+            np.asarray(torque_n, dtype=float),
+            np.asarray(thrust_n, dtype=float),
+            x,
+            hi,
+            lo,
+        )
+        return x, hi != 0.0, lo != 0.0
 
     def saturation(self, clipped_high: Vec, clipped_low: Vec) -> tuple[Vec, Vec]:
         """Torque axes saturated positive / negative: an actuator at a limit that the axis'
         positive (negative) command pushes further (PX4's setSaturationStatus, simplified)."""
-        pos = np.zeros(3, dtype=bool)
-        neg = np.zeros(3, dtype=bool)
-        for axis in range(3):
-            col = self.mix[:, axis]
-            pos[axis] = bool(np.any((col > 0) & clipped_high) or np.any((col < 0) & clipped_low))
-            neg[axis] = bool(np.any((col < 0) & clipped_high) or np.any((col > 0) & clipped_low))
-        return pos, neg
+        pos, neg = np.empty(3), np.empty(3)
+        hi, lo = (np.asarray(c, dtype=float) for c in (clipped_high, clipped_low))
+        kern.saturation(self.mix, hi, lo, pos, neg)
+        return pos != 0.0, neg != 0.0
 
     def output(self, x: Vec) -> Vec:
         """PX4's thrust model: the motor output for thrust fraction ``x`` (THR_MDL_FAC)."""
-        f = self.thr_mdl_fac
-        x = np.clip(np.asarray(x, dtype=float), 0.0, 1.0)
-        if f <= 1e-6:
-            return x
-        return (-(1.0 - f) + np.sqrt((1.0 - f) ** 2 + 4.0 * f * x)) / (2.0 * f)
+        return np.array([kern.thrust_output(float(v), self.thr_mdl_fac) for v in np.ravel(x)])
 
 
 def tuned_gains(values: dict[str, float], inertia_kg_m2: Vec, rate_bandwidth_rad_s: float = 60.0):
@@ -301,31 +272,57 @@ class InnerLoop:
         self.att = AttitudeControl(att or AttitudeGains())
         self.rate = RateControl(rate or RateGains())
         self.w_max = np.asarray(max_speed_hz, dtype=float)
-        self.q_sp: Vec | None = np.array([1.0, 0.0, 0.0, 0.0])
-        self.rates_sp = np.zeros(3)
-        self.yawspeed_ff = 0.0
-        self.thrust_n = np.zeros(3)
-        self._sat = (np.zeros(3, dtype=bool), np.zeros(3, dtype=bool))
+        self.gains = self.rate.gains_vector(self.att)
+        self.gains[23] = self.alloc.thr_mdl_fac
+        # the setpoint (kernels.SETPOINT): mode 0 attitude / 1 rates, q_sp, rates_sp, yaw-rate
+        # feed-forward, thrust; level attitude and no thrust until one is set
+        self.sp = np.zeros(kern.SETPOINT)
+        self.sp[1] = 1.0
+        self.sat = np.zeros(6)  # the last allocation's saturated axes: positive, negative
         self.last_x = np.zeros(self.alloc.n)
+        self.u_hold = np.zeros(self.alloc.n)  # the last command, held between updates [Hz^2]
 
     def set_attitude(self, q_sp: Vec, thrust_n: Vec, yawspeed_ff_rad_s: float = 0.0) -> None:
-        self.q_sp = np.asarray(q_sp, dtype=float)
-        self.thrust_n = np.asarray(thrust_n, dtype=float)
-        self.yawspeed_ff = yawspeed_ff_rad_s
+        self.sp[0] = 0.0
+        self.sp[1:5] = q_sp
+        self.sp[8] = yawspeed_ff_rad_s
+        self.sp[9:12] = thrust_n
 
     def set_rates(self, rates_sp: Vec, thrust_n: Vec) -> None:
-        self.q_sp = None
-        self.rates_sp = np.asarray(rates_sp, dtype=float)
-        self.thrust_n = np.asarray(thrust_n, dtype=float)
+        self.sp[0] = 1.0
+        self.sp[5:8] = rates_sp
+        self.sp[9:12] = thrust_n
 
     def update(self, q: Vec, rates: Vec, dt_s: float, landed: bool = False) -> Vec:
-        if self.q_sp is not None:
-            rates_sp = self.att.update(q, self.q_sp, self.yawspeed_ff)
-        else:
-            rates_sp = np.clip(self.rates_sp, -self.att.limit, self.att.limit)
-        torque = self.rate.update(rates, rates_sp, dt_s, landed, *self._sat)
-        x, hi, lo = self.alloc.allocate(torque, self.thrust_n)
-        self._sat = self.alloc.saturation(hi, lo)
-        self.last_x = x
-        w = self.alloc.output(x) * self.w_max
-        return w * w
+        self.u_hold = kern.inner_update(
+            np.asarray(q, dtype=float),
+            np.asarray(rates, dtype=float),
+            float(dt_s),
+            bool(landed),
+            self.sp,
+            self.gains,
+            self.alloc.mix,
+            self.w_max,
+            self.rate.state,
+            self.sat,
+            self.last_x,
+        )
+        return self.u_hold
+
+    def fly(self, sim: Any, n: int, phase: int, every: int, dt_s: float) -> None:
+        """``n`` physics steps of ``sim`` (a compiled-engine :class:`dynamics.simulator.
+        Simulator`) with this loop run before step ``i`` whenever ``(phase + i) % every == 0``
+        from the plant's own attitude and rates (``dt_s`` its period), its command held in
+        between: one kernel call, the same numbers as a Python loop of :meth:`update` and
+        ``sim.step``."""
+        k = sim.kernel_args
+        k["flags"][5] = sim.on_ground
+        winds = sim.winds(n)
+        speed = sim.motors.speed_hz = np.array(sim.motors.speed_hz, dtype=float)
+        q, v, u, touch, at = kern.inner_plant_steps(
+            n, phase, every, dt_s, sim.q, sim.v, self.u_hold, speed, k["motors"], k["A"],
+            k["aero"], winds, k["torque_B"], k["body"], k["J"], k["J_inv"], k["g_W"], k["flags"],
+            self.sp, self.gains, self.alloc.mix, self.w_max, self.rate.state, self.sat,
+            self.last_x,
+        )  # fmt: skip
+        sim.after_steps(q, v, u, touch, at, n)

@@ -108,3 +108,137 @@ def test_outputs_are_clipped_and_saturation_is_reported(alloc):
     pos, neg = alloc.saturation(hi, lo)
     assert pos.any() or neg.any()
     assert alloc.output(np.array([0.25]))[0] == pytest.approx(0.5)  # THR_MDL_FAC 1: sqrt
+
+
+# --- the kernels against the independent NumPy copy (tests/reference/px4_inner_numpy.py) ---
+
+
+def _random_quat(rng):
+    q = rng.normal(size=4)
+    return q / np.linalg.norm(q)
+
+
+@pytest.fixture(scope="module")
+def tuned_loop(hr01):
+    from mavlink_bridge.px4.inner_loop import InnerLoop, tuned_gains
+
+    values = airframe_values(hr01)
+    att, rate = tuned_gains(values, hr01.inertia_kg_m2)
+    return lambda: InnerLoop(values, hr01.max_speed_hz, att, rate)
+
+
+def test_attitude_kernel_matches_the_numpy_law_everywhere():
+    from tests.reference.px4_inner_numpy import attitude_rates
+
+    rng = np.random.default_rng(11)
+    att = AttitudeControl(AttitudeGains())
+    cases = [(_random_quat(rng), _random_quat(rng), rng.normal(0, 2)) for _ in range(300)]
+    q0 = np.array([1.0, 0, 0, 0])
+    flip = quat_from_axis_angle(X, math.pi)  # thrust axes opposite: the full-attitude branch
+    cases += [(q0, flip, 0.0), (q0, quat_mul(quat_from_axis_angle(Z, 0.7), flip), 0.3)]
+    cases += [(q0, 3.0 * _random_quat(rng), 0.0)]  # an unnormalised setpoint is normalised
+    big = 0
+    for q, q_sp, ff in cases:
+        got = att.update(q, q_sp, ff)
+        want = attitude_rates(q, q_sp, att.k, att.yaw_w, att.limit, ff)
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+        big += bool(np.any(np.abs(want) >= att.limit))
+    assert 20 < big < len(cases)  # the rate limits were exercised, not only met
+
+
+def test_rate_kernel_matches_the_numpy_law_through_saturation_and_landing():
+    from tests.reference.px4_inner_numpy import RateControl as Ref
+
+    rng = np.random.default_rng(12)
+    gains = RateGains(p=(0.3, 0.25, 0.2), i=(0.6, 0.5, 0.1), d=(0.005, 0.004, 0.001),
+                      ff=(0.01, 0.02, 0.03), int_lim=(0.3, 0.2, 0.1))  # fmt: skip
+    rc = RateControl(gains)
+    ref = Ref(*(np.array(x, dtype=float) for x in (gains.p, gains.i, gains.d, gains.ff, gains.int_lim)),
+              gains.d_cutoff_hz)  # fmt: skip
+    clamped = 0
+    for k in range(2000):
+        rate = rng.normal(0, 3, 3)
+        sp = rate + rng.normal(1.5 if k < 1000 else -1.5, 3, 3)  # biased; some beyond 400 deg/s
+        pos, neg = rng.random(3) < 0.2, rng.random(3) < 0.2
+        landed = k % 97 == 0
+        got = rc.update(rate, sp, 0.002, landed, pos, neg)
+        want = ref.update(rate, sp, 0.002, landed, pos, neg)
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(rc.integral, ref.integral, rtol=1e-12, atol=1e-15)
+        clamped += int(np.sum(np.abs(ref.integral) == np.array(gains.int_lim)))
+    assert clamped > 100  # the integral limits were reached
+
+
+def test_inner_loop_kernel_matches_the_numpy_chain_with_clipping(hr01, tuned_loop):
+    from tests.reference.px4_inner_numpy import InnerLoop as Ref
+
+    rng = np.random.default_rng(13)
+    loop = tuned_loop()
+    ref = Ref(loop)
+    m_g = hr01.mass_kg * 9.80665
+    clipped = 0
+    for k in range(1500):
+        near = k % 2 == 0  # half of them small errors: unclipped allocations
+        q, rates = _random_quat(rng), rng.normal(0, 0.05 if near else 2, 3)
+        thrust = np.array([*rng.normal(0, 0.2 * m_g, 2), -rng.uniform(0.2, 2.0) * m_g])
+        if near:
+            thrust = np.array([0.0, 0.0, -m_g])
+        _, thrust_n = loop.alloc.normalise(np.zeros(3), thrust)
+        if k % 3 == 2:  # body-rate setpoints
+            rates_sp = rates + rng.normal(0, 0.05 if near else 5, 3)
+            loop.set_rates(rates_sp, thrust_n)
+            want = ref.update(q, rates, 0.002, False, None, rates_sp, 0.0, thrust_n)
+        else:
+            axis = rng.normal(size=3)
+            small = quat_mul(q, quat_from_axis_angle(axis / np.linalg.norm(axis), 0.01))
+            q_sp, ff = (small, 0.0) if near else (_random_quat(rng), rng.normal(0, 0.5))
+            loop.set_attitude(q_sp, thrust_n, ff)
+            want = ref.update(q, rates, 0.002, k % 50 == 0, q_sp, None, ff, thrust_n)
+        got = loop.update(q, rates, 0.002, landed=k % 50 == 0 and k % 3 != 2)
+        np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-6)
+        np.testing.assert_array_equal(loop.sat[:3] != 0, ref.sat[0])
+        np.testing.assert_array_equal(loop.sat[3:] != 0, ref.sat[1])
+        clipped += int(ref.sat[0].any() or ref.sat[1].any())
+    assert 100 < clipped < 1500  # both clipped and unclipped allocations were compared
+
+
+@pytest.mark.parametrize("aero", [False, True])
+def test_fly_is_the_python_loop_of_update_and_step(hr01, tuned_loop, aero):
+    """One kernel call per period flies what a Python loop of InnerLoop.update and
+    Simulator.step flies, to the last bit (the same kernels in the same order), through a
+    take-off from the ground, wind and a phase that does not start a period."""
+    from dynamics.frames import q_enu_flu_to_ned_frd
+    from dynamics.motors import MotorConfig
+    from dynamics.simulator import Simulator, SimulatorConfig
+    from dynamics.state import State
+    from dynamics.wind import WindConfig
+
+    cfg = SimulatorConfig(dt_s=1e-3, motors=MotorConfig(lag=True, saturate=True), ground=True,
+                          aero=aero, wind=WindConfig((2.0, -1.0, 0.0) if aero else (0.0, 0.0, 0.0),
+                                                    "light" if aero else "none"),
+                          engine="compiled")  # fmt: skip
+    sims = [Simulator(hr01, cfg, rng=np.random.default_rng(5)) for _ in range(2)]
+    for s in sims:
+        s.reset(State.at_rest(np.zeros(3), np.array([1.0, 0, 0, 0])))
+    loops = [tuned_loop(), tuned_loop()]
+    a, b = loops
+    _, up = a.alloc.normalise(np.zeros(3), np.array([0.0, 0.0, -1.3 * hr01.mass_kg * 9.80665]))
+    tilt = quat_from_axis_angle(np.array([1.0, 1.0, 0.0]) / math.sqrt(2), 0.2)
+    i = 3  # the inner loop's phase: starts mid-period
+    for period in range(300):
+        q_sp = tilt if period > 100 else np.array([1.0, 0, 0, 0])
+        for lp in loops:
+            lp.set_attitude(q_sp, up, 0.2)
+        a.fly(sims[0], 10, i, 2, 0.002)
+        for j in range(10):
+            if (i + j) % 2 == 0:
+                s = sims[1].state
+                b.update(q_enu_flu_to_ned_frd(s.q_WB), flu_to_frd(s.w_B), 0.002, sims[1].on_ground)
+            sims[1].step(b.u_hold)
+        i += 10
+    assert not sims[0].on_ground and sims[0].q[2] > 1.0  # it took off and flew
+    np.testing.assert_array_equal(sims[0].q, sims[1].q)
+    np.testing.assert_array_equal(sims[0].v, sims[1].v)
+    np.testing.assert_array_equal(a.rate.state, b.rate.state)
+    np.testing.assert_array_equal(sims[0].u_applied_hz2, sims[1].u_applied_hz2)
+    assert sims[0].t_s == sims[1].t_s
