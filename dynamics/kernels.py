@@ -392,9 +392,7 @@ def quats_from_euler_zyx(rpy: Vec) -> Vec:
 
 
 @njit(cache=True)
-def noisy_state(
-    p: Vec, v: Vec, q: Vec, w: Vec, n: Vec
-) -> tuple[Vec, Vec, Vec, Vec]:
+def noisy_state(p: Vec, v: Vec, q: Vec, w: Vec, n: Vec) -> tuple[Vec, Vec, Vec, Vec]:
     """:meth:`dynamics.sensors.MeasurementNoise.apply` for the draws ``n`` (12, already scaled):
     position, velocity and rate plus their noise, the attitude through ZYX Euler angles plus
     theirs (``[w, x, y, z]`` in and out; the operations of :mod:`dynamics.frames`)."""
@@ -493,6 +491,35 @@ def plant_step(
     return q, v, False, -1.0
 
 
+@njit(cache=True)
+def wind_steps(mean_W: Vec, R_WT: Vec, A: Vec, B: Vec, C: Vec, D: Vec, x: Vec, noise: Vec) -> Vec:
+    """``n`` steps of the wind model (:class:`dynamics.wind.Wind`): per turbulence axis i,
+    ``y = C_i x_i + D_i e`` and ``x_i <- A_i x_i + B_i e`` on the noise samples ``noise[:,
+    i]``; the wind is ``mean_W + R_WT y`` (world frame), one row per step.  The filter
+    states ``x`` (3, m) are advanced in place."""
+    n, m = noise.shape[0], x.shape[1]
+    out = np.empty((n, 3))
+    y = np.empty(3)
+    xn = np.empty(m)
+    for k in range(n):
+        for i in range(3):
+            e = noise[k, i]
+            s = 0.0
+            for j in range(m):
+                s += C[i, j] * x[i, j]
+            y[i] = s + D[i] * e
+            for r in range(m):
+                s = 0.0
+                for j in range(m):
+                    s += A[i, r, j] * x[i, j]
+                xn[r] = s + B[i, r] * e
+            for r in range(m):
+                x[i, r] = xn[r]
+        for r in range(3):
+            out[k, r] = mean_W[r] + (R_WT[r, 0] * y[0] + R_WT[r, 1] * y[1] + R_WT[r, 2] * y[2])
+    return out
+
+
 def warm_up() -> float:
     """Compile (or load from the cache) every kernel; returns the seconds it took."""
     t0 = time.perf_counter()
@@ -514,6 +541,9 @@ def warm_up() -> float:
     bounded_command(-np.ones(2), np.ones(3), np.ones(3), cols, cols, np.ones(2))
     one = np.ones((1, 3))
     rotor_aero_wrench(np.ones(1), v[:3], v[3:], v[:3], one, one, v[:1], v[:1], v[:1], v[:1], 25.0)
+    wind_steps(
+        v[:3], J, np.zeros((3, 1, 1)), one.T.copy(), one.T.copy(), v[:3], np.zeros((3, 1)), one
+    )
     n = np.ones(1)
     plant_step(
         q.copy(), v.copy(), n, n.copy(), n.copy(), np.ones((3, 1)), np.ones((6, 1)),

@@ -285,7 +285,7 @@ class Simulator:
         kernel that runs them; the wind model advances."""
         if self.wind is None:
             return np.zeros((1, 3))
-        winds = np.array([self.wind.step() for _ in range(n)])
+        winds = self.wind.steps(n)
         self.wind_W = winds[-1]
         return winds
 

@@ -31,6 +31,8 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import NDArray
 
+from dynamics.kernels import wind_steps
+
 Vec = NDArray[Any]
 
 FT = 0.3048
@@ -118,6 +120,7 @@ class Wind:
             for sys_ in self._systems:
                 sys_[4] = self._stationary_sample(sys_)
         self.turbulence_T = np.zeros(3)
+        self._packed: tuple[Vec, ...] | None = None
 
     def _stationary_sample(self, sys_: list) -> Vec:
         A, B = sys_[0], sys_[1]
@@ -126,13 +129,29 @@ class Wind:
 
     def step(self) -> Vec:
         """The wind [m/s, world frame] over the next step."""
+        return self.steps(1)[0]
+
+    def steps(self, n: int) -> Vec:
+        """The wind [m/s, world frame] over the next ``n`` steps, one row each: the same
+        numbers as ``n`` calls of :meth:`step` (one noise draw, one kernel call)."""
         if not self._systems:
-            return self.mean_W
-        noise = self.rng.standard_normal(3) * math.sqrt(math.pi / self.dt)
-        out = np.empty(3)
-        for i, sys_ in enumerate(self._systems):
-            A, B, C, D, x = sys_
-            out[i] = float((C @ x)[0] + D[0, 0] * noise[i])
-            sys_[4] = A @ x + B[:, 0] * noise[i]
-        self.turbulence_T = out
-        return self.mean_W + self.R_WT @ out
+            return np.tile(self.mean_W, (n, 1))
+        if self._packed is None:
+            self._packed = _pack(self._systems)
+        A, B, C, D, x = self._packed
+        noise = self.rng.standard_normal((n, 3)) * math.sqrt(math.pi / self.dt)
+        out = wind_steps(self.mean_W, self.R_WT, A, B, C, D, x, noise)
+        self.turbulence_T = self.R_WT.T @ (out[-1] - self.mean_W)
+        return out
+
+
+def _pack(systems: list) -> tuple[Vec, ...]:
+    """The three filters' discrete state spaces in arrays zero-padded to the largest order
+    (the padding adds exact zeros); the states are the kernel's to advance."""
+    m = max(sys_[0].shape[0] for sys_ in systems)
+    A, B, C = np.zeros((3, m, m)), np.zeros((3, m)), np.zeros((3, m))
+    D, x = np.zeros(3), np.zeros((3, m))
+    for i, (a, b, c, d, x0) in enumerate(systems):
+        k = a.shape[0]
+        A[i, :k, :k], B[i, :k], C[i, :k], D[i], x[i, :k] = a, b[:, 0], c[0], d[0, 0], x0
+    return A, B, C, D, x

@@ -17,9 +17,8 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
-
-from dynamics.frames import euler_zyx_from_quats
 
 Vec = NDArray[Any]  # float arrays; shapes are given in the docstrings
 RAD2DEG = 180.0 / math.pi
@@ -54,8 +53,54 @@ def attitude_error_rad(q: Vec, q_r: Vec) -> Vec:
     return 2.0 * np.arccos(np.minimum(1.0, c))
 
 
-def _wrap(a: Vec) -> Vec:
+@njit(cache=True)
+def _euler_zyx(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    w, x, y, z = w / n, x / n, y / n, z / n
+    phi = math.atan2(2 * (y * z + w * x), 1 - 2 * (x * x + y * y))
+    theta = -math.asin(min(max(2 * (x * z - w * y), -1.0), 1.0))
+    psi = math.atan2(2 * (x * y + w * z), 1 - 2 * (y * y + z * z))
+    return phi, theta, psi
+
+
+@njit(cache=True)
+def _wrap(a: float) -> float:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@njit(cache=True)
+def kpi_sums(t_s: Vec, p: Vec, q: Vec, pr: Vec, qr: Vec, u: Vec, u_max: Vec, from_s: float) -> Vec:
+    """One pass over the samples with ``t_s >= from_s``: their count, then the sums of
+    sqrt(||u||), ||omega|| [rad/s], ||e_p||, the attitude distance [rad], (u_i / u_max,i)^2
+    over the rotors, e_p^2 per axis and the wrapped ZYX angle error^2 per axis (12 values)."""
+    out = np.zeros(12)
+    n_rot = u.shape[1]
+    for k in range(t_s.shape[0]):
+        if not t_s[k] >= from_s:
+            continue
+        out[0] += 1.0
+        su, sa, sm = 0.0, 0.0, 0.0
+        for i in range(n_rot):
+            su += u[k, i] * u[k, i]
+            sa += abs(u[k, i])
+            r = u[k, i] / u_max[i]
+            sm += r * r
+        out[1] += math.sqrt(math.sqrt(su))
+        out[2] += 2.0 * math.pi * math.sqrt(sa)  # |sign(u) sqrt|u|| summed in quadrature
+        ex, ey, ez = p[k, 0] - pr[k, 0], p[k, 1] - pr[k, 1], p[k, 2] - pr[k, 2]
+        out[3] += math.sqrt(ex * ex + ey * ey + ez * ez)
+        c = abs(q[k, 0] * qr[k, 0] + q[k, 1] * qr[k, 1] + q[k, 2] * qr[k, 2] + q[k, 3] * qr[k, 3])
+        out[4] += 2.0 * math.acos(min(1.0, c))
+        out[5] += sm
+        out[6] += ex * ex
+        out[7] += ey * ey
+        out[8] += ez * ez
+        a = _euler_zyx(q[k, 0], q[k, 1], q[k, 2], q[k, 3])
+        b = _euler_zyx(qr[k, 0], qr[k, 1], qr[k, 2], qr[k, 3])
+        for j in range(3):
+            e = _wrap(a[j] - b[j])
+            out[9 + j] += e * e
+    return out
 
 
 def compute_kpis(
@@ -68,25 +113,23 @@ def compute_kpis(
     u_max_hz2: Vec,
     from_s: float = 0.0,
 ) -> Kpis:
-    """KPIs over the samples with ``t_s >= from_s`` (arrays are row-per-sample)."""
-    sel = np.asarray(t_s) >= from_s
-    if not np.any(sel):
+    """KPIs over the samples with ``t_s >= from_s`` (arrays are row-per-sample; one compiled
+    pass, :func:`kpi_sums`)."""
+    f = lambda a: np.ascontiguousarray(a, dtype=float)  # noqa: E731
+    u = f(u_hz2)
+    u_max = np.broadcast_to(np.asarray(u_max_hz2, dtype=float), u.shape[1:]).copy()
+    s = kpi_sums(f(t_s), f(p_W), f(q_WB), f(p_r), f(q_r), u, u_max, float(from_s))
+    n = s[0]
+    if n == 0:
         raise ValueError(f"no samples at or after from_s = {from_s} s")
-    p, q, pr, qr, u = p_W[sel], q_WB[sel], p_r[sel], q_r[sel], u_hz2[sel]
-    e_p = p - pr
-    speeds_rad_s = np.sign(u) * np.sqrt(np.abs(u)) * 2.0 * math.pi
-    eul = euler_zyx_from_quats(q / np.linalg.norm(q, axis=1, keepdims=True))
-    eul_r = euler_zyx_from_quats(qr / np.linalg.norm(qr, axis=1, keepdims=True))
-    e_ang = _wrap(eul - eul_r)
-    rm_p = np.sqrt(np.mean(e_p**2, axis=0))
-    rm_a = np.sqrt(np.mean(e_ang**2, axis=0)) * RAD2DEG
+    rm = np.sqrt(s[6:12] / n)
     return Kpis(
-        u_norm_hz=float(np.mean(np.sqrt(np.linalg.norm(u, axis=1)))),
-        omega_norm_rad_s=float(np.mean(np.linalg.norm(speeds_rad_s, axis=1))),
-        ep_norm_m=float(np.mean(np.linalg.norm(e_p, axis=1))),
-        ea_deg=float(np.mean(attitude_error_rad(q, qr)) * RAD2DEG),
-        msi=float(np.mean((u / np.asarray(u_max_hz2)) ** 2)),
-        rmse=Rmse(*(float(x) for x in rm_p), *(float(x) for x in rm_a)),
+        u_norm_hz=float(s[1] / n),
+        omega_norm_rad_s=float(s[2] / n),
+        ep_norm_m=float(s[3] / n),
+        ea_deg=float(s[4] / n * RAD2DEG),
+        msi=float(s[5] / (n * u.shape[1])),
+        rmse=Rmse(*(float(x) for x in rm[:3]), *(float(x) * RAD2DEG for x in rm[3:])),
     )
 
 

@@ -11,7 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from dynamics.frames import euler_zyx_from_quat  # noqa: E402
+from dynamics.frames import euler_zyx_from_quats  # noqa: E402
 from flightstack.kpi import attitude_error_rad  # noqa: E402
 
 _POS = ("x [m]", "y [m]", "z [m]")
@@ -19,8 +19,10 @@ _ATT = ("roll [deg]", "pitch [deg]", "yaw [deg]")
 
 
 def _euler_deg(q: np.ndarray) -> np.ndarray:
-    e = np.degrees(np.array([euler_zyx_from_quat(x) for x in q]))
-    return np.degrees(np.unwrap(np.radians(e), axis=0))
+    q = np.asarray(q, dtype=float)
+    return np.degrees(
+        np.unwrap(euler_zyx_from_quats(q / np.linalg.norm(q, axis=1)[:, None]), axis=0)
+    )
 
 
 def tracking_figure(

@@ -33,7 +33,6 @@ from typing import Any
 import numpy as np
 import tomllib
 from numpy.typing import ArrayLike, NDArray
-from scipy.interpolate import BPoly
 
 from dynamics.frames import quat_from_euler_zyx
 from dynamics.state import State
@@ -153,6 +152,8 @@ class Septic:
     """Degree-7 segments joining given (p, v, a, j) at breakpoints: C^3 everywhere."""
 
     def __init__(self, times_s: list[float], derivs: list[list[Vec]]) -> None:
+        from scipy.interpolate import BPoly  # imported here: ~0.3 s a process start otherwise
+
         self._polys = [
             BPoly.from_derivatives(times_s, [[d[k][axis] for k in range(4)] for d in derivs])
             for axis in range(3)

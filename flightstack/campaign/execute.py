@@ -23,6 +23,15 @@ from flightstack.campaign.plan import CampaignRun
 from flightstack.campaign.store import ResultStore, canonical_config, config_hash
 
 SERIES_HZ = 100.0
+# how a MAVLink run starts its two processes (flightstack.runtime.two_process): "exec", or
+# "fork" in the local pool's workers, which are single-purpose processes
+_START = {"how": "exec", "prepared": False}
+
+
+def _pool_worker() -> None:
+    """The local pool's initializer: MAVLink runs fork their two processes from the worker
+    (imports and kernels paid once per worker instead of twice per flight) where they can."""
+    _START["how"] = "fork"
 
 
 def _series(
@@ -73,9 +82,12 @@ def run_one(run: CampaignRun) -> dict[str, Any]:
 
 
 def _run_mavlink(run: CampaignRun) -> dict[str, Any]:
-    from flightstack.runtime.two_process import mavlink_flight, read_run_csv
+    from flightstack.runtime.two_process import mavlink_flight, prepare_fork, read_run_csv
 
     cfg = run.config
+    if _START["how"] == "fork" and not _START["prepared"]:
+        _START["how"] = "fork" if prepare_fork() else "exec"
+        _START["prepared"] = True
     with tempfile.TemporaryDirectory(prefix="hr01-mavlink-") as d:
         result, _, _ = mavlink_flight(
             Path(d),
@@ -87,6 +99,7 @@ def _run_mavlink(run: CampaignRun) -> dict[str, Any]:
             cfg.reference_derivatives,
             setpoint=cfg.setpoint,
             actuator_protection=cfg.protected,
+            start=str(_START["how"]),
         )
         series = None
         if run.keep_series:
@@ -132,6 +145,10 @@ def execute(
             file=sys.stderr,
         )
     by_key = {run.key: run for run in todo}
+    import os
+
+    if os.environ.get("HR01_ORDER") == "lockstep-first":
+        todo = sorted(todo, key=lambda r: not r.mavlink)
     if todo and scheduler is None:
         # compiled (or loaded from the cache) once here, before any worker starts: with a cold
         # cache every worker would otherwise compile the same kernels at the same time
@@ -184,7 +201,7 @@ def _results(
         for run in runs:
             yield submit(run)
         return
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    with ProcessPoolExecutor(max_workers=workers, initializer=_pool_worker) as pool:
         futures = [pool.submit(submit, run) for run in runs]
         try:
             for fut in as_completed(futures):

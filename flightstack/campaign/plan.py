@@ -236,7 +236,13 @@ def configure(
         changes["actuator_protection"] = protection
     if quick:
         changes["duration_s"] = QUICK_DURATION_S[row.config.task]
-    return dataclasses.replace(row.config, **changes)
+    cfg = dataclasses.replace(row.config, **changes)
+    if cfg.actuator_protection is not None:
+        # protection asked as its rule would set it is the rule's flight: one run, one key
+        rule = dataclasses.replace(cfg, actuator_protection=None)
+        if rule.protected == cfg.actuator_protection:
+            cfg = rule
+    return cfg
 
 
 def run_key(cfg: RunConfig, mavlink: bool) -> str:

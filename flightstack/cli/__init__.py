@@ -23,6 +23,7 @@ from flightstack.cli import (
     vehicle,
 )
 from flightstack.cli.common import EXIT_USAGE, UsageError
+from flightstack.runtime.two_process import register_entry
 
 SUBCOMMANDS = (
     inspect,
@@ -74,3 +75,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"flightstack {args._name}: interrupted", file=sys.stderr)
         return 130
+
+
+register_entry(main)  # what the campaign's forked MAVLink processes run

@@ -12,8 +12,6 @@ import sys
 from pathlib import Path
 
 from flightstack.cli.numbers import POSITIVE, RATE_HZ
-from flightstack.kpi import Kpis, Rmse, format_kpi_table
-from flightstack.runtime.two_process import mavlink_flight, read_run_csv
 
 NAME = "demo"
 
@@ -57,6 +55,9 @@ def run_demo(
     rate_hz: float = 100.0,
     setpoint: str = "motors",
 ) -> int:
+    from flightstack.kpi import Kpis, Rmse, format_kpi_table
+    from flightstack.runtime.two_process import mavlink_flight, read_run_csv
+
     how = (
         "per-rotor commands (HIL_ACTUATOR_CONTROLS)"
         if setpoint == "motors"

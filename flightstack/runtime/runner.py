@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections import deque
+from collections import OrderedDict, deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -300,16 +300,16 @@ def run_closed_loop(
         raise RunError(f"loop must be auto or python, got {loop!r}")
     vehicle = vehicle or load_vehicle(cfg.urdf or default_urdf_path())
     try:
-        task = shift_steps(make_task(cfg.task, cfg.duration_s, cfg.nt02_attitude), cfg.step_shift_s)
+        task, table = _reference(
+            cfg.task, cfg.duration_s, cfg.nt02_attitude, cfg.step_shift_s,
+            cfg.reference_derivatives, cfg.control_hz, cfg.smooth_wn_rad_s,
+            cfg.derivative_filter_hz,
+        )  # fmt: skip
     except TaskError as exc:
         raise RunError(str(exc)) from exc
     dt = 1.0 / cfg.control_hz
     n = int(round(task.duration_s * cfg.control_hz))
-    sampler = ReferenceSampler(
-        task, cfg.reference_derivatives, dt, cfg.smooth_wn_rad_s, cfg.derivative_filter_hz
-    )
     t_grid = np.arange(n) * dt
-    table = sampler.sample(t_grid)
     sim = build_plant(cfg, vehicle, task)
     controller = build_controller(cfg, vehicle, sim.allocation)  # one allocation per run
     noise = MeasurementNoise(NoiseConfig(), np.random.default_rng(cfg.seed)) if cfg.noise else None
@@ -360,6 +360,48 @@ def run_closed_loop(
 
 
 Flight = tuple[int, "str | None"]  # periods flown, divergence message
+
+
+# sampled references kept per process (most recently used first), up to this many bytes
+REFERENCE_CACHE_BYTES = 256 * 2**20
+_REFERENCES: OrderedDict[tuple, tuple[Any, dict[str, Vec]]] = OrderedDict()
+
+
+def _reference(
+    task_name: str,
+    duration_s: float | None,
+    nt02_attitude: str,
+    step_shift_s: float,
+    policy: str,
+    control_hz: float,
+    smooth_wn_rad_s: float,
+    derivative_filter_hz: float,
+) -> tuple[Any, dict[str, Vec]]:
+    """The task and its reference sampled on the control grid, kept for the next runs of this
+    process that fly the same reference (a campaign flies each under several controllers,
+    gains and plants, and sampling costs about a sixth of a 60-s flight at 1 kHz).  The
+    arrays are read-only: they are shared."""
+    key = (task_name, duration_s, nt02_attitude, step_shift_s, policy, control_hz,
+           smooth_wn_rad_s, derivative_filter_hz)  # fmt: skip
+    hit = _REFERENCES.get(key)
+    if hit is not None:
+        _REFERENCES.move_to_end(key, last=False)
+        return hit
+    task = shift_steps(make_task(task_name, duration_s, nt02_attitude), step_shift_s)
+    dt = 1.0 / control_hz
+    n = int(round(task.duration_s * control_hz))
+    sampler = ReferenceSampler(task, policy, dt, smooth_wn_rad_s, derivative_filter_hz)
+    table = sampler.sample(np.arange(n) * dt)
+    for arr in table.values():
+        arr.flags.writeable = False
+    _REFERENCES[key] = (task, table)
+    _REFERENCES.move_to_end(key, last=False)
+    size = lambda entry: sum(a.nbytes for a in entry[1].values())  # noqa: E731
+    while (
+        len(_REFERENCES) > 1 and sum(size(e) for e in _REFERENCES.values()) > REFERENCE_CACHE_BYTES
+    ):
+        _REFERENCES.popitem(last=True)
+    return task, table
 
 
 def _loop_shape(cfg: RunConfig, log: dict[str, Vec]) -> tuple[int, float, int, int, int]:
@@ -441,7 +483,7 @@ def _fly_compiled(
         draws = np.vstack([np.zeros((1, 12)), noise.rng.standard_normal((n, 12)) * noise.std])
     wind = np.zeros((1, 3))
     if sim.wind is not None:  # the wind does not depend on the state: drawn ahead, in order
-        wind = np.array([sim.wind.step() for _ in range(n * sub)])
+        wind = sim.wind.steps(n * sub)
     pk = sim.kernel_args  # the compiled engine's own arrays (flags[5] kept in place)
     pk["flags"][5] = sim.on_ground
     plant = tuple(pk[key] for key in ("motors", "A", "aero", "torque_B", "body", "J", "J_inv"))

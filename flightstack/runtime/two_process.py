@@ -3,16 +3,28 @@
 The offboard stack listens on an ephemeral UDP port of 127.0.0.1; the vehicle (lockstep,
 physics mode) sends to it.  Used by ``flightstack demo`` and by the campaign's physics-based
 runs; :func:`read_run_csv` reads the ``offboard.csv`` either writes.
+
+Each process is ``flightstack offboard ...`` / ``flightstack vehicle ...``, started one of two
+ways: ``exec`` (a new interpreter, ``python -m flightstack``: ~0.5 s of imports and ~0.3 s of
+kernel-cache loading each) or ``fork`` (a copy of the calling process, which has imported the
+modules and loaded the kernels once, running the same command-line entry point; POSIX only,
+and only from a process with no other threads that matter: the campaign's pool workers).
 """
 
 from __future__ import annotations
 
 import json
+import os
+import signal
 import subprocess
 import sys
+import threading
 import time
+import traceback
+from collections.abc import Callable
 from pathlib import Path
 from types import SimpleNamespace
+from typing import Any
 
 import numpy as np
 
@@ -42,7 +54,12 @@ def read_run_csv(path: Path) -> SimpleNamespace:
     )
 
 
-def _start(args: list[str], stdin: int | None = None) -> subprocess.Popen:
+START_METHODS = ("exec", "fork")
+
+
+def _start(args: list[str], stdin: int | None = None, how: str = "exec") -> Any:
+    if how == "fork":
+        return _Forked(args, stdin == subprocess.PIPE)
     return subprocess.Popen(
         [sys.executable, "-m", "flightstack", *args],
         stdin=stdin,
@@ -50,6 +67,125 @@ def _start(args: list[str], stdin: int | None = None) -> subprocess.Popen:
         stderr=subprocess.PIPE,
         text=True,
     )
+
+
+# the command line's entry point, ``main(argv) -> exit code``: registered by flightstack.cli
+# when it is imported (this layer does not import the command line above it)
+_ENTRY: list[Callable[[list[str]], int]] = []
+
+
+def register_entry(main: Callable[[list[str]], int]) -> None:
+    """Make ``main`` the entry point that forked copies run (:mod:`flightstack.cli` does)."""
+    _ENTRY[:] = [main]
+
+
+def prepare_fork() -> bool:
+    """Whether ``start="fork"`` can run here (POSIX, and the command line's entry point
+    registered: :mod:`flightstack.cli` imported); if so, import what both processes run and
+    load their kernels in this process, once, so that the forked copies fly at once."""
+    if not (_ENTRY and hasattr(os, "fork")):
+        return False
+    import flightstack.runtime.offboard  # noqa: F401
+    import mavlink_bridge.vehicle  # noqa: F401
+    from flightstack.control.kernels import warm_up as law_kernels
+    from mavlink_bridge.px4.kernels import warm_up as px4_kernels
+
+    px4_kernels()
+    law_kernels()
+    return True
+
+
+class _Forked:
+    """``flightstack ARGS`` in a forked copy of this process, with the part of
+    :class:`subprocess.Popen`'s interface :func:`mavlink_flight` uses (text pipes for stdout
+    and stderr, optionally stdin)."""
+
+    def __init__(self, args: list[str], stdin: bool) -> None:
+        out_r, out_w = os.pipe()
+        err_r, err_w = os.pipe()
+        in_r, in_w = os.pipe() if stdin else (os.open(os.devnull, os.O_RDONLY), -1)
+        sys.stdout.flush()
+        sys.stderr.flush()
+        pid = os.fork()
+        if pid == 0:  # the copy: its stdio on the pipes, the command line, exit
+            code = 1
+            try:
+                for fd, target in ((in_r, 0), (out_w, 1), (err_w, 2)):
+                    os.dup2(fd, target)
+                for fd in (in_r, in_w, out_r, out_w, err_r, err_w):
+                    if fd > 2:
+                        os.close(fd)
+                # fresh stdio objects on the pipes (a pool worker's sys.stdin is not fd 0)
+                sys.stdin = open(0, closefd=False)  # noqa: SIM115
+                sys.stdout = open(1, "w", closefd=False)  # noqa: SIM115
+                sys.stderr = open(2, "w", buffering=1, closefd=False)  # noqa: SIM115
+                signal.signal(signal.SIGINT, signal.default_int_handler)
+                code = _ENTRY[0](args)
+            except SystemExit as exc:
+                code = exc.code if isinstance(exc.code, int) else 1
+            except BaseException:  # noqa: BLE001 - reported on the copy's stderr
+                traceback.print_exc()
+            finally:
+                try:
+                    sys.stdout.flush()
+                    sys.stderr.flush()
+                finally:
+                    os._exit(code)
+        os.close(out_w)
+        os.close(err_w)
+        os.close(in_r)
+        self.pid = pid
+        self.args = args
+        self.returncode: int | None = None
+        self.stdout = os.fdopen(out_r, "r")
+        self.stderr = os.fdopen(err_r, "r")
+        self.stdin = os.fdopen(in_w, "w") if stdin else None
+
+    def poll(self) -> int | None:
+        if self.returncode is None:
+            pid, status = os.waitpid(self.pid, os.WNOHANG)
+            if pid:
+                self.returncode = os.waitstatus_to_exitcode(status)
+        return self.returncode
+
+    def wait(self) -> int:
+        if self.returncode is None:
+            _, status = os.waitpid(self.pid, 0)
+            self.returncode = os.waitstatus_to_exitcode(status)
+        return self.returncode
+
+    def _signal(self, sig: int) -> None:
+        if self.poll() is None:
+            os.kill(self.pid, sig)
+
+    def kill(self) -> None:
+        self._signal(signal.SIGKILL)
+
+    def terminate(self) -> None:
+        self._signal(signal.SIGTERM)
+
+    def communicate(self, timeout: float | None = None) -> tuple[str, str]:
+        if self.stdin is not None and not self.stdin.closed:
+            self.stdin.close()
+        got: dict[str, str] = {}
+
+        def drain(name: str) -> None:
+            got[name] = getattr(self, name).read()
+
+        readers = [
+            threading.Thread(target=drain, args=(n,), daemon=True) for n in ("stdout", "stderr")
+        ]
+        for t in readers:
+            t.start()
+        end = None if timeout is None else time.monotonic() + timeout
+        for t in readers:
+            t.join(None if end is None else max(0.0, end - time.monotonic()))
+            if t.is_alive():
+                raise subprocess.TimeoutExpired(self.args, timeout or 0.0)
+        self.wait()
+        self.stdout.close()
+        self.stderr.close()
+        return got["stdout"], got["stderr"]
 
 
 def _port_from(proc: subprocess.Popen, timeout_s: float = 30.0) -> int:
@@ -84,15 +220,25 @@ def mavlink_flight(
     timeout_s: float = 600.0,
     setpoint: str = "motors",
     actuator_protection: bool = True,
+    start: str = "exec",
 ) -> tuple[dict, list[dict], float]:
     """Fly ``task`` with the offboard stack and the lockstep vehicle as two processes.
 
     ``setpoint``: ``motors`` (HIL_ACTUATOR_CONTROLS) or ``attitude`` (SET_ATTITUDE_TARGET
     through the vehicle's emulation of PX4's inner loop).
 
+    ``start``: ``exec`` or ``fork`` (module docstring; :func:`prepare_fork` once first).
+
     Returns the offboard's JSON result, the vehicle's events and the wall time.  The offboard
     listens on an ephemeral port of 127.0.0.1; logs go to ``out``.
     """
+    if start not in START_METHODS:
+        raise ValueError(f"start must be one of {START_METHODS}, got {start!r}")
+    if start == "fork" and not _ENTRY:
+        raise ValueError(
+            "start='fork' runs the command line's entry point in the copies: import "
+            "flightstack.cli first (it registers it), or use start='exec'"
+        )
     out.mkdir(parents=True, exist_ok=True)
     extra = [] if duration_s is None else ["--duration-s", str(duration_s)]
     off = _start(
@@ -128,7 +274,8 @@ def mavlink_flight(
             "--prestream-s",
             str(LOCKSTEP_PRESTREAM_S),
             *extra,
-        ]
+        ],
+        how=start,
     )
     veh = None
     t0 = time.perf_counter()
@@ -149,11 +296,19 @@ def mavlink_flight(
                 str(out / "vehicle.tlog"),
             ],
             stdin=subprocess.PIPE,
+            how=start,
         )
         port = _port_from(off)
         assert veh.stdin is not None
-        veh.stdin.write(f"{port}\n")
-        veh.stdin.flush()  # left open: communicate() closes it
+        try:
+            veh.stdin.write(f"{port}\n")
+            veh.stdin.flush()  # left open: communicate() closes it
+        except BrokenPipeError:
+            veh.wait()
+            raise RuntimeError(
+                f"the vehicle exited (exit {veh.returncode}) before it opened its link: "
+                f"{veh.stderr.read().strip()[-500:]}"
+            ) from None
         stdout, stderr = off.communicate(timeout=timeout_s)
         wall = time.perf_counter() - t0
         try:

@@ -61,9 +61,17 @@ def test_offboard_and_campaign_options():
     } == set()
     for key, run_ in by_key.items():
         if key not in actuator:
-            assert run_.config.actuator_protection is False, key
-    flags = {by_key[k].config.actuator_protection for k in actuator}
+            assert run_.config.protected is False, key
+    flags = {by_key[k].config.protected for k in actuator}
     assert flags == {True, False}
+    # protection asked as the rule sets it is the rule's run (ideal rotors, off): one key
+    ideal_off = [
+        k
+        for (g, row, _, _), k in index.items()
+        if g == ACTUATOR_GROUP and row.endswith("/ideal/off")
+    ]
+    assert ideal_off and all(by_key[k].config.actuator_protection is None for k in ideal_off)
+    assert all("actuator_protection" not in k for k in ideal_off)
 
 
 def test_tune_lag_fit_writes_the_preset_it_documents(tmp_path):

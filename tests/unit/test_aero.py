@@ -143,6 +143,41 @@ def test_dryden_turbulence_has_the_spec_intensity_and_is_seeded():
     assert all(np.array_equal(a.step(), b.step()) for _ in range(100))
     calm = Wind(WindConfig((1.0, 2.0, 0.0)), 1e-2, np.random.default_rng(0))
     assert np.array_equal(calm.step(), [1.0, 2.0, 0.0])
+    assert np.array_equal(calm.steps(3), np.tile([1.0, 2.0, 0.0], (3, 1)))
+
+
+def test_the_wind_kernel_is_the_filter_recursion_and_steps_is_repeated_step():
+    """Wind.steps (one kernel call) against the Dryden filters' state-space recursion written
+    out in NumPy from the same discretised systems and the same noise draws; and steps(n) is
+    n calls of step(), to the last bit, in any chunking."""
+    import math
+
+    cfg = WindConfig((2.0, 1.5, 0.0), "light")
+    dt = 2e-3
+    w = Wind(cfg, dt, np.random.default_rng(9))
+    systems = [[a.copy(), b.copy(), c.copy(), d.copy(), x.copy()] for a, b, c, d, x in w._systems]
+    assert sorted(sys_[0].shape[0] for sys_ in systems) == [
+        1,
+        2,
+        2,
+    ]  # H_u first, H_v, H_w second order
+    rng = np.random.default_rng(9)
+    Wind(cfg, dt, rng)  # the same stationary start draws
+    got = w.steps(4000)
+    want = []
+    for _ in range(4000):
+        e = rng.standard_normal(3) * math.sqrt(math.pi / dt)
+        y = np.empty(3)
+        for i, sys_ in enumerate(systems):
+            a, b, c, d, x = sys_
+            y[i] = (c @ x)[0] + d[0, 0] * e[i]
+            sys_[4] = a @ x + b[:, 0] * e[i]
+        want.append(w.mean_W + w.R_WT @ y)
+    np.testing.assert_allclose(got, np.array(want), rtol=1e-12, atol=1e-12)
+    a = Wind(cfg, dt, np.random.default_rng(5))
+    b = Wind(cfg, dt, np.random.default_rng(5))
+    chunks = np.concatenate([a.steps(7), a.steps(1), a.steps(992)])
+    assert np.array_equal(chunks, np.array([b.step() for _ in range(1000)]))
 
 
 def test_with_every_effect_off_the_physics_flights_are_unchanged():

@@ -197,3 +197,28 @@ def test_attitude_kpis_handle_double_cover_and_yaw_wrap():
     assert k.rmse.yaw_deg == pytest.approx(2.0, abs=1e-9)
     with pytest.raises(ValueError, match="from_s"):
         compute_kpis(*args, from_s=10.0)
+
+
+def test_compiled_kpis_match_the_numpy_formulas_on_a_flight_and_on_noise():
+    """The one-pass kernel against the vector NumPy copy (tests/reference/kpi_numpy.py): a
+    recorded-like flight (NT01 reference, noisy states, negative and clipped commands) and
+    pure noise with angle errors across the wrap, with and without a KPI window."""
+    from flightstack.runtime.runner import RunConfig, run_closed_loop
+    from tests.reference.kpi_numpy import compute_kpis as reference
+
+    r = run_closed_loop(RunConfig(duration_s=8.0, noise=True, seed=3))
+    rng = np.random.default_rng(4)
+    n = 5000
+    q = rng.normal(size=(n, 4))
+    q_r = rng.normal(size=(n, 4))
+    q_r /= np.linalg.norm(q_r, axis=1)[:, None]
+    noise = (np.arange(n) * 1e-2, rng.normal(size=(n, 3)), q, rng.normal(size=(n, 3)), q_r,
+             rng.normal(0, 3e3, (n, 6)), np.full(6, 1.2e4))  # fmt: skip
+    flight = (r.t_s, r.p_W, r.q_WB, r.p_r, r.q_r, r.u_hz2, r.u_max_hz2)
+    for args in (flight, noise):
+        for from_s in (0.0, 5.0):
+            got = compute_kpis(*args, from_s=from_s)
+            want = reference(*args, from_s=from_s)
+            flat = {**got.as_dict(), **got.as_dict()["rmse"]}
+            for name, value in want.items():
+                assert flat[name] == pytest.approx(value, rel=1e-11, abs=1e-13), name
