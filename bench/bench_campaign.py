@@ -1,32 +1,69 @@
-"""Wall time of the thesis campaign with 1 and 2 local workers.
+"""Wall time of the whole thesis campaign, as a user runs it: ``flightstack experiments thesis
+--workers N`` in a fresh folder (empty results store), process start and report included.
 
-Run: ``.venv/bin/python bench/bench_campaign.py [--quick] [--workers 1,2]``
-(the full campaign takes several minutes per worker count on a 2-core machine).
+Run: ``.venv/bin/python bench/bench_campaign.py [--repeat 3] [--workers 2] [--quick]
+[--setup docs/thesis-report/identify/identified.json] [--baseline CHECKOUT]``
+
+``--baseline CHECKOUT`` times the same command from another checkout of the repository too
+(its packages first on ``PYTHONPATH``), alternating with this one, so that both medians come
+from the same session; nothing else should run on the machine.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
-from flightstack.campaign.execute import execute
-from flightstack.campaign.plan import plan
+
+def _campaign(args: argparse.Namespace, checkout: str | None) -> float:
+    env = dict(os.environ)
+    if checkout:
+        env["PYTHONPATH"] = os.pathsep.join(filter(None, [checkout, env.get("PYTHONPATH")]))
+    extra = (["--quick"] if args.quick else []) + (["--setup", args.setup] if args.setup else [])
+    with tempfile.TemporaryDirectory(prefix="hr01-bench-campaign-") as d:
+        cmd = [sys.executable, "-m", "flightstack", "experiments", "thesis", "--out", d,
+               "--workers", str(args.workers), *extra]  # fmt: skip
+        t0 = time.perf_counter()
+        proc = subprocess.run(cmd, env=env, capture_output=True, text=True)
+        wall = time.perf_counter() - t0
+        if proc.returncode != 0:
+            sys.exit(f"campaign failed ({checkout or 'this checkout'}): {proc.stderr[-800:]}")
+        summary = proc.stdout.strip().splitlines()[-1]
+    print(f"  {'baseline' if checkout else 'this':<8} {wall:6.1f} s  {summary}", flush=True)
+    return wall
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--quick", action="store_true")
-    parser.add_argument("--workers", default="1,2")
+    parser.add_argument("--setup", help="an identified.json: the identified column too")
+    parser.add_argument("--baseline", help="another checkout to time alongside")
     args = parser.parse_args()
-    runs, _ = plan(quick=args.quick)
-    for w in (int(x) for x in args.workers.split(",")):
-        t0 = time.perf_counter()
-        results = execute(runs, workers=w, progress=False)
-        wall = time.perf_counter() - t0
-        failed = sum(1 for r in results.values() if r["error"])
+    if args.baseline and not (Path(args.baseline) / "flightstack").is_dir():
+        sys.exit(f"--baseline {args.baseline}: not a checkout of this repository")
+    if args.setup and not Path(args.setup).is_file():
+        sys.exit(f"--setup {args.setup}: no such file")
+    kinds = [None, args.baseline] if args.baseline else [None]
+    walls: dict[str | None, list[float]] = {k: [] for k in kinds}
+    for k in kinds:  # one flight of each first: kernels compiled into each checkout's cache
+        _campaign(argparse.Namespace(**{**vars(args), "quick": True}), k)
+    for _ in range(args.repeat):
+        for k in kinds:
+            walls[k].append(_campaign(args, k))
+    what = "quick" if args.quick else "full"
+    for k in kinds:
+        w = walls[k]
         print(
-            f"{'quick' if args.quick else 'full'} campaign, {len(runs)} runs, {w} worker(s): wall {wall:.1f} s "
-            f"({failed} failed)"
+            f"{what} campaign, {args.workers} workers, {'baseline ' + k if k else 'this checkout'}: "
+            f"median {statistics.median(w):.1f} s ({', '.join(f'{x:.1f}' for x in w)})"
         )
 
 

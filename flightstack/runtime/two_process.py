@@ -148,7 +148,13 @@ class _Forked:
                 self.returncode = os.waitstatus_to_exitcode(status)
         return self.returncode
 
-    def wait(self) -> int:
+    def wait(self, timeout: float | None = None) -> int:
+        if timeout is not None:
+            end = time.monotonic() + timeout
+            while self.poll() is None:
+                if time.monotonic() > end:
+                    raise subprocess.TimeoutExpired(self.args, timeout)
+                time.sleep(0.005)
         if self.returncode is None:
             _, status = os.waitpid(self.pid, 0)
             self.returncode = os.waitstatus_to_exitcode(status)
@@ -188,20 +194,28 @@ class _Forked:
         return got["stdout"], got["stderr"]
 
 
-def _port_from(proc: subprocess.Popen, timeout_s: float = 30.0) -> int:
+def _port_from(proc: Any, timeout_s: float = 30.0) -> int:
     deadline = time.monotonic() + timeout_s
     assert proc.stderr is not None
+    said = []
     while time.monotonic() < deadline:
         line = proc.stderr.readline()
         if not line:
             break
+        said.append(line)
         try:
             obj = json.loads(line)
         except json.JSONDecodeError:
             continue
         if obj.get("event") == "listening":
             return int(obj["local_port"])
-    raise RuntimeError("the offboard process did not report its port")
+    try:  # its stderr closed: it is exiting
+        code = proc.wait(timeout=5.0)
+    except subprocess.TimeoutExpired:
+        raise RuntimeError("the offboard stack did not report its port") from None
+    raise RuntimeError(
+        f"the offboard stack failed (exit {code}) before it listened: {''.join(said).strip()[-500:]}"
+    )
 
 
 LOCKSTEP_ODOMETRY_TIMEOUT_S = 5.0
