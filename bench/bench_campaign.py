@@ -21,16 +21,21 @@ import time
 from pathlib import Path
 
 
+HERE = Path(__file__).resolve().parent.parent  # this checkout
+
+
 def _campaign(args: argparse.Namespace, checkout: str | None) -> float:
+    # run from a neutral folder: `python -m` puts the working directory ahead of PYTHONPATH
     env = dict(os.environ)
-    if checkout:
-        env["PYTHONPATH"] = os.pathsep.join(filter(None, [checkout, env.get("PYTHONPATH")]))
-    extra = (["--quick"] if args.quick else []) + (["--setup", args.setup] if args.setup else [])
+    root = str(Path(checkout).resolve()) if checkout else str(HERE)
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [root, env.get("PYTHONPATH")]))
+    setup = ["--setup", str(Path(args.setup).resolve())] if args.setup else []
+    extra = (["--quick"] if args.quick else []) + setup
     with tempfile.TemporaryDirectory(prefix="hr01-bench-campaign-") as d:
         cmd = [sys.executable, "-m", "flightstack", "experiments", "thesis", "--out", d,
                "--workers", str(args.workers), *extra]  # fmt: skip
         t0 = time.perf_counter()
-        proc = subprocess.run(cmd, env=env, capture_output=True, text=True)
+        proc = subprocess.run(cmd, env=env, cwd=d, capture_output=True, text=True)
         wall = time.perf_counter() - t0
         if proc.returncode != 0:
             sys.exit(f"campaign failed ({checkout or 'this checkout'}): {proc.stderr[-800:]}")
