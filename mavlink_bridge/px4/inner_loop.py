@@ -41,9 +41,8 @@ from numpy.typing import NDArray
 from mavlink_bridge.px4 import kernels as kern
 
 Vec = NDArray[Any]
-RATE_I_FACTOR_RAD_S = (
-    kern.RATE_I_FACTOR_RAD_S
-)  # rate_control.cpp: integrator shrinks for big errors
+# rate_control.cpp: the integrator shrinks for big errors
+RATE_I_FACTOR_RAD_S = kern.RATE_I_FACTOR_RAD_S
 
 
 @dataclass(frozen=True)
