@@ -20,7 +20,6 @@ import tempfile
 import time
 from pathlib import Path
 
-
 HERE = Path(__file__).resolve().parent.parent  # this checkout
 
 

@@ -31,6 +31,19 @@ Vec = NDArray[Any]  # float arrays; shapes are given in the docstrings
 
 
 @njit(cache=True)
+def qmul(
+    pw: float, px: float, py: float, pz: float, qw: float, qx: float, qy: float, qz: float
+) -> tuple[float, float, float, float]:
+    """Hamilton product ``p q`` of two ``[w, x, y, z]`` quaternions given as scalars."""
+    return (
+        pw * qw - px * qx - py * qy - pz * qz,
+        pw * qx + px * qw + py * qz - pz * qy,
+        pw * qy - px * qz + py * qw + pz * qx,
+        pw * qz + px * qy - py * qx + pz * qw,
+    )
+
+
+@njit(cache=True)
 def _rot_xyzw(x: float, y: float, z: float, w: float) -> Vec:
     R = np.empty((3, 3))
     R[0, 0] = 1.0 - 2.0 * (y * y + z * z)

@@ -19,6 +19,7 @@ from numba import njit
 from numpy.typing import NDArray
 
 from dynamics.kernels import bounded_command
+from dynamics.kernels import qmul as _qmul
 
 Vec = NDArray[Any]  # float arrays; shapes are given in the docstrings
 
@@ -71,18 +72,6 @@ def _mtv(R: Vec, x: float, y: float, z: float) -> tuple[float, float, float]:
         R[0] * x + R[3] * y + R[6] * z,
         R[1] * x + R[4] * y + R[7] * z,
         R[2] * x + R[5] * y + R[8] * z,
-    )
-
-
-@njit(cache=True)
-def _qmul(
-    pw: float, px: float, py: float, pz: float, qw: float, qx: float, qy: float, qz: float
-) -> tuple[float, float, float, float]:
-    return (
-        pw * qw - px * qx - py * qy - pz * qz,
-        pw * qx + px * qw + py * qz - pz * qy,
-        pw * qy - px * qz + py * qw + pz * qx,
-        pw * qz + px * qy - py * qx + pz * qw,
     )
 
 

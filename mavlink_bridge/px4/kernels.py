@@ -28,6 +28,7 @@ from numba import njit
 from numpy.typing import NDArray
 
 from dynamics.kernels import plant_step
+from dynamics.kernels import qmul as _qmul
 
 Vec = NDArray[Any]
 
@@ -43,18 +44,6 @@ SETPOINT = 12
 # the gains vector: attitude k (3), yaw weight, rate limits (3), rate P, I, D, FF (3 each),
 # integral limits (3), derivative cut-off [Hz], THR_MDL_FAC
 GAINS = 24
-
-
-@njit(cache=True)
-def _qmul(
-    pw: float, px: float, py: float, pz: float, qw: float, qx: float, qy: float, qz: float
-) -> tuple[float, float, float, float]:
-    return (
-        pw * qw - px * qx - py * qy - pz * qz,
-        pw * qx + px * qw + py * qz - pz * qy,
-        pw * qy - px * qz + py * qw + pz * qx,
-        pw * qz + px * qy - py * qx + pz * qw,
-    )
 
 
 @njit(cache=True)
