@@ -273,9 +273,11 @@ def _verdicts(look: Lookup, claim: Claim, policies: tuple[str, ...]) -> list[str
     return lines
 
 
-def _figures(results: dict[str, dict[str, Any]], index, out: Path) -> dict[str, list[str]]:
-    from flightstack.plots import tracking_figure
-
+def _figures(
+    results: dict[str, dict[str, Any]], index, out: Path, workers: int = 1
+) -> dict[str, list[str]]:
+    """The tracking figures and 3-D replays of the figure groups, by group name, written by up
+    to ``workers`` processes."""
     plan = {
         "4.3": ("fig_hc_original_vs_improved.png", "NT01: HC_old vs HC_new (exact)", None),
         "4.10": ("fig_test01.png", "Test 01: NT01 ideal (exact)", None),
@@ -283,7 +285,7 @@ def _figures(results: dict[str, dict[str, Any]], index, out: Path) -> dict[str, 
         "4.15": ("fig_test03_nt02.png", "Test 03: NT02 with noise (exact, seed 1)", None),
         "4.18": ("fig_nt03_takeoff.png", "NT03 take-off and entry, MAVLink (exact)", (0.0, 20.0)),
     }
-    made: dict[str, list[str]] = {}
+    jobs: list[tuple[str, Callable[..., str], tuple]] = []  # (group, writer, its arguments)
     for group in thesis_groups():
         if group.kpi_table not in plan:
             continue
@@ -296,21 +298,63 @@ def _figures(results: dict[str, dict[str, Any]], index, out: Path) -> dict[str, 
                 runs.append((row.label, SimpleNamespace(**res["series"])))
         if not runs:
             continue
-        made[group.name] = [tracking_figure(runs, out / name, title, window).name]
+        jobs.append((group.name, _tracking, (runs, out / name, title, window)))
         if group.kpi_table == "4.18":
-            made[group.name] += _replays(group, results, index, out)
+            jobs += [(group.name, _replay, args) for args in _replays(group, results, index, out)]
         if group.kpi_table == "4.18" and max(float(r.t_s[-1]) for _, r in runs) > 20.0:
-            made[group.name].append(
-                tracking_figure(
-                    runs, out / "fig_nt03_circle.png", "NT03 circle, MAVLink (exact)", (20.0, 1e9)
-                ).name
+            circle = (
+                runs,
+                out / "fig_nt03_circle.png",
+                "NT03 circle, MAVLink (exact)",
+                (20.0, 1e9),
             )
+            jobs.append((group.name, _tracking, circle))
+    made: dict[str, list[str]] = {}
+    for (group_name, _, _), name in zip(jobs, _write_all(jobs, workers), strict=True):
+        made.setdefault(group_name, []).append(name)
     return made
 
 
-def _replays(group: Any, results: dict[str, dict[str, Any]], index, out: Path) -> list[str]:
-    """A 3-D replay (HTML) of each physics flight with rotor commands in its series."""
-    from flightstack.view import Flight, write_replay
+def _tracking(runs: list, path: Path, title: str, window: tuple | None) -> str:
+    from flightstack.plots import tracking_figure
+
+    return tracking_figure(runs, path, title, window).name
+
+
+def _replay(flight: Any, path: Path) -> str:
+    from flightstack.view import write_replay
+
+    write_replay(flight, path)
+    return path.name
+
+
+def _call(job: tuple[str, Callable[..., str], tuple]) -> str:
+    return job[1](*job[2])
+
+
+def _write_all(jobs: list[tuple[str, Callable[..., str], tuple]], workers: int) -> list[str]:
+    """Each job's file name, in order: in this process, or on ``workers`` forked copies of it
+    (which inherit matplotlib and meshcat imported here) where the platform forks."""
+    import multiprocessing
+    import os
+
+    if workers <= 1 or len(jobs) < 2 or not hasattr(os, "fork"):
+        return [_call(job) for job in jobs]
+    from concurrent.futures import ProcessPoolExecutor
+
+    import flightstack.plots  # noqa: F401 - imported once, before the copies
+    import flightstack.view.html  # noqa: F401
+    import flightstack.view.scene  # noqa: F401
+
+    fork = multiprocessing.get_context("fork")
+    with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=fork) as pool:
+        return list(pool.map(_call, jobs))
+
+
+def _replays(group: Any, results: dict[str, dict[str, Any]], index, out: Path) -> list[tuple]:
+    """The arguments of a 3-D replay (HTML) of each physics flight with rotor commands in its
+    series."""
+    from flightstack.view import Flight
 
     made = []
     for row in group.rows:
@@ -323,8 +367,7 @@ def _replays(group: Any, results: dict[str, dict[str, Any]], index, out: Path) -
             series["t_s"], series["p_W"], series["q_WB"], series["p_r"], series["u_hz2"],
             f"NT03 {row.label}, MAVLink (exact)",
         )  # fmt: skip
-        write_replay(flight, out / name)
-        made.append(name)
+        made.append((flight, out / name))
     return made
 
 
@@ -391,11 +434,13 @@ def write_report(
     seeds: int,
     policies: tuple[str, ...] = REFERENCE_POLICIES,
     identified: dict[str, Any] | None = None,
+    workers: int = 1,
 ) -> Path:
     """``report.md``, ``kpis.csv`` and the figures in ``out``.
 
     ``identified``: a setup search's result (``identified.json``): its best setup is the
     policy ``identified`` of the numerical tables, and its section goes into the report.
+    ``workers``: processes that write the tracking figures and 3-D replays.
 
     The report depends on the results only (no wall time), so a campaign resumed from its
     store writes the same report as one that ran through."""
@@ -403,7 +448,7 @@ def write_report(
     write_csv(results, runs, out / "kpis.csv")
     look = Lookup(results, index)
     thesis = thesis_values()
-    figures = _figures(results, index, out)
+    figures = _figures(results, index, out, workers)
     failed = [r for r in results.values() if r.get("error")]
     if quick:
         cut = ", ".join(f"{k} {v:g} s" for k, v in QUICK_DURATION_S.items())

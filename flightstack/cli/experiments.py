@@ -182,8 +182,9 @@ def run_thesis(args: argparse.Namespace) -> int:
     except StoreError as exc:
         raise UsageError(str(exc)) from exc
     report = write_report(
-        args.out, results, runs, index, args.quick, args.seeds, policies, identified
-    )
+        args.out, results, runs, index, args.quick, args.seeds, policies, identified,
+        workers=1 if args.scheduler else args.workers,
+    )  # fmt: skip
     failed = sum(1 for r in results.values() if r.get("error"))
     print(
         f"experiments: wrote {report} ({len(results)}/{len(runs)} runs, {failed} failed) "

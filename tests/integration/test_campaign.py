@@ -77,6 +77,18 @@ def test_quick_campaign_writes_every_table_figure_and_row(tmp_path):
     # quick: HC and GC x {ideal, both} x 2 tasks x 2 policies
     assert "0 of 16 with it on" in report and (out / "fig_actuators.png").is_file()
     assert {r["reference_derivatives"] for r in rows} == {"exact", "numeric", "smooth"}
+    # the figures were written by two processes: one process writes the same bytes (a rebuild
+    # from the store, no run flown again)
+    again = tmp_path / "again"
+    proc = subprocess.run(
+        [sys.executable, "-m", "flightstack", "experiments", "thesis", "--quick", "--out",
+         str(again), "--workers", "1", "--store", str(out / "results.sqlite")],
+        capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert proc.returncode == 0 and f"{len(runs)} of {len(runs)} runs from" in proc.stderr
+    assert (again / "report.md").read_text() == report
+    for fig in figures:
+        assert (again / fig).read_bytes() == (out / fig).read_bytes(), fig
 
 
 def _numbers(line: str) -> list[float]:
