@@ -8,6 +8,7 @@ the control instants.
 
 from __future__ import annotations
 
+import hashlib
 import math
 import time
 from collections import OrderedDict, deque
@@ -349,8 +350,8 @@ def run_closed_loop(
         log["v"][:m],
         log["q"][:m],
         log["w"][:m],
-        table["p"][:m],
-        table["q"][:m],
+        table["p"][:m].copy(),  # the result's own: the table is shared and read-only
+        table["q"][:m].copy(),
         log["u"][:m],
         u_max,
         kpi,
@@ -381,7 +382,13 @@ def _reference(
     process that fly the same reference (a campaign flies each under several controllers,
     gains and plants, and sampling costs about a sixth of a 60-s flight at 1 kHz).  The
     arrays are read-only: they are shared."""
-    key = (task_name, duration_s, nt02_attitude, step_shift_s, policy, control_hz,
+    source = Path(task_name)
+    content = (  # a waypoint file is keyed by what it holds: it may change between runs
+        hashlib.sha256(source.read_bytes()).hexdigest()
+        if source.suffix.lower() in (".csv", ".toml") and source.is_file()
+        else ""
+    )
+    key = (task_name, content, duration_s, nt02_attitude, step_shift_s, policy, control_hz,
            smooth_wn_rad_s, derivative_filter_hz)  # fmt: skip
     hit = _REFERENCES.get(key)
     if hit is not None:

@@ -222,3 +222,23 @@ def test_compiled_kpis_match_the_numpy_formulas_on_a_flight_and_on_noise():
             flat = {**got.as_dict(), **got.as_dict()["rmse"]}
             for name, value in want.items():
                 assert flat[name] == pytest.approx(value, rel=1e-11, abs=1e-13), name
+
+
+def test_a_changed_waypoint_file_is_sampled_again(tmp_path):
+    """Runs of one process share sampled references; a waypoint file is keyed by its content,
+    so editing it between two runs flies the new path, and the shared arrays are read-only."""
+    from flightstack.runtime.runner import RunConfig, _reference, run_closed_loop
+
+    wp = tmp_path / "wp.csv"
+    wp.write_text("t_s,x_m,y_m,z_m\n0,0,0,1\n2,0.5,0,1\n")
+    first = run_closed_loop(RunConfig(task=str(wp), control_hz=200.0, physics_hz=200.0))
+    wp.write_text("t_s,x_m,y_m,z_m\n0,0,0,1\n2,0,0.5,1\n")
+    second = run_closed_loop(RunConfig(task=str(wp), control_hz=200.0, physics_hz=200.0))
+    assert first.p_r[-1, 0] == pytest.approx(0.5) and first.p_r[-1, 1] == pytest.approx(0.0)
+    assert second.p_r[-1, 1] == pytest.approx(0.5) and second.p_r[-1, 0] == pytest.approx(0.0)
+    _, table = _reference(str(wp), None, "x0", 0.0, "exact", 200.0, 10.0, 0.0)
+    assert table["p"] is _reference(str(wp), None, "x0", 0.0, "exact", 200.0, 10.0, 0.0)[1]["p"]
+    with pytest.raises(ValueError, match="read-only"):
+        table["p"][0, 0] = 1.0
+    second.p_r[0, 0] = 7.0  # a result's arrays are its own
+    assert table["p"][0, 0] != 7.0
