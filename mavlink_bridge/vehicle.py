@@ -772,7 +772,7 @@ class SimulatedVehicle:
         OFFBOARD, commanding attitude), so one kernel call can fly it (compiled engine)."""
         c = self.commander
         return (
-            self.sim.kernel_args != {}
+            bool(self.sim.kernel_args)
             and c.armed
             and c.offboard
             and self.commanding

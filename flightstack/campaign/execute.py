@@ -145,10 +145,6 @@ def execute(
             file=sys.stderr,
         )
     by_key = {run.key: run for run in todo}
-    import os
-
-    if os.environ.get("HR01_ORDER") == "lockstep-first":
-        todo = sorted(todo, key=lambda r: not r.mavlink)
     if todo and scheduler is None:
         # compiled (or loaded from the cache) once here, before any worker starts: with a cold
         # cache every worker would otherwise compile the same kernels at the same time

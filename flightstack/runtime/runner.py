@@ -258,8 +258,9 @@ def build_controller(cfg: RunConfig, vehicle: VehicleModel, allocation: Allocati
 
 def warm_up() -> float:
     """Compile (or load from the cache, beside the sources) every kernel a flight calls: the
-    plant's, PX4's inner loop, the laws' and the compiled loop; returns the seconds it took.  ``make`` runs it
-    once at set-up, so that no timed figure and no test waits for the compiler."""
+    plant's, PX4's inner loop, the laws' and the compiled loop; returns the seconds it took.
+    ``make`` runs it once at set-up, so that no timed figure and no test waits for the
+    compiler."""
     from flightstack.control.kernels import warm_up as law_kernels
     from mavlink_bridge.px4.kernels import warm_up as px4_kernels
 

@@ -103,14 +103,17 @@ class RateControl:
         self.p, self.i, self.d = (np.array(x, dtype=float) for x in (gains.p, gains.i, gains.d))
         self.ff, self.lim = np.array(gains.ff, dtype=float), np.array(gains.int_lim, dtype=float)
         self.state = np.zeros(kern.RATE_STATE)
+        # the kernels' packed gains (kernels.GAINS), the attitude stage's entries left 0
+        self._g = np.zeros(kern.GAINS)
+        self._g[7:10], self._g[10:13], self._g[13:16] = self.p, self.i, self.d
+        self._g[16:19], self._g[19:22], self._g[22] = self.ff, self.lim, gains.d_cutoff_hz
 
     def gains_vector(self, att: AttitudeControl) -> Vec:
-        """The packed gains of :func:`~mavlink_bridge.px4.kernels.inner_update` (with the
-        attitude stage's; :data:`~mavlink_bridge.px4.kernels.GAINS`); THR_MDL_FAC left 0."""
-        return np.concatenate(
-            [att.k, [att.yaw_w], att.limit, self.p, self.i, self.d, self.ff, self.lim,
-             [self.g.d_cutoff_hz, 0.0]]
-        )  # fmt: skip
+        """The packed gains of :func:`~mavlink_bridge.px4.kernels.inner_update`, with the
+        attitude stage's; THR_MDL_FAC (entry 23) left 0."""
+        g = self._g.copy()
+        g[0:3], g[3], g[4:7] = att.k, att.yaw_w, att.limit
+        return g
 
     @property
     def integral(self) -> Vec:
@@ -129,9 +132,6 @@ class RateControl:
         saturated_negative: Vec | None = None,
     ) -> Vec:
         none = np.zeros(3)
-        g = np.zeros(kern.GAINS)
-        g[7:10], g[10:13], g[13:16], g[16:19], g[19:22] = self.p, self.i, self.d, self.ff, self.lim
-        g[22] = self.g.d_cutoff_hz
         return kern.rate_torque(
             np.asarray(rate, dtype=float),
             np.asarray(rate_sp, dtype=float),
@@ -139,7 +139,7 @@ class RateControl:
             bool(landed),
             none if saturated_positive is None else np.asarray(saturated_positive, dtype=float),
             none if saturated_negative is None else np.asarray(saturated_negative, dtype=float),
-            g,
+            self._g,
             self.state,
         )
 
