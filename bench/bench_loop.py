@@ -67,7 +67,9 @@ def plant_steps(n: int) -> None:
         sim = Simulator(vehicle, SimulatorConfig(engine=engine))
         u = sim.allocation.hover_u(vehicle.mass_kg, 9.81)
         sim.reset(State.at_rest([0.0, 0.0, 1.0]), u_hz2=u)
-        print(f"| `Simulator.step`, {engine} engine, RK4, ideal | {_step_times(sim, u, n):.2f} µs |")
+        print(
+            f"| `Simulator.step`, {engine} engine, RK4, ideal | {_step_times(sim, u, n):.2f} µs |"
+        )
     q, v = np.array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]), np.zeros(6)
     J = np.array(vehicle.inertia_kg_m2, dtype=float)
     Ji, g, w = np.linalg.inv(J), np.array([0.0, 0.0, -9.81]), np.array([0, 0, 34.3, 0, 0, 0.0])
@@ -82,7 +84,9 @@ def plant_steps(n: int) -> None:
 def closed_loops(repeat: int) -> float:
     """Prints the NT01 table; returns the compiled loop's hc figure (sim-s per wall-s)."""
     hc_rate = 0.0
-    print("\n| NT01 60 s @ 1 kHz | compiled loop | Python loop, compiled plant | Pinocchio engine |")
+    print(
+        "\n| NT01 60 s @ 1 kHz | compiled loop | Python loop, compiled plant | Pinocchio engine |"
+    )
     print("|---|---|---|---|")
     for name in CONTROLLERS:
         walls = [run_closed_loop(RunConfig(controller=name)).wall_s for _ in range(repeat)]

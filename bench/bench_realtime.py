@@ -153,7 +153,10 @@ def compare_telemetry(args: argparse.Namespace) -> None:
     for kind, runs in by.items():
         if not runs:
             continue
-        med = {k: statistics.median(r["round_trip_ms"][k] for r in runs) for k in ("median", "p99", "p99_9")}
+        med = {
+            k: statistics.median(r["round_trip_ms"][k] for r in runs)
+            for k in ("median", "p99", "p99_9")
+        }
         print(
             f"| {kind} | {len(runs)} | {sum(r['missed_cycles'] for r in runs)} of "
             f"{sum(r['commands'] for r in runs)} | {med['median']:.3f} ms | {med['p99']:.3f} ms | "

@@ -47,9 +47,21 @@ def _cells(mean: Mean, errors: Errors, key: str, policy: str) -> list[str]:
 
 
 def section(
-    mean: Mean, errors: Errors, flown: Flown, policies: tuple[str, ...], out: Path, quick: bool
+    means: list[Mean],
+    errors: list[Errors],
+    flown: Flown,
+    policies: tuple[str, ...],
+    out: Path,
+    quick: bool,
+    sensitive: Flown | None = None,
 ) -> list[str]:
-    """Markdown lines of the section and its figure in ``out``."""
+    """Markdown lines of the section and its figure in ``out``.
+
+    ``means[0]``/``errors[0]`` are the campaign's; the others the same with its sensitive runs
+    replaced by their nudged flights (sensitivity.py): a flight counts as diverged when it
+    diverges in all of them, and a check that they decide differently is *sensitive*;
+    ``sensitive`` (row key, policy) marks the cells whose runs move with their last bits (†)."""
+    mean, error = means[0], errors[0]
     lines = [
         "Beyond the thesis: every controller with bounded rotor speeds (`saturation`), "
         "first-order motor lag from the URDF (`lag`) and both, beside ideal rotors; NT01 with the "
@@ -58,12 +70,13 @@ def section(
         "bounded allocation that keeps torque before collective force, anti-windup of every "
         "integrating state, GC gains fit for the URDF's motor lag; docs/actuators.md). "
         "‖e_p‖ in mm; *sat %*: share of control instants with a rotor command on or beyond "
-        "[0, u_max].",
+        "[0, u_max]; †: the run's numbers move with its last bits (see the section on them).",
         "",
     ]
     mine = tuple(p for p in policies if p in ("exact", "smooth"))
     head = "‖e_p‖ [mm] | e_a [°] | MSI | sat %"
     diverged = {"off": 0, "on": 0}
+    unsure = {"off": 0, "on": 0}
     total = 0
     for task in ("nt01", "nt03"):
         lines += [
@@ -80,30 +93,38 @@ def section(
                     row = [c, name, policy]
                     for prot in ("off", "on"):
                         key = f"{task}/{c}/{name}/{prot}"
-                        cells = _cells(mean, errors, key, policy)
-                        diverged[prot] += cells[0].startswith("**")
+                        cells = _cells(mean, error, key, policy)
+                        if sensitive is not None and sensitive(key, policy):
+                            cells[0] += " †"
+                        lost = [bool(_diverged_at(err(key, policy))) for err in errors]
+                        diverged[prot] += all(lost)
+                        unsure[prot] += any(lost) and not all(lost)
                         row += cells
                     total += 1
                     lines.append("| " + " | ".join(row) + " |")
         lines.append("")
-    lines += _checks(mean, errors, mine, diverged, total, quick)
-    fig = figure(mean, errors, mine, out)
+    lines += _checks(means, errors, mine, diverged, unsure, total, quick)
+    fig = figure(mean, error, mine, out)
     if fig:
         lines += [f"![{fig}]({fig})", ""]
     return lines
 
 
 def _checks(
-    mean: Mean,
-    errors: Errors,
+    means: list[Mean],
+    errors: list[Errors],
     policies: tuple[str, ...],
     diverged: dict[str, int],
+    unsure: dict[str, int],
     total: int,
     quick: bool,
 ) -> list[str]:
+    def maybe(prot: str) -> str:
+        return f" (and {unsure[prot]} † in some of their nudged flights)" if unsure[prot] else ""
+
     lines = [
-        f"Diverged: {diverged['off']} of {total} flights with protection off, "
-        f"{diverged['on']} of {total} with it on"
+        f"Diverged: {diverged['off']} of {total} flights with protection off{maybe('off')}, "
+        f"{diverged['on']} of {total} with it on{maybe('on')}"
         + (
             " (quick: HC and GC, ideal rotors and both effects, short durations; most steps "
             "of NT01 happen after them)."
@@ -112,19 +133,17 @@ def _checks(
         ),
         "",
     ]
-    worst = []
-    for c in ("hc", "fc"):
-        for policy in policies:
-            ep = mean(f"nt01/{c}/both/on", policy, "ep_norm_m")
-            worst.append(ep if not errors(f"nt01/{c}/both/on", policy) else math.inf)
-    if worst:
-        w = max(worst)
-        verdict = "holds" if w <= EP_BOUND_M else "fails"
+    worst = [_worst_protected(m, e, policies) for m, e in zip(means, errors)]
+    if worst[0] is not None:
+        w = worst[0]
+        held = {x <= EP_BOUND_M for x in worst if x is not None}
+        verdict = "sensitive †" if len(held) > 1 else ("holds" if w <= EP_BOUND_M else "fails")
         lines += [
             f"Protected HC and FC on NT01 with saturation and lag: largest ‖e_p‖ "
             f"{1e3 * w:.3g} mm (bound {1e3 * EP_BOUND_M:g} mm: {verdict}).",
             "",
         ]
+    mean = means[0]
     # the cost of protection where nothing saturates: the ideal rows, on against off
     costs = []
     for task in ("nt01", "nt03"):
@@ -145,6 +164,17 @@ def _checks(
             "",
         ]
     return lines
+
+
+def _worst_protected(mean: Mean, errors: Errors, policies: tuple[str, ...]) -> float | None:
+    """The largest ‖e_p‖ of the protected HC and FC on NT01 with both effects (inf when one
+    diverged), None when none was flown."""
+    worst = []
+    for c in ("hc", "fc"):
+        for policy in policies:
+            ep = mean(f"nt01/{c}/both/on", policy, "ep_norm_m")
+            worst.append(ep if not errors(f"nt01/{c}/both/on", policy) else math.inf)
+    return max(worst) if worst else None
 
 
 def figure(mean: Mean, errors: Errors, policies: tuple[str, ...], out: Path) -> str | None:

@@ -25,12 +25,45 @@ def verdicts(mean: Mean, effect: Effect, policy: str) -> tuple[bool, bool]:
     return ea_hc < ea_fc, ep_fc < ep_hc
 
 
+def robust(means: list[Mean], effect: Effect, policy: str) -> tuple[bool | None, bool | None]:
+    """:func:`verdicts` taken on every variant of the campaign (its sensitive runs replaced
+    by their nudged flights, sensitivity.py); None where they disagree.  A missing value is
+    no verdict (False)."""
+    seen = []
+    for mean in means:
+        vals = [
+            mean(f"{effect.name}/{c}", policy, col)
+            for col in ("ep_norm_m", "ea_deg")
+            for c in ("HC", "FC")
+        ]
+        seen.append(
+            (False, False) if any(math.isnan(v) for v in vals) else verdicts(mean, effect, policy)
+        )
+    return tuple(  # type: ignore[return-value]
+        seen[0][i] if all(v[i] == seen[0][i] for v in seen) else None for i in (0, 1)
+    )
+
+
+def _yes(v: bool | None) -> str:
+    return "sensitive †" if v is None else ("yes" if v else "no")
+
+
 def _cell(v: float) -> str:
     return "—" if math.isnan(v) else f"{v:.4g}"
 
 
-def section(mean: Mean, policies: tuple[str, ...], out: Path) -> list[str]:
-    """Markdown lines of the section (table, verdicts, conclusion) and its figure in ``out``."""
+def section(
+    means: list[Mean],
+    policies: tuple[str, ...],
+    out: Path,
+    sensitive: Callable[[str, str], bool] | None = None,
+) -> list[str]:
+    """Markdown lines of the section (table, verdicts, conclusion) and its figure in ``out``.
+
+    ``means[0]`` is the campaign's; ``means[1:]`` the same with its sensitive runs replaced
+    by their nudged flights (a verdict on which they disagree is *sensitive*); ``sensitive``
+    (row key, policy) marks the rows whose runs move with their last bits."""
+    mean = means[0]
     lines = [
         "HC and FC on NT03 with the `physics` gains in process (100 Hz control, 1 kHz physics, "
         "motor lag and saturation, ground), each candidate effect alone and all together. Thesis "
@@ -41,6 +74,7 @@ def section(mean: Mean, policies: tuple[str, ...], out: Path) -> list[str]:
         "|---|---|---|---|---|---|---|---|",
     ]
     reproduced: list[str] = []
+    unsure: list[str] = []
     for e in GAZEBO_EFFECTS:
         for policy in policies:
             vals = [
@@ -48,16 +82,25 @@ def section(mean: Mean, policies: tuple[str, ...], out: Path) -> list[str]:
                 for col in ("ep_norm_m", "ea_deg")
                 for c in ("HC", "FC")
             ]
-            att, pos = verdicts(mean, e, policy)
-            if any(math.isnan(v) for v in vals):
-                att = pos = False
+            att, pos = robust(means, e, policy)
             if att and pos:
                 reproduced.append(f"{e.label} ({policy})")
-            lines.append(
-                f"| {e.label} | {policy} | "
-                + " | ".join(_cell(v) for v in vals)
-                + f" | {'yes' if att else 'no'} | {'yes' if pos else 'no'} |"
+            elif att is not False and pos is not False:
+                unsure.append(f"{e.label} ({policy})")
+            moves = sensitive is not None and any(
+                sensitive(f"{e.name}/{c}", policy) for c in ("HC", "FC")
             )
+            lines.append(
+                f"| {e.label}{' †' if moves else ''} | {policy} | "
+                + " | ".join(_cell(v) for v in vals)
+                + f" | {_yes(att)} | {_yes(pos)} |"
+            )
+    if unsure:
+        lines += [
+            "",
+            "Sensitive (both claims hold in some of the nudged flights of their runs, not in "
+            "all; their last bits decide): " + "; ".join(unsure) + ".",
+        ]
     lines.append("")
     if reproduced:
         lines.append("Both thesis claims hold under: " + "; ".join(reproduced) + ".")
@@ -78,8 +121,8 @@ def section(mean: Mean, policies: tuple[str, ...], out: Path) -> list[str]:
             "Under no effect, alone or together, do both thesis claims hold, so none of them "
             "explains the thesis' Gazebo ordering by itself."
         )
-    flipped = [e for e in GAZEBO_EFFECTS if any(verdicts(mean, e, p)[0] for p in policies)]
-    fc_lost = all(not verdicts(mean, e, p)[1] for e in flipped for p in policies)
+    flipped = [e for e in GAZEBO_EFFECTS if any(robust(means, e, p)[0] for p in policies)]
+    fc_lost = all(robust(means, e, p)[1] is False for e in flipped for p in policies)
     if flipped and not reproduced and fc_lost:
         lines += [
             "",
@@ -98,7 +141,7 @@ def section(mean: Mean, policies: tuple[str, ...], out: Path) -> list[str]:
         flips = [
             e.delay_ms
             for e in GAZEBO_EFFECTS
-            if e.name.startswith("delay") and verdicts(mean, e, policy)[0]
+            if e.name.startswith("delay") and robust(means, e, policy)[0]
         ]
         lines.append(
             f"- `{policy}`: "

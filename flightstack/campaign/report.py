@@ -30,6 +30,7 @@ from flightstack.campaign.plan import (
     thesis_groups,
     thesis_values,
 )
+from flightstack.campaign.sensitivity import Spread, spread_section
 from flightstack.tasks import REFERENCE_POLICIES
 
 
@@ -37,9 +38,20 @@ class Lookup:
     """Aggregated KPIs per (group, thesis row, policy): mean and std over seeds."""
 
     def __init__(
-        self, results: dict[str, dict[str, Any]], index: dict[tuple[str, str, str, int], str]
+        self,
+        results: dict[str, dict[str, Any]],
+        index: dict[tuple[str, str, str, int], str],
+        sensitive: set[str] | frozenset[str] = frozenset(),
     ) -> None:
-        self.results, self.index = results, index
+        self.results, self.index, self.sensitive_keys = results, index, sensitive
+
+    def sensitive(self, group: str, row: str, policy: str) -> bool:
+        """Whether a run behind the row moves with its last bits (sensitivity.py)."""
+        return any(
+            k in self.sensitive_keys
+            for (g, r, p, _), k in self.index.items()
+            if g == group and r == row and p == policy
+        )
 
     def runs(self, group: str, row: str, policy: str) -> list[dict[str, Any]]:
         keys = [
@@ -111,7 +123,8 @@ def _table(
                 col = "omega_norm_rad_s" if (physics_u and c == "u_norm_hz") else c
                 cells.append(_fmt(look.values(group.name, row.thesis_key, p, col)))
             errs = look.errors(group.name, row.thesis_key, p)
-            note = f" ⚠ {errs[0][:80]}" if errs else ""
+            note = " †" if look.sensitive(group.name, row.thesis_key, p) else ""
+            note += f" ⚠ {errs[0][:80]}" if errs else ""
             lines.append(f"| {row.label} | ours, {p}{note} | " + " | ".join(cells) + " |")
     lines.append("")
     if physics_u and cols == KPI_COLS:
@@ -257,18 +270,35 @@ def _claims() -> list[Claim]:
     ]
 
 
-def _verdicts(look: Lookup, claim: Claim, policies: tuple[str, ...]) -> list[str]:
+def _decide(look: Lookup, claim: Claim, p: str) -> tuple[str, str]:
+    try:
+        ok, why = claim.decide(look, p)
+        mark = "reproduced" if ok else "not reproduced"
+    except (ZeroDivisionError, ValueError, KeyError, TypeError):
+        mark, why = "undecided", "runs missing or failed"
+    if isinstance(why, str) and "nan" in why:
+        mark = "undecided"
+    return mark, why
+
+
+def _verdicts(looks: list[Lookup], claim: Claim, policies: tuple[str, ...]) -> list[str]:
+    """The claim's verdict per policy; ``looks[1:]``: the campaign with its sensitive runs
+    replaced by their nudged flights, whose verdicts must agree with ``looks[0]``'s, or the
+    verdict is *sensitive*."""
     lines = [f"- {claim.text}"]
     for p in policies:
-        if not look.group_planned(claim.group, p):
+        if not looks[0].group_planned(claim.group, p):
             continue
-        try:
-            ok, why = claim.decide(look, p)
-            mark = "reproduced" if ok else "not reproduced"
-        except (ZeroDivisionError, ValueError, KeyError, TypeError):
-            mark, why = "undecided", "runs missing or failed"
-        if isinstance(why, str) and "nan" in why:
-            mark = "undecided"
+        decided = [_decide(look, claim, p) for look in looks]
+        mark, why = decided[0]
+        marks = [m for m, _ in decided]
+        if len(set(marks)) > 1:
+            n = sum(m == "reproduced" for m in marks)
+            why = (
+                f"reproduced in {n} of {len(marks)} flights of its runs nudged by a few ulps "
+                f"(†; the plain flights: {mark}, {why})"
+            )
+            mark = "sensitive"
         lines.append(f"  - `{p}`: **{mark}**: {why}")
     return lines
 
@@ -435,21 +465,28 @@ def write_report(
     policies: tuple[str, ...] = REFERENCE_POLICIES,
     identified: dict[str, Any] | None = None,
     workers: int = 1,
+    spread: Spread | None = None,
 ) -> Path:
     """``report.md``, ``kpis.csv`` and the figures in ``out``.
 
     ``identified``: a setup search's result (``identified.json``): its best setup is the
     policy ``identified`` of the numerical tables, and its section goes into the report.
     ``workers``: processes that write the tracking figures and 3-D replays.
+    ``spread``: the last-bits probe (sensitivity.py): its sensitive runs are marked (†) and
+    every verdict is taken on each of their nudged flights too.
 
     The report depends on the results only (no wall time), so a campaign resumed from its
     store writes the same report as one that ran through."""
     out.mkdir(parents=True, exist_ok=True)
     write_csv(results, runs, out / "kpis.csv")
-    look = Lookup(results, index)
+    sensitive = spread.sensitive if spread else set()
+    variants = spread.variants(results) if spread else [results]
+    looks = [Lookup(v, index, sensitive) for v in variants]
+    look = looks[0]
     thesis = thesis_values()
     figures = _figures(results, index, out, workers)
     failed = [r for r in results.values() if r.get("error")]
+    moving = sum(1 for r in failed if r["key"] in sensitive)
     if quick:
         cut = ", ".join(f"{k} {v:g} s" for k, v in QUICK_DURATION_S.items())
         mode = f"quick (durations cut to {cut}; the numbers are not comparable with the thesis)"
@@ -459,7 +496,9 @@ def write_report(
         "# HR01: reproduction of the thesis' chapter 4",
         "",
         f"{len(results)} of {len(runs)} runs finished"
-        + f"; {len(failed)} failed or diverged. Mode: {mode}; seeds per noisy run: {seeds}; "
+        + f"; {len(failed)} failed or diverged"
+        + (f" ({moving} of them only in some of their nudged flights: †)" if moving else "")
+        + f". Mode: {mode}; seeds per noisy run: {seeds}; "
         f"reference-derivative policies: {', '.join(policies)}.",
         "",
         "The thesis' step timing is unknown, so its numbers are orders of magnitude and orderings to compare "
@@ -484,16 +523,22 @@ def write_report(
         lines += [f"## {group.name}", ""]
         if group.name == ACTUATOR_GROUP:
             lines += actuator_section(
-                functools.partial(look.mean, group.name),
-                functools.partial(look.errors, group.name),
+                [functools.partial(lk.mean, group.name) for lk in looks],
+                [functools.partial(lk.errors, group.name) for lk in looks],
                 functools.partial(look.planned, group.name),
                 standard,
                 out,
                 quick,
+                functools.partial(look.sensitive, group.name),
             )
             continue
         if group.name == GAZEBO_GROUP:
-            lines += gazebo_section(functools.partial(look.mean, group.name), standard, out)
+            lines += gazebo_section(
+                [functools.partial(lk.mean, group.name) for lk in looks],
+                standard,
+                out,
+                functools.partial(look.sensitive, group.name),
+            )
             continue
         physics = group.kpi_table == "4.18"
         if group.kpi_table:
@@ -513,12 +558,21 @@ def write_report(
         if mine:
             lines += ["Claims:", ""]
             for c in mine:
-                lines += _verdicts(look, c, policies)
+                lines += _verdicts(looks, c, policies)
             lines.append("")
     if identified is not None:
         lines += identify_section(identified, 2, _copy_figure(identified, out))
+    if spread is not None:
+        lines += spread_section(spread, results)
     if failed:
-        lines += ["## Failed runs", ""] + [f"- `{r['key']}`: {r['error']}" for r in failed] + [""]
+        lines += (
+            ["## Failed runs", ""]
+            + [
+                f"- `{r['key']}`{' †' if r['key'] in sensitive else ''}: {r['error']}"
+                for r in failed
+            ]
+            + [""]
+        )
     path = out / "report.md"
     path.write_text("\n".join(lines))
     return path

@@ -60,6 +60,12 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help="thesis: an identified.json of `experiments identify`; its best setup becomes a "
         "fourth column (`identified`) of the numerical tables and claims",
     )
+    p.add_argument(
+        "--no-spread",
+        action="store_true",
+        help="thesis: skip the last-bits probe (each run near a stability margin flown again "
+        "from an initial state nudged by a few ulps; the report marks what moves)",
+    )
     g = p.add_argument_group("identify")
     g.add_argument(
         "--budget",
@@ -174,20 +180,52 @@ def run_thesis(args: argparse.Namespace) -> int:
     where = f"Dask at {args.scheduler}" if args.scheduler else f"{args.workers} local worker(s)"
     print(f"experiments: {len(runs)} runs on {where}", file=sys.stderr)
     t0 = time.perf_counter()
+    spread = None
     try:
         with ResultStore(args.store or args.out / "results.sqlite") as store:
             results = execute(
                 runs, args.workers, args.scheduler, store=store, rerun_failed=args.rerun_failed
             )
+            if not args.no_spread and len(results) == len(runs):
+                spread = _last_bits(runs, results, args, store)
     except StoreError as exc:
         raise UsageError(str(exc)) from exc
     report = write_report(
         args.out, results, runs, index, args.quick, args.seeds, policies, identified,
-        workers=1 if args.scheduler else args.workers,
+        workers=1 if args.scheduler else args.workers, spread=spread,
     )  # fmt: skip
     failed = sum(1 for r in results.values() if r.get("error"))
     print(
         f"experiments: wrote {report} ({len(results)}/{len(runs)} runs, {failed} failed) "
         f"in {time.perf_counter() - t0:.0f} s"
     )
-    return 0 if len(results) == len(runs) else 130
+    return 0 if len(results) == len(runs) and (spread is not None or args.no_spread) else 130
+
+
+def _last_bits(runs, results, args: argparse.Namespace, store):
+    """The campaign's last-bits probe (flightstack.campaign.sensitivity): each run near a
+    margin flown once more, nudged; the sensitive ones under a whole ensemble.  None when
+    interrupted (the report then marks nothing, and the command exits 130)."""
+    from flightstack.campaign import sensitivity as sens
+    from flightstack.campaign.execute import execute
+
+    probes = sens.twins(runs)
+    print(
+        f"experiments: last bits: {len(probes)} runs near a stability margin flown again "
+        "from an initial state nudged by a few ulps",
+        file=sys.stderr,
+    )
+    flown = execute(probes, args.workers, args.scheduler, store=store)
+    if len(flown) < len(probes):
+        return None
+    flagged = sens.sensitive_runs(runs, results, flown)
+    more = sens.more_members(flagged)
+    print(
+        f"experiments: last bits: {len(flagged)} runs move; {len(more)} more nudged flights "
+        f"give their spread ({sens.ENSEMBLE} flights each)",
+        file=sys.stderr,
+    )
+    got = execute(more, args.workers, args.scheduler, store=store)
+    if len(got) < len(more):
+        return None
+    return sens.spread(runs, results, {**flown, **got})

@@ -96,6 +96,9 @@ class RunConfig:
     # dynamics.kernels, and the whole loop compiled where the options allow: fused) or
     # "pinocchio" (pin.aba, pin.integrate and the loop in Python; the reference)
     engine: str = "compiled"
+    # a member of a last-bits ensemble: 0 flies the task's initial state, k > 0 moves its
+    # position by NUDGE_M along a horizontal direction drawn from k (see nudged_state)
+    nudge: int = 0
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
@@ -132,6 +135,8 @@ class RunConfig:
             raise RunError("wind and turbulence act through the rotor aerodynamics: add --aero on")
         for name in ("delay_ms", "command_delay_ms"):
             self.delay_periods(name)
+        if isinstance(self.nudge, bool) or not isinstance(self.nudge, int) or self.nudge < 0:
+            raise RunError(f"nudge must be an integer >= 0, got {self.nudge!r}")
         if self.engine not in ("pinocchio", "compiled"):
             raise RunError(f"engine must be pinocchio or compiled, got {self.engine!r}")
         if self.setpoint not in ("motors", "attitude"):
@@ -316,7 +321,7 @@ def run_closed_loop(
     controller = build_controller(cfg, vehicle, sim.allocation)  # one allocation per run
     noise = MeasurementNoise(NoiseConfig(), np.random.default_rng(cfg.seed)) if cfg.noise else None
     sim.reset(
-        task.initial_state,
+        nudged_state(task.initial_state, cfg.nudge),
         u_hz2=None
         if task.ground_start
         else sim.allocation.hover_u(vehicle.mass_kg, sim.config.g_m_s2),
@@ -359,6 +364,24 @@ def run_closed_loop(
         diverged,
         wall,
     )
+
+
+# the size of a nudge [m]: four ulps of 1 m, the order of what one CPU's rounding makes of the
+# same flight against another's in its first step (a summation order, a fused multiply-add)
+NUDGE_M = 4.0 * 2.0**-52
+
+
+def nudged_state(state: State, nudge: int) -> State:
+    """``state`` with its position moved by :data:`NUDGE_M` along a horizontal direction drawn
+    from ``nudge`` (0: ``state`` itself).  Horizontal, so that a vehicle on the ground keeps the
+    nudge (the plant puts a grounded vehicle at z = 0).  Flying the same run under several
+    nudges shows how far its last bits grow: a flight far from any stability margin ends
+    within round-off of itself, a chaotic or marginal one does not."""
+    if nudge == 0:
+        return state
+    theta = 2.0 * math.pi * float(np.random.default_rng([nudge, 24]).random())
+    p_W = state.p_W + NUDGE_M * np.array([math.cos(theta), math.sin(theta), 0.0])
+    return State(p_W, state.v_W, state.q_WB, state.w_B)
 
 
 Flight = tuple[int, "str | None"]  # periods flown, divergence message

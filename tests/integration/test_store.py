@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 from dynamics.vehicle import default_urdf_path
+from flightstack.campaign import sensitivity
 from flightstack.campaign.execute import execute, run_hash
 from flightstack.campaign.plan import plan
 from flightstack.campaign.store import ResultStore, StoreError, config_hash
@@ -116,7 +117,8 @@ def _rows(path: Path) -> dict[str, tuple]:
 
 def test_a_campaign_killed_half_way_resumes_to_the_same_store_and_report(tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
-    total = len(plan(quick=True, seeds=1, policies=("exact",))[0])
+    runs = plan(quick=True, seeds=1, policies=("exact",))[0]
+    total, twins = len(runs), len(sensitivity.twins(runs))
     proc = _experiments(a)
     store = a / "results.sqlite"
     try:
@@ -133,7 +135,10 @@ def test_a_campaign_killed_half_way_resumes_to_the_same_store_and_report(tmp_pat
     assert resumed.returncode == 0, err
     assert f"{len(before)} of {total} runs from" in err and f"{total - len(before)} to fly" in err
     after = _rows(store)
-    assert len(after) == total
+    # the campaign's runs, the nudged twins of those near a margin, and the ensembles of the
+    # sensitive ones (flightstack.campaign.sensitivity)
+    ensembles = len(after) - total - twins
+    assert ensembles >= 0 and ensembles % (sensitivity.ENSEMBLE - 2) == 0, (len(after), total)
     assert all(after[h] == before[h] for h in before)  # finished runs were not flown again
     full = _experiments(b)
     _, err = full.communicate(timeout=300)

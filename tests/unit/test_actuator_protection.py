@@ -4,7 +4,6 @@ thesis' laws unchanged with protection off."""
 from __future__ import annotations
 
 import json
-import platform
 
 import numpy as np
 import pytest
@@ -21,6 +20,7 @@ from flightstack.control.gains import (
 )
 from flightstack.runtime.runner import RunConfig, run_closed_loop
 from tests.conftest import DATA
+from tests.spread import golden_run
 
 
 @pytest.fixture(scope="module")
@@ -170,29 +170,30 @@ GOLDEN = json.loads((DATA / "laws_golden.json").read_text())
 
 
 @pytest.mark.parametrize("case", sorted(GOLDEN))
-def test_protection_off_flies_the_laws_bit_for_bit(case):
+def test_protection_off_flies_the_laws_as_recorded(case):
     """tests/data/laws_golden.json holds rotor commands of each law recorded before actuator
     protection existed (12.5 s of NT01, every 250th cycle, 17 digits).  With protection off
-    the same flights give the same numbers: exactly on x86-64 (where they were recorded),
-    to 1e-9 elsewhere (another libm/BLAS may round differently)."""
+    the same flights give the same numbers, to the tolerance stored beside them: 100 times the
+    largest difference seen when the flight's initial state is nudged by a few ulps or when it
+    flies on other BLAS kernels and CPU settings (python -m tests.spread).  The steady laws
+    stay within ~1e-13 of their largest command; the GC behind saturating, lagging rotors
+    amplifies its last bits to ~1e-7."""
     g = GOLDEN[case]
-    r = run_closed_loop(
-        RunConfig(
-            task="nt01",
-            duration_s=12.5,
-            actuator_protection=False,
-            engine="pinocchio",
-            **g["config"],
-        )  # fmt: skip
-    )
+    r = golden_run(g)
     got = r.u_hz2[g["rows"]]
     want = np.array(g["u_hz2"])
     assert got.shape == want.shape
-    if platform.machine() in ("x86_64", "AMD64"):
-        assert np.array_equal(got, want), np.max(np.abs(got - want))
-        assert r.p_W[-1].tolist() == g["p_W_end"]
-    else:
-        np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-6)
+    np.testing.assert_allclose(got, want, rtol=0, atol=g["tolerance_u_hz2"])
+    np.testing.assert_allclose(r.p_W[-1], g["p_W_end"], rtol=0, atol=g["tolerance_p_m"])
+
+
+def test_the_golden_tolerances_say_where_they_come_from():
+    for case, g in GOLDEN.items():
+        assert "nudged" in g["tolerance_from"] and "BLAS" in g["tolerance_from"], case
+        # a tolerance that lets a law's change through is no test: the steady laws' are below
+        # a billionth of their largest command, the saturating flights' below 1e-4 of it
+        largest = np.max(np.abs(g["u_hz2"]))
+        assert 0 < g["tolerance_u_hz2"] < (1e-4 if "sat" in case else 1e-9) * largest, case
 
 
 def test_protection_on_changes_nothing_while_nothing_saturates():

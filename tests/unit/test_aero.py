@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 
 import numpy as np
@@ -16,6 +17,9 @@ from dynamics.vehicle import load_vehicle
 from dynamics.wind import Wind, WindConfig, dryden_parameters
 from flightstack.runtime.runner import RunConfig, RunError, physics_nt03, run_closed_loop
 from tests.helpers import multirotor_urdf, write
+from tests.spread import AERO, aero_config
+
+AERO_KPIS = json.loads(AERO.read_text())
 
 vec3 = st.lists(st.floats(-5, 5), min_size=3, max_size=3).map(np.array)
 
@@ -181,18 +185,14 @@ def test_the_wind_kernel_is_the_filter_recursion_and_steps_is_repeated_step():
 
 
 def test_with_every_effect_off_the_physics_flights_are_unchanged():
-    # KPIs of physics_nt03 before the aerodynamics, wind and delays existed (lockstep-exact),
-    # recorded on the Pinocchio engine (the compiled one agrees to round-off: test_engines)
-    before = {
-        "hc": (0.014824973667292083, 0.4119824661637662),
-        "fc": (0.0020561111135713565, 0.04471894962359261),
-    }
-    for controller, (ep, ea) in before.items():
-        cfg = dataclasses.replace(physics_nt03(controller, aero=False), engine="pinocchio")
-        k = run_closed_loop(cfg).kpi
-        assert k.ep_norm_m == pytest.approx(ep, rel=1e-9) and k.ea_deg == pytest.approx(
-            ea, rel=1e-9
-        )
+    """KPIs of physics_nt03 recorded before the aerodynamics, wind and delays existed, on the
+    Pinocchio engine (the compiled one agrees to round-off: test_engines), in
+    tests/data/aero_kpis.json with a tolerance measured as the golden laws' are
+    (python -m tests.spread): the FC's e_a moves by ~1e-9 of itself with its last bits."""
+    for controller, rec in AERO_KPIS.items():
+        k = run_closed_loop(aero_config(controller)).kpi
+        for col, want in rec["kpi"].items():
+            assert getattr(k, col) == pytest.approx(want, rel=0, abs=rec["tolerance"][col]), col
 
 
 def test_aero_and_wind_change_the_physics_flight():

@@ -61,10 +61,10 @@ def test_the_gazebo_section_judges_each_effect(tmp_path):
     by_name = {e.name: e for e in GAZEBO_EFFECTS}
     assert verdicts(mean, by_name["delay50"], "exact") == (True, True)
     assert verdicts(mean, by_name["aero"], "exact") == (False, True)
-    lines = section(mean, ("exact",), tmp_path)
+    lines = section([mean], ("exact",), tmp_path)
     text = "\n".join(lines)
     assert "Both thesis claims hold under: delay 50 ms (exact)." in text
     assert "HC beats FC on attitude from a delay of 50 ms on" in text
     assert (tmp_path / "fig_gazebo_effects.png").is_file()
-    nan = section(lambda *_: float("nan"), ("exact",), tmp_path)
+    nan = section([lambda *_: float("nan")], ("exact",), tmp_path)
     assert "Under no effect" in "\n".join(nan)
