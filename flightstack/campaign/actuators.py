@@ -94,9 +94,12 @@ def section(
                     for prot in ("off", "on"):
                         key = f"{task}/{c}/{name}/{prot}"
                         cells = _cells(mean, error, key, policy)
-                        if sensitive is not None and sensitive(key, policy):
-                            cells[0] += " †"
                         lost = [bool(_diverged_at(err(key, policy))) for err in errors]
+                        if sensitive is not None and sensitive(key, policy):
+                            mixed = any(lost) and not all(lost)
+                            cells[0] += (
+                                f" † (diverges in {sum(lost)} of {len(lost)})" if mixed else " †"
+                            )
                         diverged[prot] += all(lost)
                         unsure[prot] += any(lost) and not all(lost)
                         row += cells

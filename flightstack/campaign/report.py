@@ -486,7 +486,12 @@ def write_report(
     thesis = thesis_values()
     figures = _figures(results, index, out, workers)
     failed = [r for r in results.values() if r.get("error")]
-    moving = sum(1 for r in failed if r["key"] in sensitive)
+    # failed runs that fly in some of their nudged flights (sensitivity.py)
+    moving = sum(
+        1
+        for r in failed
+        if spread and any(not m.get("error") for m in spread.members.get(r["key"], []))
+    )
     if quick:
         cut = ", ".join(f"{k} {v:g} s" for k, v in QUICK_DURATION_S.items())
         mode = f"quick (durations cut to {cut}; the numbers are not comparable with the thesis)"

@@ -66,6 +66,14 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help="thesis: skip the last-bits probe (each run near a stability margin flown again "
         "from an initial state nudged by a few ulps; the report marks what moves)",
     )
+    p.add_argument(
+        "--compare-to",
+        type=Path,
+        default=None,
+        metavar="REPORT",
+        help="thesis: hold the new report's verdicts to another report.md's (a rerun on another "
+        "machine against docs/thesis-report/report.md, say): list those that differ, exit 1 if any",
+    )
     g = p.add_argument_group("identify")
     g.add_argument(
         "--budget",
@@ -113,6 +121,8 @@ def run_identify(args: argparse.Namespace) -> int:
 
     if args.setup is not None:
         raise UsageError("--setup belongs to `experiments thesis` (it reads what identify wrote)")
+    if args.compare_to is not None:
+        raise UsageError("--compare-to belongs to `experiments thesis` (it compares two reports)")
     try:
         tables = parse_tables(args.tables)
     except IdentifyError as exc:
@@ -164,6 +174,14 @@ def run_thesis(args: argparse.Namespace) -> int:
             f"--policies: unknown {unknown or 'empty list'}; choose from {', '.join(REFERENCE_POLICIES)}"
         )
     protection = {"auto": None, "on": True, "off": False}[args.actuator_protection]
+    other = None
+    if args.compare_to is not None:
+        try:  # read now: a missing file is found before the campaign flies, not after
+            other = args.compare_to.read_text()
+        except OSError as exc:
+            raise UsageError(
+                f"--compare-to: cannot read {args.compare_to}: {exc.strerror}"
+            ) from exc
     runs, index = plan(args.quick, args.seeds, policies, protection)
     identified = None
     if args.setup is not None:
@@ -199,6 +217,18 @@ def run_thesis(args: argparse.Namespace) -> int:
         f"experiments: wrote {report} ({len(results)}/{len(runs)} runs, {failed} failed) "
         f"in {time.perf_counter() - t0:.0f} s"
     )
+    if other is not None:
+        from flightstack.campaign.verdicts import compare
+
+        same, diff = compare(other, report.read_text())
+        print(
+            f"experiments: verdicts against {args.compare_to}: {same} the same, "
+            f"{len(diff)} different" + ("" if diff else " (it draws the same conclusions)")
+        )
+        for line in diff:
+            print(f"  {line}")
+        if diff and len(results) == len(runs):
+            return 1
     return 0 if len(results) == len(runs) and (spread is not None or args.no_spread) else 130
 
 
