@@ -59,8 +59,10 @@ def section(
 
     ``means[0]``/``errors[0]`` are the campaign's; the others the same with its sensitive runs
     replaced by their nudged flights (sensitivity.py): a flight counts as diverged when it
-    diverges in all of them, and a check that they decide differently is *sensitive*;
-    ``sensitive`` (row key, policy) marks the cells whose runs move with their last bits (†)."""
+    diverges in all of them, a sensitive flight that does not is counted apart (whether it
+    crosses the divergence bound is its last bits' matter), and a check that they decide
+    differently is *sensitive*; ``sensitive`` (row key, policy) marks the cells whose runs move
+    with their last bits (†)."""
     mean, error = means[0], errors[0]
     lines = [
         "Beyond the thesis: every controller with bounded rotor speeds (`saturation`), "
@@ -95,13 +97,18 @@ def section(
                         key = f"{task}/{c}/{name}/{prot}"
                         cells = _cells(mean, error, key, policy)
                         lost = [bool(_diverged_at(err(key, policy))) for err in errors]
-                        if sensitive is not None and sensitive(key, policy):
-                            mixed = any(lost) and not all(lost)
-                            cells[0] += (
-                                f" † (diverges in {sum(lost)} of {len(lost)})" if mixed else " †"
+                        moves = sensitive is not None and sensitive(key, policy)
+                        if moves:
+                            cells[0] += " †" + (
+                                f" (diverges in {sum(lost)} of {len(lost)})"
+                                if any(lost) and not all(lost)
+                                else ""
                             )
+                        # a flight past its margin that stays under the divergence bound in a
+                        # few nudged flights would cross it in others: its outcome is its
+                        # last bits', unless every flight of the ensemble diverges
                         diverged[prot] += all(lost)
-                        unsure[prot] += any(lost) and not all(lost)
+                        unsure[prot] += moves and not all(lost)
                         row += cells
                     total += 1
                     lines.append("| " + " | ".join(row) + " |")
@@ -123,7 +130,11 @@ def _checks(
     quick: bool,
 ) -> list[str]:
     def maybe(prot: str) -> str:
-        return f" (and {unsure[prot]} † in some of their nudged flights)" if unsure[prot] else ""
+        return (
+            f" (and {unsure[prot]} † whose last bits decide whether they do)"
+            if unsure[prot]
+            else ""
+        )
 
     lines = [
         f"Diverged: {diverged['off']} of {total} flights with protection off{maybe('off')}, "

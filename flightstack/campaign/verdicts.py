@@ -3,9 +3,9 @@ campaign (on two machines, say) can be held to each other on what they conclude 
 on their last digits.
 
 A verdict is what a reader takes away: a claim's mark per policy, the gazebo table's two
-yes/no columns and its conclusions, each actuator flight's outcome (ok or diverged, or
-*sensitive* where its nudged flights disagree) and the actuator section's checks.  Numbers are left out, except the
-counts of the checks.
+yes/no columns and its conclusions, each actuator flight's outcome (ok, diverged, or
+*sensitive* for a flight marked † that its nudged flights do not all see diverge) and the
+actuator section's checks.  Numbers are left out, except the counts of the checks.
 """
 
 from __future__ import annotations
@@ -19,9 +19,9 @@ _CHECKS = ("Diverged:", "Both thesis claims hold under:", "Under no effect", "Se
 
 
 def _outcome(cell: str) -> str:
-    """ok or diverged; *sensitive* when the nudged flights of the run disagree on it (a
-    flight marked † alone moves its numbers, not its outcome)."""
-    if "diverges in" in cell:
+    """ok or diverged; *sensitive* for a flight marked † that did not diverge in every one of
+    its nudged flights (whether it crosses the bound is its last bits' matter)."""
+    if "†" in cell and not ("diverged" in cell and "diverges in" not in cell):
         return "sensitive"
     return "diverged" if "diverged" in cell else cell.replace("†", "").strip("* ")
 

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 
+from flightstack.campaign import sensitivity
 from flightstack.campaign.execute import execute
 from flightstack.campaign.plan import CampaignRun, plan, thesis_values
 from flightstack.campaign.report import write_report
@@ -82,11 +83,17 @@ def test_quick_campaign_writes_every_table_figure_and_row(tmp_path):
     again = tmp_path / "again"
     proc = subprocess.run(
         [sys.executable, "-m", "flightstack", "experiments", "thesis", "--quick", "--out",
-         str(again), "--workers", "1", "--store", str(out / "results.sqlite")],
+         str(again), "--workers", "1", "--store", str(out / "results.sqlite"),
+         "--compare-to", str(out / "report.md")],
         capture_output=True, text=True, timeout=600,
     )  # fmt: skip
     assert proc.returncode == 0 and f"{len(runs)} of {len(runs)} runs from" in proc.stderr
+    assert "0 different (it draws the same conclusions)" in proc.stdout
     assert (again / "report.md").read_text() == report
+    # the last-bits probe: every in-process run with real rotors flew a nudged twin
+    assert "## Sensitivity to the last bits" in report
+    twins = sum(1 for r in runs if sensitivity.probed(r))
+    assert twins > 0 and f"{twins} of {twins} runs from" in proc.stderr
     for fig in figures:
         assert (again / fig).read_bytes() == (out / fig).read_bytes(), fig
 

@@ -133,7 +133,7 @@ def test_the_report_marks_what_moves_and_decides_nothing_on_it(tmp_path):
     assert delay50.endswith("| no | sensitive † |")
     assert "| delay 40 ms | exact |" in text  # a steady row keeps its verdicts, unmarked
     assert "Sensitive (both claims hold in some" not in text  # the attitude claim never held
-    assert "(and 1 † in some of their nudged flights)" in text
+    assert "(and 1 † whose last bits decide whether they do)" in text
     section = text.split("## Sensitivity to the last bits")[1]
     assert f"`{fc}` | 0 | 0.0005 – 0.002 |" in section and f"`{gc}` | 3 (at 4 s) |" in section
 
@@ -153,3 +153,38 @@ def test_a_claim_that_flips_within_the_spread_is_sensitive():
     line = _verdicts(looks, claim, ("exact",))[1]
     assert line.startswith("  - `exact`: **sensitive**: reproduced in 2 of 3 flights")
     assert _verdicts([looks[0], looks[2]], claim, ("exact",))[1].endswith("**reproduced**: ‖e_p‖ 1")
+
+
+def test_the_verdicts_of_a_report_are_read_back_and_compared(tmp_path):
+    """verdicts.py reads what a reader takes away from a report (claims per policy, the
+    gazebo table's yes/no, each actuator flight's outcome and the checks) and no number;
+    a report agrees with itself, and one changed verdict is found and named."""
+    from flightstack.campaign.plan import plan
+    from flightstack.campaign.report import write_report
+    from flightstack.campaign.verdicts import compare, read
+
+    runs, index = plan(quick=True, policies=("exact",))
+    results = {
+        k: {"key": k, "kpi": _kpi(0.001), "error": None, "series": None, "wall_s": 0.1}
+        for k in index.values()
+    }
+    text = write_report(tmp_path, results, runs, index, quick=True, seeds=1, policies=("exact",))
+    text = text.read_text()
+    v = read(text)
+    sections = {k.split(" | ")[0] for k in v}
+    assert {"What explains Table 4.18", "Real actuators: saturation and motor lag"} <= sections
+    assert v["Real actuators: saturation and motor lag | NT01 gc both | exact"] == "off ok, on ok"
+    assert v["What explains Table 4.18 | delay 50 ms | exact"] == "attitude no, position no"
+    claims = [k for k in v if k.endswith("| exact") and "(Table" in k and "4.18 |" not in k]
+    assert len(claims) >= 10 and all(
+        v[k] in ("reproduced", "not reproduced", "undecided") for k in claims
+    )
+    assert compare(text, text) == (len(v), [])
+    renumbered = text.replace("0.001", "0.002")  # other numbers, the same conclusions
+    assert compare(text, renumbered)[1] == []
+    flipped = text.replace(
+        next(ln for ln in text.splitlines() if ln.startswith("| delay 50 ms | exact")),
+        "| delay 50 ms | exact | 1 | 1 | 1 | 1 | yes | no |",
+    )
+    same, diff = compare(text, flipped)
+    assert same == len(v) - 1 and len(diff) == 1 and "delay 50 ms | exact" in diff[0]
