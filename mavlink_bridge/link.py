@@ -40,6 +40,10 @@ from mavlink_bridge import dialect  # noqa: F401 - SET_ATTITUDE_TARGET with thru
 LINK_FORMS = "udp:HOST:PORT, udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT or serial:DEVICE:BAUD"
 
 
+# a hung-up serial device is tried again this often [s]
+SERIAL_RETRY_S = 0.25
+
+
 class LinkError(ValueError):
     """A link string or connection problem; the message says what a valid one looks like."""
 
@@ -198,34 +202,95 @@ class _Tcp:
 
 
 class _Serial:
+    """A serial device (a UART, a USB adapter, a pseudo-terminal), opened through pyserial,
+    which sets its baud rate and raw mode and locks it against a second user; read and
+    written here, without blocking, on its file descriptor.
+
+    A wire without flow control never refuses a byte: when the device's output buffer is
+    full (no one reads the other end), the message is dropped and counted, as the UART on the
+    other side would have lost it, instead of blocking the sender.  A device whose other end
+    has gone (a pseudo-terminal's peer closed, a USB adapter pulled) reads as hung up: it is
+    tried again every :data:`SERIAL_RETRY_S` while the process waits on a quiet descriptor,
+    so that neither blocking nor busy-looping follows a pulled cable."""
+
     def __init__(self, spec: LinkSpec) -> None:
         try:
             import serial  # pyserial
         except ImportError as exc:
             raise LinkError("serial links need pyserial: pip install pyserial") from exc
+        if not os.path.exists(spec.device):
+            raise LinkError(
+                f"{spec}: no serial device {spec.device} (on a Raspberry Pi the UART to the "
+                "Pixhawk is /dev/serial0 once enabled; see the README)"
+            )
         try:
-            self.port = serial.Serial(spec.device, spec.baud, timeout=0)
-        except (OSError, serial.SerialException) as exc:
-            raise LinkError(f"{spec}: cannot open the serial port ({exc})") from exc
+            self.port = serial.Serial(spec.device, spec.baud, timeout=0, exclusive=True)
+        except (OSError, ValueError, serial.SerialException) as exc:
+            held = "lock" in str(exc).lower()
+            why = f"another process holds {spec.device}" if held else str(exc)
+            raise LinkError(f"{spec}: cannot open the serial port ({why})") from exc
+        self.fd = int(self.port.fileno())
         self.local_port = 0
         self.datagrams = False
+        self.tx_dropped = 0  # messages the device's full output buffer did not take
+        self.hung_up = False
+        self._retry_at = 0.0
+        self._quiet_r, self._quiet_w = os.pipe()  # never readable: select waits its timeout
 
     def fileno(self) -> int:
-        return int(self.port.fileno())
+        if self.hung_up and time.monotonic() < self._retry_at:
+            return self._quiet_r
+        return self.fd
 
     def send(self, data: bytes) -> bool:
-        self.port.write(data)
+        if self.hung_up:
+            return False
+        try:
+            n = os.write(self.fd, data)
+        except (BlockingIOError, InterruptedError):
+            self.tx_dropped += 1
+            return False
+        except OSError:
+            self._hang_up()
+            return False
+        if n < len(data):  # the tail is lost, as on the wire: the peer's framing skips it
+            self.tx_dropped += 1
+            return False
         return True
 
     def recv(self) -> list[tuple[bytes, object]]:
-        data = self.port.read(4096)
-        return [(data, None)] if data else []
+        if self.hung_up and time.monotonic() < self._retry_at:
+            return []
+        try:
+            # a terminal set for non-blocking reads (VMIN 0) reads b"" when it has nothing:
+            # b"" is a hang-up only from a descriptor that said it was readable
+            readable = bool(select.select([self.fd], [], [], 0.0)[0])
+            data = os.read(self.fd, 4096) if readable else None
+        except (BlockingIOError, InterruptedError):
+            data = None
+        except (OSError, ValueError):
+            self._hang_up()
+            return []
+        if data is None:
+            self.hung_up = False
+            return []
+        if not data:  # readable yet empty: the other end is gone
+            self._hang_up()
+            return []
+        self.hung_up = False
+        return [(data, None)]
+
+    def _hang_up(self) -> None:
+        self.hung_up = True
+        self._retry_at = time.monotonic() + SERIAL_RETRY_S
 
     def adopt_peer(self, addr: object) -> None:
         pass
 
     def close(self) -> None:
         self.port.close()
+        for fd in (self._quiet_r, self._quiet_w):
+            os.close(fd)
 
 
 def open_transport(spec: LinkSpec) -> _Udp | _Tcp | _Serial:
