@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 import re
 import xml.etree.ElementTree as ET
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -356,5 +357,7 @@ def load_vehicle(
 
 
 def default_urdf_path() -> Path:
-    """``urdf/hr01.urdf`` of this repository."""
-    return Path(__file__).resolve().parent.parent / "urdf" / "hr01.urdf"
+    """HR01's URDF: ``urdf/hr01.urdf`` of the repository, which ``dynamics/data/hr01.urdf``
+    links to in the source tree and a wheel carries as package data (so that a plain,
+    non-editable ``pip install``, as on a flight computer, finds it)."""
+    return Path(str(resources.files("dynamics") / "data" / "hr01.urdf"))

@@ -25,6 +25,17 @@ from flightstack.cli import (
 from flightstack.cli.common import EXIT_USAGE, UsageError
 from flightstack.runtime.two_process import register_entry
 
+# the optional dependencies (pyproject.toml's extras) by the module a command misses
+EXTRAS = {
+    "matplotlib": "plots",
+    "tqdm": "campaign",
+    "dask": "campaign",
+    "distributed": "campaign",
+    "pyarrow": "campaign",
+    "optuna": "campaign",
+    "meshcat": "view",
+}
+
 SUBCOMMANDS = (
     inspect,
     sim,
@@ -71,6 +82,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         ParamFileError,
     ) as exc:
         print(f"flightstack {args._name}: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except ModuleNotFoundError as exc:
+        extra = EXTRAS.get((exc.name or "").partition(".")[0])
+        if extra is None:
+            raise
+        print(
+            f"flightstack {args._name}: error: this needs the optional dependencies "
+            f"'{extra}' ({exc.name} is not installed): pip install 'hr01-flightstack[{extra}]' "
+            '(the flight computer\'s install leaves them out; README, "Installing")',
+            file=sys.stderr,
+        )
         return EXIT_USAGE
     except KeyboardInterrupt:
         print(f"flightstack {args._name}: interrupted", file=sys.stderr)

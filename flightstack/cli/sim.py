@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 from pathlib import Path
 
@@ -100,8 +101,6 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
-
     from dynamics.vehicle import load_vehicle
     from flightstack.kpi import format_kpi_table
     from flightstack.runtime.runner import RunConfig, run_closed_loop
@@ -151,17 +150,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"flightstack sim: the setup of {args.setup}: {describe(setup)}", file=sys.stderr)
     total = make_task(args.task, args.duration_s, args.nt02_attitude).duration_s
     vehicle = load_vehicle(args.urdf, args.rotor_params)
-    with tqdm(
-        total=round(total, 3), unit="sim-s", disable=None, file=sys.stderr, leave=False
-    ) as bar:
-        last = [0.0]
-
-        def progress(t: float) -> None:
-            bar.update(round(t - last[0], 3))
-            last[0] = t
-
-        with options_checked():
-            result = run_closed_loop(cfg, vehicle, progress)
+    with _progress_bar(total) as progress, options_checked():
+        result = run_closed_loop(cfg, vehicle, progress)
     if args.csv:
         result.write_csv(args.csv)
     if args.plot:
@@ -192,3 +182,24 @@ def run(args: argparse.Namespace) -> int:
         print(f"flightstack sim: diverged: {result.diverged}", file=sys.stderr)
         return 1
     return 0
+
+
+@contextlib.contextmanager
+def _progress_bar(total_s: float):
+    """A progress callback in simulated seconds: tqdm's bar on a terminal, nothing where
+    tqdm is not installed (the flight computer's install leaves the campaign extra out)."""
+    try:
+        from tqdm import tqdm
+    except ModuleNotFoundError:
+        yield None
+        return
+    with tqdm(
+        total=round(total_s, 3), unit="sim-s", disable=None, file=sys.stderr, leave=False
+    ) as bar:
+        last = [0.0]
+
+        def progress(t: float) -> None:
+            bar.update(round(t - last[0], 3))
+            last[0] = t
+
+        yield progress
