@@ -37,34 +37,37 @@ def _timed(cmd: list[str], **kw) -> float:
     return time.perf_counter() - t0
 
 
-def cold_start(python: Path, cwd: Path) -> float:
-    """Seconds from starting ``flightstack offboard`` to its first setpoint, with the vehicle
-    already running (the vehicle's ``setpoints`` count says when the first arrives)."""
-    off = subprocess.Popen(
-        [str(python), "-m", "flightstack", "offboard", "--link", "udp:127.0.0.1:0",
-         "--task", "hover", "--duration-s", "3", "--json", "--prestream-s", "0.1"],
-        cwd=cwd, stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
-    )  # fmt: skip
-    t0 = time.perf_counter()
-    port = None
-    assert off.stderr is not None
-    for line in off.stderr:
-        if line.startswith("{") and json.loads(line).get("event") == "listening":
-            port = json.loads(line)["local_port"]
-            break
+def cold_start(python: Path, cwd: Path, site: Path, cold: bool) -> float:
+    """Seconds from starting ``flightstack offboard`` to its first setpoint, the vehicle
+    already up (its OFFBOARD event, less the 0.1-s prestream, says when setpoints flow);
+    ``cold``: the stack's kernel caches removed first."""
+    if cold:
+        for f in (site / "flightstack").rglob("*.nb[ic]"):
+            f.unlink()
     veh = subprocess.Popen(
-        [str(python), "-m", "flightstack", "vehicle", "--link", f"udpout:127.0.0.1:{port}",
+        [str(python), "-m", "flightstack", "vehicle", "--link", "udp:127.0.0.1:0",
          "--exit-when-landed"],
         cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
     )  # fmt: skip
-    first = None
     assert veh.stdout is not None
-    for line in veh.stdout:  # the vehicle reports OFFBOARD once setpoints flow
-        if '"event": "offboard"' in line:
-            first = time.perf_counter() - t0 - 0.1  # less the 0.1-s prestream
+    port = None
+    for line in veh.stdout:
+        if line.startswith("{") and json.loads(line).get("event") == "started":
+            port = json.loads(line)["local_port"]
             break
-    off.wait(120)
-    veh.wait(120)
+    t0 = time.perf_counter()
+    off = subprocess.Popen(
+        [str(python), "-m", "flightstack", "offboard", "--link", f"udpout:127.0.0.1:{port}",
+         "--task", "hover", "--duration-s", "3", "--json", "--prestream-s", "0.1"],
+        cwd=cwd, stderr=subprocess.DEVNULL, stdout=subprocess.DEVNULL, text=True,
+    )  # fmt: skip
+    first = None
+    for line in veh.stdout:
+        if '"event": "offboard"' in line:
+            first = time.perf_counter() - t0 - 0.1
+            break
+    off.wait(300)
+    veh.wait(300)
     if first is None:
         sys.exit("the stack never reached OFFBOARD")
     return first
@@ -83,8 +86,9 @@ def main() -> None:
         onboard_mb = _du(site)
         full = next((ROOT / ".venv" / "lib").glob("python*/site-packages"), None)
         full_mb = _du(full) if full else float("nan")
-        cold = cold_start(py, tmp)
-        warm = cold_start(py, tmp)
+        cold_start(py, tmp, site, cold=False)  # the vehicle's kernels compiled, once
+        cold = cold_start(py, tmp, site, cold=True)
+        warm = cold_start(py, tmp, site, cold=False)
     print(f"wheel built in {t_wheel:.1f} s; onboard install (core dependencies) {t_install:.0f} s")
     print(
         f"installed size: onboard {onboard_mb:.0f} MB, full (.venv, with dev tools) {full_mb:.0f} MB"

@@ -272,6 +272,9 @@ class SimulatedVehicle:
         self._last_odometry_usec = 0
         self._outbox: deque[tuple[float, Any]] = deque()
         self._odometry_sent_at: float | None = None
+        # (vehicle time [s], wall clock [s]) at the last tick: the clock ODOMETRY is stamped with
+        # and TIMESYNC answers from, as PX4's boot clock is both (_clock_ns)
+        self._clock_anchor = (0.0, time.monotonic())
         self._taken_at: dict[int, float] = {}  # time_usec of a sample -> wall time it was taken
         # lockstep latency: a line of samples in vehicle time, the oldest one sent
         self._lockstep_line: deque[tuple[int, Any, float]] = deque(
@@ -446,7 +449,7 @@ class SimulatedVehicle:
                 self._send(_ftp_nak(msg))
         elif kind == "TIMESYNC":
             if msg.tc1 == 0:  # a request: answer with our clock (ns) and the sender's ts1
-                self._send(m2.MAVLink_timesync_message(time.monotonic_ns(), msg.ts1))
+                self._send(m2.MAVLink_timesync_message(self._clock_ns(now), msg.ts1))
         return False
 
     def _actuators(self, msg: Any, now: float) -> bool:
@@ -1076,8 +1079,18 @@ class SimulatedVehicle:
         self.got_command = False
         for _ in range(periods):
             self.tick()
+        self._clock_anchor = (self.sim.t_s, now)
         self._send_odometry(now)
         self._streams()
+
+    def _clock_ns(self, now: float) -> int:
+        """The vehicle's clock [ns] at wall time ``now``: vehicle time, which runs with the wall
+        clock between the ticks of a real-time vehicle and stands still in lockstep (whose
+        stack then sees a clock that is not real time and judges no sample's age)."""
+        t_s, wall = self._clock_anchor
+        if not self.cfg.lockstep:
+            t_s += max(0.0, now - wall)
+        return int(round(t_s * 1e9))
 
     def _check_command_timeout(self, now: float) -> None:
         """The offboard-loss failsafe: COM_OF_LOSS_T without a setpoint (wall clock, so that a

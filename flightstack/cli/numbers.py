@@ -156,3 +156,4 @@ COUNT = Number(int, low=1)
 RT_PRIORITY = Number(int, low=0, high=99)
 SPIN_WAIT_MS = Number(float, low=0.0, high=10.0)  # offboard --spin-wait-ms
 PRESTREAM_S = Number(float, low=0.05, high=10.0)  # offboard --prestream-s
+AGE_MS = Number(float, low=0.0, high=5000.0)  # offboard --max-odometry-age-ms

@@ -16,7 +16,7 @@ from flightstack.cli.common import (
     request_realtime,
     result_json,
 )
-from flightstack.cli.numbers import POSITIVE, PRESTREAM_S, RATE_HZ, SPIN_WAIT_MS
+from flightstack.cli.numbers import AGE_MS, POSITIVE, PRESTREAM_S, RATE_HZ, SPIN_WAIT_MS
 
 NAME = "offboard"
 
@@ -40,6 +40,14 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--heartbeat-timeout-s", type=POSITIVE, default=10.0)
     p.add_argument(
         "--odometry-timeout-s", type=POSITIVE, default=0.2, help="stop when odometry is older"
+    )
+    p.add_argument(
+        "--max-odometry-age-ms",
+        type=AGE_MS,
+        default=None,
+        help="a sample older than this (its age judged with TIMESYNC, once the vehicle's clock "
+        "is seen to run in real time) is stale: warned, unanswered, then --odometry-timeout-s "
+        "stops the flight; default the controller's tolerance (fc, gc 35 ms; hc 75 ms), 0: off",
     )
     p.add_argument(
         "--prestream-s",
@@ -107,6 +115,7 @@ def run(args: argparse.Namespace) -> int:
             heartbeat_timeout_s=args.heartbeat_timeout_s,
             odometry_timeout_s=args.odometry_timeout_s,
             spin_wait_s=args.spin_wait_ms / 1000.0,
+            max_odometry_age_ms=args.max_odometry_age_ms,
             prestream_s=args.prestream_s,
             land_at_end=not args.no_land,
             urdf=str(args.urdf),
@@ -142,6 +151,7 @@ def run(args: argparse.Namespace) -> int:
         "link": session.ep.stats.as_dict(),
         "gc": session.gc_stats,
         "link_utilisation": session.link_utilisation(),
+        "odometry_age": session.odometry_age(),
     }
     if args.json:
         print(result_json(result, extra))

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import gc
 import json
+import math
 import signal
 import sys
 import time
@@ -31,6 +32,7 @@ from dynamics.vehicle import VehicleModel, default_urdf_path, load_vehicle
 from flightstack.kpi import compute_kpis
 from flightstack.runtime.runner import RunConfig, RunResult, build_controller
 from flightstack.runtime.setpoints import AttitudePath
+from flightstack.runtime.timesync import ClockSync
 from flightstack.tasks import ReferenceSampler, make_task, reference_row
 from mavlink_bridge import codec
 from mavlink_bridge.clock import GcWatch
@@ -56,6 +58,15 @@ class OffboardError(RuntimeError):
 
 class _TerminateError(Exception):
     pass
+
+
+# the odometry age each controller flies with [ms], below what the link sweep found it to lose
+# the vehicle at (docs/link-quality/link.md, NT03 at 100 Hz, 0-20 % loss): the FC flies with
+# 20 ms of latency and loses the vehicle at 50 ms; the HC flies every level swept, up to 50 ms
+# (its limit is the sweep's edge, with a margin). The GC was not swept: the FC's limit.
+MAX_ODOMETRY_AGE_MS = {"fc": 35.0, "gc": 35.0, "hc": 75.0, "hc-revised": 75.0, "hc-original": 75.0}
+# TIMESYNC requests per second (the offset and whether the vehicle's clock runs in real time)
+TIMESYNC_HZ = 2.0
 
 
 @dataclass(frozen=True)
@@ -89,12 +100,25 @@ class OffboardConfig:
     # > 0: wait for odometry by polling this long before blocking (mavlink_bridge.link.wait_any;
     # for lockstep, where the stack and the vehicle take turns; it costs CPU in real time)
     spin_wait_s: float = 0.0
+    # a sample older than this (TIMESYNC-judged age) is stale; None: the controller's
+    # tolerance (MAX_ODOMETRY_AGE_MS), 0: not judged
+    max_odometry_age_ms: float | None = None
 
     def __post_init__(self) -> None:
+        age = self.max_odometry_age_ms
+        if age is not None and not (math.isfinite(age) and 0.0 <= age <= 5000.0):
+            raise ValueError(f"max_odometry_age_ms must be in [0, 5000] ms, got {age!r}")
         if self.setpoint not in ("motors", "attitude"):
             raise ValueError(f"setpoint must be motors or attitude, got {self.setpoint!r}")
         if not 0.0 <= self.spin_wait_s <= 0.01:
             raise ValueError(f"spin_wait_s must be in [0, 0.01] s, got {self.spin_wait_s!r}")
+
+    @property
+    def age_limit_ms(self) -> float:
+        """The odometry age beyond which a sample is stale [ms] (0: ages are not judged)."""
+        if self.max_odometry_age_ms is not None:
+            return self.max_odometry_age_ms
+        return MAX_ODOMETRY_AGE_MS.get(self.controller, MAX_ODOMETRY_AGE_MS["hc"])
 
     def run_config(self) -> RunConfig:
         return RunConfig(
@@ -175,6 +199,11 @@ class OffboardSession:
         self._idle_sent = 0
         self._gc_watch: GcWatch | None = None
         self.gc_stats: dict[str, float] = {}
+        self.clock = ClockSync()
+        self._next_timesync = 0.0
+        self.ages_ms: list[float] = []  # of each sample judged (a real-time vehicle's)
+        self.old_odometry = 0  # samples older than cfg.age_limit_ms, left unanswered
+        self._last_old_ms = 0.0
 
     # --- helpers ----------------------------------------------------------------------------
 
@@ -183,6 +212,9 @@ class OffboardSession:
             out, self._pending = self._pending, []
             return out
         msgs = self.ep.poll(timeout_s)
+        for msg in msgs:
+            if msg.get_type() == "TIMESYNC" and msg.tc1 != 0:  # an answer to one of ours
+                self.clock.add(msg.ts1, msg.tc1, time.monotonic_ns())
         if not self._flying:
             for msg in msgs:
                 if msg.get_type() == "ODOMETRY":
@@ -216,6 +248,9 @@ class OffboardSession:
         if now >= self._next_heartbeat:
             self.ep.send(codec.stack_heartbeat())
             self._next_heartbeat = now + 1.0
+        if now >= self._next_timesync:
+            self.ep.send(mavlink2.MAVLink_timesync_message(0, time.monotonic_ns()))
+            self._next_timesync = now + 1.0 / TIMESYNC_HZ
 
     def _wait(
         self, what: str, timeout_s: float, accept, resend=None, code: int = EXIT_NO_VEHICLE
@@ -395,9 +430,15 @@ class OffboardSession:
             if not msgs:
                 stale = time.monotonic() - last_valid
                 if stale > cfg.odometry_timeout_s:
+                    old = (
+                        f"; the samples that came were {self._last_old_ms:.0f} ms old "
+                        f"(limit {cfg.age_limit_ms:g} ms)"
+                        if self.old_odometry and self._last_old_ms > 0
+                        else ""
+                    )
                     raise OffboardError(
                         f"stale odometry: no valid ODOMETRY for {stale:.2f} s "
-                        f"(limit {cfg.odometry_timeout_s} s); stopped commanding",
+                        f"(limit {cfg.odometry_timeout_s} s){old}; stopped commanding",
                         EXIT_STALE,
                     )
             for msg in msgs:
@@ -411,6 +452,8 @@ class OffboardSession:
                 except codec.CodecError:
                     self.rejected_odometry += 1
                     continue
+                if self._too_old(odo):
+                    continue  # not valid: unanswered, and the stale timer runs on
                 first = t0_us is None
                 if not first and odo.time_usec == last_us and last_answer is not None:
                     # the vehicle sent the sample again (its answer was lost on the way, in
@@ -469,6 +512,40 @@ class OffboardSession:
                     self.observer(self.t_grid[k], s, u)
                 self.filled[k] = True
                 self.cycles += 1
+
+    def _too_old(self, odo: codec.Odometry) -> bool:
+        """Judge a sample's age (a real-time vehicle's, once TIMESYNC knows its clock); warn at
+        the first one older than the limit."""
+        age_s = self.clock.age_s(odo.time_usec, time.monotonic_ns())
+        if age_s is None:
+            return False
+        age_ms = age_s * 1e3
+        self.ages_ms.append(age_ms)
+        limit = self.cfg.age_limit_ms
+        if limit <= 0 or age_ms <= limit:
+            return False
+        if not self.old_odometry:
+            self.announce(
+                json.dumps({"event": "old odometry", "age_ms": round(age_ms, 1), "limit_ms": limit})
+            )
+        self.old_odometry += 1
+        self._last_old_ms = age_ms
+        return True
+
+    def odometry_age(self) -> dict[str, Any]:
+        """The distribution of the judged samples' ages [ms] and the limit."""
+        a = np.array(self.ages_ms)
+        rtt = self.clock.round_trip_ns
+        return {
+            "judged": int(a.size),
+            "median_ms": float(np.median(a)) if a.size else None,
+            "p99_ms": float(np.percentile(a, 99)) if a.size else None,
+            "max_ms": float(a.max()) if a.size else None,
+            "too_old": self.old_odometry,
+            "limit_ms": self.cfg.age_limit_ms,
+            "vehicle_clock_real_time": self.clock.real_time,
+            "timesync_round_trip_ms": None if rtt is None else rtt / 1e6,
+        }
 
     def _check_heartbeat(self, msg: Any) -> None:
         """Stop commanding when the vehicle left OFFBOARD or disarmed on its own."""
@@ -551,6 +628,7 @@ class OffboardSession:
             "rejected_heartbeats": self.rejected_heartbeats,
             "link": self.ep.stats.as_dict(),
             "gc": self.gc_stats,
+            "odometry_age": self.odometry_age(),
             "kpi": None if result.kpi is None else result.kpi.as_dict(),
         }
         (self.log_dir / "summary.json").write_text(json.dumps(summary, indent=2))

@@ -51,8 +51,9 @@ def test_nt03_through_the_emulated_px4_meets_the_gazebo_figures(tmp_path, contro
             bit32 += bool(m.type_mask & codec.ATT_THRUST_BODY_SET) and any(m.thrust_body)
     assert "HIL_ACTUATOR_CONTROLS" not in kinds, kinds
     assert kinds["SET_ATTITUDE_TARGET"] >= 6000 and bit32 >= 6000
-    # every message the stack sent is one PX4 v1.14+ takes from an offboard computer
-    assert set(kinds) <= {"HEARTBEAT", "COMMAND_LONG", "SET_ATTITUDE_TARGET"}, kinds
+    # every message the stack sent is one PX4 v1.14+ takes from an offboard computer (TIMESYNC:
+    # the clock exchange PX4's mavlink module answers, mavlink_timesync.cpp)
+    assert set(kinds) <= {"HEARTBEAT", "COMMAND_LONG", "SET_ATTITUDE_TARGET", "TIMESYNC"}, kinds
     assert veh.wait_event("descent", 1)["reason"] == "land commanded"
 
 
