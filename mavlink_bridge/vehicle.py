@@ -4,7 +4,8 @@ Towards any MAVLink client it behaves as a PX4 multicopter does (SPEC §11, §11
 at 1 Hz with a valid PX4 custom mode, the telemetry streams of :mod:`.px4.telemetry` at PX4's
 default rates (each changeable with MAV_CMD_SET_MESSAGE_INTERVAL, each obtainable with
 MAV_CMD_REQUEST_MESSAGE), the parameter protocol over the PX4 airframe of its URDF
-(:mod:`.px4.params`), "no mission" for the mission protocol, PING and TIMESYNC answered.
+(:mod:`.px4.params`), "no mission" for the mission protocol, PING and TIMESYNC answered
+(TIMESYNC from the clock ODOMETRY is stamped with, in real time only).
 Commands are obeyed from any system when addressed to system 1 (or 0) component 1 (or 0),
 answered to their sender, unknown ones with MAV_RESULT_UNSUPPORTED; an allow-list and MAVLink 2
 signing restrict who may command.  Arming, modes (OFFBOARD, AUTO.TAKEOFF, AUTO.LOITER,
@@ -448,7 +449,9 @@ class SimulatedVehicle:
             if self._for_us(msg.target_system, msg.target_component):
                 self._send(_ftp_nak(msg))
         elif kind == "TIMESYNC":
-            if msg.tc1 == 0:  # a request: answer with our clock (ns) and the sender's ts1
+            # a request: answer with our clock (ns) and the sender's ts1; in lockstep vehicle
+            # time is no clock to synchronise with (it waits for the stack), and none is offered
+            if msg.tc1 == 0 and not self.cfg.lockstep:
                 self._send(m2.MAVLink_timesync_message(self._clock_ns(now), msg.ts1))
         return False
 
@@ -1084,13 +1087,10 @@ class SimulatedVehicle:
         self._streams()
 
     def _clock_ns(self, now: float) -> int:
-        """The vehicle's clock [ns] at wall time ``now``: vehicle time, which runs with the wall
-        clock between the ticks of a real-time vehicle and stands still in lockstep (whose
-        stack then sees a clock that is not real time and judges no sample's age)."""
+        """The vehicle's clock [ns] at wall time ``now`` (a real-time vehicle's): vehicle time,
+        which runs with the wall clock between ticks."""
         t_s, wall = self._clock_anchor
-        if not self.cfg.lockstep:
-            t_s += max(0.0, now - wall)
-        return int(round(t_s * 1e9))
+        return int(round((t_s + max(0.0, now - wall)) * 1e9))
 
     def _check_command_timeout(self, now: float) -> None:
         """The offboard-loss failsafe: COM_OF_LOSS_T without a setpoint (wall clock, so that a

@@ -36,6 +36,8 @@ class ClockSync:
 
     # (round trip, offset, our clock at the midpoint, the vehicle's clock) of each exchange
     _samples: deque[tuple[int, int, int, int]] = field(default_factory=lambda: deque(maxlen=WINDOW))
+    # whether the vehicle's clock is known to run at wall-clock speed (judged at each exchange)
+    real_time: bool = False
 
     def add(self, ts1_ns: int, tc1_ns: int, now_ns: int) -> bool:
         """One answer: our request sent at ``ts1_ns``, the vehicle's clock ``tc1_ns`` when it

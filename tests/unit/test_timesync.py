@@ -72,3 +72,8 @@ def test_too_few_or_bogus_answers_judge_nothing():
     assert not sync.add(0, 0, 1000)  # no clock in the answer
     _exchange(sync, 0, S, 1000, 1000)
     assert not sync.real_time  # one exchange cannot tell a rate
+
+
+def test_a_new_clock_knows_nothing():
+    sync = ClockSync()
+    assert not sync.real_time and sync.round_trip_ns is None
