@@ -452,8 +452,6 @@ class OffboardSession:
                 except codec.CodecError:
                     self.rejected_odometry += 1
                     continue
-                if self._too_old(odo):
-                    continue  # not valid: unanswered, and the stale timer runs on
                 first = t0_us is None
                 if not first and odo.time_usec == last_us and last_answer is not None:
                     # the vehicle sent the sample again (its answer was lost on the way, in
@@ -468,6 +466,8 @@ class OffboardSession:
                     # time going backwards, repeated, or leaping ahead: not the vehicle's clock
                     self.rejected_odometry += 1
                     continue
+                if self._too_old(odo):
+                    continue  # the vehicle's, but late: unanswered, and the stale timer runs on
                 last_valid = time.monotonic()
                 last_us = odo.time_usec
                 if t0_us is None:
