@@ -169,8 +169,11 @@ def test_mavproxy_follows_a_flight_and_flies_the_vehicle(tmp_path):
         mp.expect("Mode LOITER", 30, since=len(mp.lines) - 1)  # Hold at the take-off altitude
         mp.command("long NAV_LAND", "Mode LAND")
         mp.command("long DO_SET_MODE 1 4 3", "Mode LOITER")  # Hold interrupts the landing
+        mark = len(mp.lines)
         mp.command("long NAV_LAND", "Mode LAND")
-        mp.expect("DISARMED", 30, since=len(mp.lines) - 1)  # auto-disarm on the ground
+        # auto-disarm on the ground; from a low Hold the landing can end before MAVProxy prints
+        # the mode (seen on a slower machine: "DISARMED", then "Mode LAND")
+        mp.expect("DISARMED", 30, since=mark)
         _assert_no_loss_but_the_readers(mp.command("link", "% loss"), drops)
     finally:
         mp.close()
