@@ -42,6 +42,8 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 
 def _value(text: str) -> Any:
+    if text.lower() in ("true", "false"):  # a flag: the store keeps some as 0/1 (mavlink)
+        return text.lower() == "true"
     try:
         return float(text)
     except ValueError:
@@ -69,6 +71,8 @@ def parse_where(expr: str, fields: set[str]) -> Callable[[dict[str, Any]], bool]
         have = row.get(name)
         if want is None or have is None:
             return op(have is None, want is None) if sym in ("=", "!=") else False
+        if isinstance(want, bool) and isinstance(have, (bool, int)):
+            return op(bool(have), want)
         if isinstance(want, float) and isinstance(have, (int, float)):
             return op(float(have), want)
         return op(str(have), str(want))

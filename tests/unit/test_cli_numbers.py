@@ -115,3 +115,17 @@ def test_options_that_conflict_exit_2_naming_the_field(capsys):
     code = main(["experiments", "thesis", "--policies", "exact,bogus"])
     err = capsys.readouterr().err
     assert code == 2 and "--policies" in err and "bogus" in err
+
+
+def test_results_filters_flags_however_the_store_keeps_them():
+    """``--where mavlink=True``: the store keeps that flag as 0/1, a configuration's as JSON
+    booleans; either compares as a flag (it once matched no row)."""
+    from flightstack.cli.results import parse_where
+
+    fields = {"mavlink", "saturate", "ep_norm_m"}
+    assert parse_where("mavlink=True", fields)({"mavlink": 1})
+    assert not parse_where("mavlink=true", fields)({"mavlink": 0})
+    assert parse_where("mavlink!=True", fields)({"mavlink": 0})
+    assert parse_where("saturate=false", fields)({"saturate": False})
+    assert not parse_where("saturate=True", fields)({"saturate": False})
+    assert parse_where("ep_norm_m<0.01", fields)({"ep_norm_m": 0.005})
