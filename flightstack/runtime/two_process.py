@@ -287,9 +287,6 @@ def mavlink_flight(
             # the simulated vehicle, like PX4's commander, asks for one recent setpoint
             "--prestream-s",
             str(LOCKSTEP_PRESTREAM_S),
-            # lockstep: vehicle time is not wall time, a sample has no age to judge
-            "--max-odometry-age-ms",
-            "0",
             *extra,
         ],
         how=start,

@@ -61,6 +61,11 @@ def _run(args: list[str], env: dict[str, str], cwd: Path, timeout_s: float = 600
     )  # fmt: skip
 
 
+def _pip(cwd: Path, *args: str) -> None:
+    p = _run(["-m", "pip", *args], dict(os.environ), cwd)
+    assert p.returncode == 0, p.stderr[-2000:]
+
+
 def test_the_flight_commands_need_no_extra_and_the_others_name_theirs(tmp_path):
     blocker = tmp_path / "without_extras"
     blocker.mkdir()
@@ -95,19 +100,10 @@ def test_a_wheel_installed_as_on_a_flight_computer_finds_its_files_and_flies(tmp
     """``pip install`` of the wheel (no editable link to this checkout): the URDF comes from
     the package's data, and inspect, sim and a lockstep flight run from the installed copy,
     whose kernels compile on their first run (before any link opens)."""
-    wheels = tmp_path / "wheels"
-    build = _run(
-        ["-m", "pip", "wheel", "--no-deps", "--quiet", "-w", str(wheels), str(ROOT)],
-        dict(os.environ), tmp_path,
-    )  # fmt: skip
-    assert build.returncode == 0, build.stderr[-2000:]
+    wheels, site = tmp_path / "wheels", tmp_path / "site"
+    _pip(tmp_path, "wheel", "--no-deps", "--quiet", "-w", str(wheels), str(ROOT))
     (wheel,) = wheels.glob("hr01_flightstack-*.whl")
-    site = tmp_path / "site"
-    install = _run(
-        ["-m", "pip", "install", "--no-deps", "--quiet", "--target", str(site), str(wheel)],
-        dict(os.environ), tmp_path,
-    )  # fmt: skip
-    assert install.returncode == 0, install.stderr[-2000:]
+    _pip(tmp_path, "install", "--no-deps", "--quiet", "--target", str(site), str(wheel))
     assert (site / "dynamics" / "data" / "hr01.urdf").is_file()
     assert not (site / "dynamics" / "data" / "hr01.urdf").is_symlink()  # a copy, not a link
     env = _env(site)
