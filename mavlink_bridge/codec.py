@@ -25,6 +25,7 @@ from dynamics.frames import (
     ned_to_enu,
     q_enu_flu_to_ned_frd,
     q_ned_frd_to_enu_flu,
+    quat_from_euler_zyx,
     quat_to_rot,
 )
 from dynamics.state import State
@@ -58,9 +59,18 @@ class Odometry:
 
 
 def encode_odometry(
-    state: State, time_usec: int, reset_counter: int = 0, velocity_frame: str = "body_frd"
+    state: State,
+    time_usec: int,
+    reset_counter: int = 0,
+    velocity_frame: str = "body_frd",
+    pose_var: Vec | None = None,
+    estimator_type: int = mavlink2.MAV_ESTIMATOR_TYPE_NAIVE,
 ) -> mavlink2.MAVLink_odometry_message:
-    """ODOMETRY of ``state`` (controller frames) in LOCAL_NED / BODY_FRD or LOCAL_NED velocity."""
+    """ODOMETRY of ``state`` (controller frames) in LOCAL_NED / BODY_FRD or LOCAL_NED velocity.
+
+    ``pose_var``: the variances of x, y, z [m^2] and roll, pitch, yaw [rad^2], written on the
+    diagonal of ``pose_covariance`` as PX4 v1.14's ODOMETRY stream writes its estimator's
+    (None: unknown, NaN first)."""
     p_ned = enu_to_ned(state.p_W)
     q_ned = q_enu_flu_to_ned_frd(state.q_WB)
     if velocity_frame == "body_frd":
@@ -86,11 +96,103 @@ def encode_odometry(
         float(w[0]),
         float(w[1]),
         float(w[2]),
-        NAN21,
+        _covariance(pose_var),
         NAN21,
         int(reset_counter) % 256,
-        mavlink2.MAV_ESTIMATOR_TYPE_NAIVE,
+        estimator_type,
         100,
+    )
+
+
+# the diagonal of a 6x6 upper-triangular covariance stored row by row (MAVLink's 21 floats)
+COV_DIAGONAL = (0, 6, 11, 15, 18, 20)
+
+
+def _covariance(var: Vec | None) -> list[float]:
+    if var is None:
+        return NAN21
+    out = [0.0] * 21
+    for i, v in zip(COV_DIAGONAL, var):
+        out[i] = float(v)
+    return out
+
+
+def pose_variance(msg: mavlink2.MAVLink_odometry_message) -> Vec | None:
+    """The six pose variances of an ODOMETRY (x, y, z, roll, pitch, yaw), None if unknown."""
+    c = msg.pose_covariance
+    if not math.isfinite(c[0]):
+        return None
+    return np.array([c[i] for i in COV_DIAGONAL], dtype=float)
+
+
+@dataclass(frozen=True)
+class Vision:
+    """External vision as PX4 reads it: the pose of ODOMETRY (frame_id LOCAL_FRD or LOCAL_NED)
+    or VISION_POSITION_ESTIMATE, in NED, with its position variances (NaN: none given)."""
+
+    time_usec: int
+    p_ned: Vec
+    q_ned_frd: Vec | None
+    p_var: Vec
+
+
+VISION_FRAMES = (mavlink2.MAV_FRAME_LOCAL_FRD, mavlink2.MAV_FRAME_LOCAL_NED)
+
+
+def encode_vision(state: State, time_usec: int) -> mavlink2.MAVLink_odometry_message:
+    """A motion-capture pose for PX4's estimator, as PX4's docs ask a companion to forward it:
+    ODOMETRY with frame_id MAV_FRAME_LOCAL_FRD, child BODY_FRD, the pose only (velocity and
+    covariances NaN: EKF2 then uses EKF2_EVP_NOISE and EKF2_EVA_NOISE), stamped with the time
+    the pose was captured.  The lab's motion-capture axes are taken as NED-aligned."""
+    p_ned = enu_to_ned(state.p_W)
+    q_ned = q_enu_flu_to_ned_frd(state.q_WB)
+    nan = math.nan
+    return mavlink2.MAVLink_odometry_message(
+        int(time_usec),
+        mavlink2.MAV_FRAME_LOCAL_FRD,
+        mavlink2.MAV_FRAME_BODY_FRD,
+        float(p_ned[0]),
+        float(p_ned[1]),
+        float(p_ned[2]),
+        [float(x) for x in q_ned],
+        nan, nan, nan, nan, nan, nan,
+        NAN21,
+        NAN21,
+        0,
+        mavlink2.MAV_ESTIMATOR_TYPE_MOCAP,
+        100,
+    )  # fmt: skip
+
+
+def decode_vision(msg: Any) -> Vision:
+    """ODOMETRY (LOCAL_FRD / LOCAL_NED pose) or VISION_POSITION_ESTIMATE -> :class:`Vision`;
+    refused (:class:`CodecError`) with another frame or a non-finite position."""
+    if msg.get_type() == "VISION_POSITION_ESTIMATE":
+        p = np.array([msg.x, msg.y, msg.z], dtype=float)
+        if not np.all(np.isfinite(p)):
+            raise CodecError("VISION_POSITION_ESTIMATE has a non-finite position")
+        rpy = np.array([msg.roll, msg.pitch, msg.yaw], dtype=float)
+        q = quat_from_euler_zyx(rpy) if np.all(np.isfinite(rpy)) else None
+        c = msg.covariance
+        var = (
+            np.array([c[0], c[6], c[11]], dtype=float)
+            if math.isfinite(c[0])
+            else np.full(3, math.nan)
+        )
+        return Vision(int(msg.usec), p, q, var)
+    if msg.frame_id not in VISION_FRAMES:
+        raise CodecError(f"vision ODOMETRY frame_id {msg.frame_id} is neither LOCAL_FRD nor LOCAL_NED")
+    p = np.array([msg.x, msg.y, msg.z], dtype=float)
+    if not np.all(np.isfinite(p)):
+        raise CodecError("vision ODOMETRY has a non-finite position")
+    q = np.array(msg.q, dtype=float)
+    n = float(np.linalg.norm(q)) if np.all(np.isfinite(q)) else 0.0
+    var = pose_variance(msg)
+    return Vision(
+        int(msg.time_usec),
+        p,
+        q / n if abs(n - 1.0) < 1e-2 else None,
+        var[:3] if var is not None else np.full(3, math.nan),
     )
 
 

@@ -40,7 +40,15 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from dynamics.frames import enu_to_ned, flu_to_frd, q_enu_flu_to_ned_frd, quat_from_euler_zyx
+from dynamics.frames import (
+    enu_to_ned,
+    flu_to_frd,
+    frd_to_flu,
+    ned_to_enu,
+    q_enu_flu_to_ned_frd,
+    q_ned_frd_to_enu_flu,
+    quat_from_euler_zyx,
+)
 from dynamics.motors import MotorConfig
 from dynamics.sensors import MeasurementNoise, NoiseConfig
 from dynamics.simulator import Simulator, SimulatorConfig
@@ -50,10 +58,12 @@ from dynamics.wind import WindConfig
 from mavlink_bridge import codec
 from mavlink_bridge.clock import GcWatch
 from mavlink_bridge.link import LinkError, MavEndpoint, load_signing_key, parse_link, wait_any
+from mavlink_bridge.mocap import MOCAP_COMPONENT, MOCAP_SYSTEM, MocapConfig, MotionCapture
 from mavlink_bridge.px4 import streams as px4_streams
 from mavlink_bridge.px4 import telemetry as tm
 from mavlink_bridge.px4.airframe import airframe_values, mav_type
 from mavlink_bridge.px4.commander import COMMANDER_COMMANDS, Commander
+from mavlink_bridge.px4.estimator import Estimate, Estimator, EstimatorParams, Imu, ImuNoise
 from mavlink_bridge.px4.inner_loop import InnerLoop, hover_thrust, tuned_gains
 from mavlink_bridge.px4.mc_pos_control import PositionControl, Setpoint, yaw_of
 from mavlink_bridge.px4.modes import FlightMode
@@ -125,6 +135,16 @@ class VehicleConfig:
     telemetry: str = "px4"  # "px4": PX4's default streams; "minimal": ODOMETRY and HEARTBEAT
     params_file: str | None = None  # a px4-params file (qgc or airframe format)
     baud: int | None = None  # the main link behaves like a UART of this baud rate (8N1)
+    # what ODOMETRY and PX4's own position controller fly on: "estimate" (the estimator
+    # stand-in of .px4.estimator on the simulated IMU and the forwarded external vision, as
+    # on the real vehicle) or "truth" (the simulator's state, as the thesis' Gazebo flights
+    # fed their controllers; a simulation option, never the default)
+    odometry: str = "estimate"
+    # the simulated motion-capture system's channel to the companion (None: no system)
+    mocap: str | None = None
+    mocap_rate_hz: float = 100.0
+    mocap_latency_ms: float = 10.0
+    mocap_stop_s: float | None = None  # the motion-capture system goes blind at this time
 
     def __post_init__(self) -> None:
         if not (1.0 <= self.rate_hz <= 1000.0):
@@ -156,6 +176,14 @@ class VehicleConfig:
             raise ValueError("wind and turbulence act through the rotor aerodynamics: aero on")
         if self.stats_interval_s < 0:
             raise ValueError(f"stats_interval_s must be >= 0, got {self.stats_interval_s}")
+        if self.odometry not in ("estimate", "truth"):
+            raise ValueError(f"odometry must be estimate or truth, got {self.odometry!r}")
+        if self.noise and self.odometry == "estimate":
+            raise ValueError(
+                "noise adds the thesis' Table 4.12 noise to ground truth (odometry truth); the "
+                "estimate has the noise of its IMU and of the motion capture"
+            )
+        MocapConfig(self.mocap_rate_hz, self.mocap_latency_ms)
         if self.telemetry not in ("px4", "minimal"):
             raise ValueError(f"telemetry must be px4 or minimal, got {self.telemetry!r}")
         if self.baud is not None and not (1200 <= self.baud <= 20_000_000):
@@ -228,6 +256,7 @@ class SimulatedVehicle:
             rate_hz=max(config.rate_hz, PX4_PARAMS_RATE_HZ),
             physics_hz=config.physics_hz,
             signing=config.signing_key is not None,
+            mocap_latency_ms=config.mocap_latency_ms,
         )
         if config.params_file == PX4_DEFAULTS:
             load_px4_defaults(self.params)
@@ -255,6 +284,26 @@ class SimulatedVehicle:
         self.commander = Commander(
             self.params, home_z_m=float(start.p_W[2]), home_alt_amsl_m=config.home[2]
         )
+        # the estimator stand-in on the simulated IMU (one sample per control period, as the
+        # vehicle ticks), and the motion-capture system beside the vehicle
+        self.estimator: Estimator | None = None
+        self.estimate: Estimate | None = None
+        self.imu = Imu(ImuNoise(), np.random.default_rng([config.seed, 3]))
+        if config.odometry == "estimate":
+            self.estimator = Estimator(
+                EstimatorParams.from_table(self.params), int(round(1e6 / config.rate_hz))
+            )
+            self.commander.local_position_valid = False
+        self._imu_prev = (q_enu_flu_to_ned_frd(start.q_WB), enu_to_ned(start.v_W))
+        self.mocap = (
+            MotionCapture(
+                MocapConfig(config.mocap_rate_hz, config.mocap_latency_ms),
+                np.random.default_rng([config.seed, 4]),
+            )
+            if config.mocap
+            else None
+        )
+        self.mocap_ep: MavEndpoint | None = None
         self.geo = tm.Geodetic(config.home, start.p_W)
         self.uid = zlib.crc32(self.vehicle.source.encode()) if self.vehicle.source else 1
         self.encoder = tm.Encoder(self.vehicle, self.geo, uid=self.uid)
@@ -284,6 +333,9 @@ class SimulatedVehicle:
             "odometry_sent": 0,
             "odometry_lost": 0,
             "lockstep_resends": 0,
+            "vision_received": 0,  # external vision forwarded by the companion
+            "vision_refused": 0,  # a frame PX4 does not take, or non-finite
+            "mocap_sent": 0,
             "repeated_answers": 0,
             "commands": 0,
             "setpoints_before_offboard": 0,  # the stream a client sends before OFFBOARD
@@ -311,7 +363,9 @@ class SimulatedVehicle:
         self._stop = False
         key = load_signing_key(config.signing_key) if config.signing_key else None
         self.links: list[_Link] = []
-        first = _port_from_stdin(config.link) if config.link_port_from_stdin else config.link
+        first, mocap_link = config.link, config.mocap
+        if config.link_port_from_stdin:
+            first, mocap_link = _ports_from_stdin(config.link, config.mocap)
         for i, link in enumerate((first, *config.extra_links)):
             tlog = config.tlog
             if tlog and i > 0:
@@ -328,6 +382,8 @@ class SimulatedVehicle:
             )
             self.links.append(_Link(ep, self._stream_set(i, ep)))
         self.ep = self.links[0].ep
+        if self.mocap is not None and mocap_link:
+            self.mocap_ep = MavEndpoint(mocap_link, MOCAP_SYSTEM, MOCAP_COMPONENT, peer_systems=())
         self._reply_to: _Link = self.links[0]
         self.silent_because = self._companion_link_problem()
         self.links[0].enabled = self.silent_because is None
@@ -369,6 +425,8 @@ class SimulatedVehicle:
             integral = self.pos_ctrl.vel_int
             self.pos_ctrl = self._position_control()
             self.pos_ctrl.vel_int = integral
+        if name.startswith("EKF2_") and self.estimator is not None:
+            self.estimator.set_params(EstimatorParams.from_table(self.params))
         if name.startswith(("MC_", "IMU_")):
             old = self.inner
             try:
@@ -435,6 +493,9 @@ class SimulatedVehicle:
             return self._attitude_target(msg, now)
         if kind == "SET_POSITION_TARGET_LOCAL_NED":
             self._position_target(msg)
+            return False
+        if kind in ("ODOMETRY", "VISION_POSITION_ESTIMATE"):
+            self._vision(msg)
             return False
         if kind in ("COMMAND_LONG", "COMMAND_INT"):
             self._command(msg)
@@ -516,6 +577,48 @@ class SimulatedVehicle:
             self.commanding = True
         return self.commanding and self.offboard
 
+    def _vision(self, msg: Any) -> None:
+        """External vision (``mavlink_receiver.cpp``, ``handle_message_odometry`` and
+        ``handle_message_vision_position_estimate`` of v1.14: ODOMETRY with a LOCAL_FRD or
+        LOCAL_NED pose, from any system) for the estimator."""
+        if msg.get_srcSystem() == codec.VEHICLE_SYSTEM and msg.get_srcComponent() == 1:
+            return  # our own stream, looped back
+        try:
+            ev = codec.decode_vision(msg)
+        except codec.CodecError:
+            self.stats["vision_refused"] += 1
+            return
+        self.stats["vision_received"] += 1
+        if self.estimator is not None:
+            from mavlink_bridge.px4.estimator import VisionSample
+
+            self.estimator.push_vision(VisionSample(ev.time_usec, ev.p_ned, ev.q_ned_frd, ev.p_var))
+
+    def nav_state(self) -> State:
+        """The state PX4's own chain flies on: the estimate (or the truth, ``odometry truth``)."""
+        est = self.estimate
+        if est is None:
+            return self.sim.state
+        return State(
+            ned_to_enu(est.p_ned),
+            ned_to_enu(est.v_ned),
+            q_ned_frd_to_enu_flu(est.q),
+            frd_to_flu(est.w_frd),
+        )
+
+    def _estimate_tick(self) -> None:
+        """The IMU's sample of the period just flown, into the estimator."""
+        assert self.estimator is not None
+        s = self.sim.state
+        q1, v1 = q_enu_flu_to_ned_frd(s.q_WB), enu_to_ned(s.v_W)
+        q0, v0 = self._imu_prev
+        self._imu_prev = (q1, v1)
+        t_us = int(round(self.sim.t_s * 1e6))
+        imu = self.imu.sample(t_us, 1.0 / self.cfg.rate_hz, q0, q1, v0, v1)
+        self.estimate = self.estimator.predict(imu)
+        self.commander.local_position_valid = self.estimate.xy_valid and self.estimate.z_valid
+        self.commander.offboard_needs_position = self.sp_kind == "position"
+
     def _setpoint_allowed(self, msg: Any) -> bool:
         if not self._for_us(msg.target_system, msg.target_component):
             self.stats["commands_not_for_us"] += 1
@@ -579,7 +682,7 @@ class SimulatedVehicle:
         except codec.CodecError:
             self.stats["rejected_commands"] += 1
             return
-        state = self.sim.state
+        state = self.nav_state()
         yaw = target.yaw_enu_rad if target.yaw_enu_rad is not None else yaw_of(state)
         self.position_sp = Setpoint(
             target.p_W if target.p_W is not None else np.array(state.p_W, dtype=float),
@@ -633,7 +736,7 @@ class SimulatedVehicle:
             self.commander.offboard_signal = self._offboard_signal(time.monotonic())
             self.commander.gcs_connected = time.monotonic() - self._gcs_seen < GCS_TIMEOUT_S
             result = self.commander.command(
-                cmd, p, self.sim.state, self.sim.on_ground, self.sim.t_s
+                cmd, p, self.nav_state(), self.sim.on_ground, self.sim.t_s
             )
             if result != m2.MAV_RESULT_ACCEPTED:
                 self.stats["rejected_command_long"] += 1
@@ -778,6 +881,10 @@ class SimulatedVehicle:
         its own time (MAVProxy drops what arrives faster than it reads)."""
         t = self.sim.t_s
         wall = time.monotonic()
+        if self.mocap is not None:  # the motion capture's own channel, before PX4's streams
+            for msg in self.mocap.released(t):
+                if self.mocap_ep is not None and self.mocap_ep.send(msg):
+                    self.stats["mocap_sent"] += 1
         new = self._estimator_published()
         sampled = False
         for i, link in enumerate(self.links):
@@ -860,7 +967,7 @@ class SimulatedVehicle:
         """One period of v1.14's mc_pos_control: the setpoint (ENU) in NED, the state's
         position, velocity and measured acceleration, -> the attitude and collective thrust the
         inner loop then flies (``PositionControl::getAttitudeSetpoint``)."""
-        s = self.sim.state
+        s = self.nav_state()
         period = 1.0 / self.cfg.rate_hz
         pos, vel = enu_to_ned(s.p_W), enu_to_ned(s.v_W)
         acc = (vel - self._v_prev_ned) / period
@@ -924,7 +1031,7 @@ class SimulatedVehicle:
             self._fly_position(sp)  # once per period, as mc_pos_control runs on each estimate
         else:
             self.pos_ctrl_idle = True
-            self._v_prev_ned = enu_to_ned(self.sim.state.v_W)
+            self._v_prev_ned = enu_to_ned(self.nav_state().v_W)
         held = self._command_held()
         if held or self._inner_flies():  # one kernel call for the whole period
             before = self.sim.touchdown_t_s
@@ -954,8 +1061,16 @@ class SimulatedVehicle:
                         "touchdown", speed_m_s=self.sim.touchdown_speed_m_s, t_s=self.sim.t_s
                     )
         period = 1.0 / self.cfg.rate_hz
+        if self.estimator is not None:
+            self._estimate_tick()
+        if self.mocap is not None:
+            stop = self.cfg.mocap_stop_s
+            if stop is not None and self.sim.t_s >= stop and not self.mocap.paused:
+                self.mocap.paused = True
+                self.event("mocap_stopped", t_s=round(self.sim.t_s, 4))
+            self.mocap.capture(self.sim.t_s, self.sim.state)
         self.battery.update(period, self.vehicle, self.u_applied)
-        self.commander.update(self.sim.t_s, self.sim.state, self.sim.on_ground, None)
+        self.commander.update(self.sim.t_s, self.nav_state(), self.sim.on_ground, None)
         self._drain_commander_events()
         if self.observer is not None:
             self.observer(self.sim.t_s, self.sim.state, self.u_applied)
@@ -1009,10 +1124,24 @@ class SimulatedVehicle:
             self.tick()
 
     def _odometry_message(self, time_usec: int) -> Any:
-        state = self.sim.state
-        if self.noise is not None:
-            state = self.noise.apply(state)
-        return codec.encode_odometry(state, time_usec, 0, self.cfg.velocity_frame)
+        """ODOMETRY as v1.14's stream sends its estimator's ``vehicle_odometry`` (the pose
+        variances on pose_covariance's diagonal, the reset counter); ground truth with
+        ``odometry truth``."""
+        est = self.estimate
+        if est is None:
+            state = self.sim.state
+            if self.noise is not None:
+                state = self.noise.apply(state)
+            return codec.encode_odometry(state, time_usec, 0, self.cfg.velocity_frame)
+        var = np.concatenate((est.p_var, np.full(3, est.att_var)))
+        return codec.encode_odometry(
+            self.nav_state(),
+            time_usec,
+            est.reset_counter,
+            self.cfg.velocity_frame,
+            pose_var=var,
+            estimator_type=m2.MAV_ESTIMATOR_TYPE_AUTOPILOT,
+        )
 
     def _flush(self, now: float) -> None:
         """The companion's samples whose (emulated) latency has passed go out."""
@@ -1029,6 +1158,8 @@ class SimulatedVehicle:
         try:
             for link in self.links:
                 opened.append(link.ep.open())
+            if self.mocap_ep is not None:
+                opened.append(self.mocap_ep.open())
         except LinkError as exc:
             for ep in opened:
                 ep.close()
@@ -1049,6 +1180,8 @@ class SimulatedVehicle:
             rate_hz=self.cfg.rate_hz,
             mode=self.commander.mode.px4_name,
             signing=self.cfg.signing_key is not None,
+            odometry=self.cfg.odometry,
+            mocap=None if self.mocap_ep is None else str(self.mocap_ep.spec),
             streams=[
                 {
                     "mode": px4_streams.MODE_NAMES[k.streams.mode],
@@ -1092,6 +1225,8 @@ class SimulatedVehicle:
             )
             for link in self.links:
                 link.ep.close()
+            if self.mocap_ep is not None:
+                self.mocap_ep.close()
         return 0
 
     def _interval_stats(self) -> None:
@@ -1252,7 +1387,7 @@ class SimulatedVehicle:
         if self.armed and self.offboard and self.last_command_wall is not None:
             age = now - self.last_command_wall
             if age > self.params["COM_OF_LOSS_T"]:
-                self.commander.update(self.sim.t_s, self.sim.state, self.sim.on_ground, age)
+                self.commander.update(self.sim.t_s, self.nav_state(), self.sim.on_ground, age)
                 self._drain_commander_events()
 
 
@@ -1295,19 +1430,27 @@ def _poll_all(
     return out
 
 
-def _port_from_stdin(link: str) -> str:
-    """``link`` with its port replaced by the number on the first line of stdin."""
-    import sys
-
+def _with_port(link: str, port: str) -> str:
     spec = parse_link(link)
     if spec.kind not in ("udpin", "udpout", "tcp"):
         raise ValueError(f"--link-port-from-stdin needs a UDP or TCP link, got {link!r}")
-    line = sys.stdin.readline().strip()
-    if not line.isdigit() or not 0 < int(line) <= 65535:
-        raise ValueError(f"--link-port-from-stdin: expected a port on stdin, got {line!r}")
-    out = f"{link.partition(':')[0]}:{spec.host}:{int(line)}"
+    if not port.isdigit() or not 0 < int(port) <= 65535:
+        raise ValueError(f"--link-port-from-stdin: expected a port on stdin, got {port!r}")
+    out = f"{link.partition(':')[0]}:{spec.host}:{int(port)}"
     parse_link(out)
     return out
+
+
+def _ports_from_stdin(link: str, mocap: str | None) -> tuple[str, str | None]:
+    """``link`` (and ``mocap``) with their ports replaced by the numbers on the first line of
+    stdin: ``PORT`` or ``PORT MOCAP_PORT``."""
+    words = sys.stdin.readline().split()
+    if not words:
+        raise ValueError("--link-port-from-stdin: expected a port on stdin, got nothing")
+    first = _with_port(link, words[0])
+    if mocap and len(words) > 1:
+        mocap = _with_port(mocap, words[1])
+    return first, mocap
 
 
 def run_vehicle(config: VehicleConfig) -> int:

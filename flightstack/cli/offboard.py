@@ -68,6 +68,21 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     )
     p.add_argument("--no-land", action="store_true", help="do not command a landing at the end")
     p.add_argument(
+        "--mocap",
+        default="udp:127.0.0.1:14600",
+        metavar="LINK|none",
+        help="the motion-capture system's channel (ODOMETRY from system 250; the simulated "
+        "vehicle sends there by default): each pose is forwarded to the vehicle as external "
+        "vision; none: no motion capture (default %(default)s)",
+    )
+    p.add_argument(
+        "--state",
+        choices=("px4", "mocap"),
+        default="px4",
+        help="what the controller flies on: PX4's estimate (its ODOMETRY) or the motion "
+        "capture's pose directly (PX4's ODOMETRY still paces the loop)",
+    )
+    p.add_argument(
         "--setpoint",
         choices=("motors", "attitude"),
         default="motors",
@@ -105,6 +120,9 @@ def run(args: argparse.Namespace) -> int:
     from mavlink_bridge.link import LinkError, parse_link
 
     parse_link(args.link)
+    mocap = None if args.mocap == "none" else args.mocap
+    if mocap:
+        parse_link(mocap)
     if not check_serial_device(NAME, args.link):
         return 2
     if args.signing_key is not None:
@@ -127,6 +145,8 @@ def run(args: argparse.Namespace) -> int:
             signing_key=str(args.signing_key) if args.signing_key else None,
             setpoint=args.setpoint,
             actuator_protection=args.actuator_protection == "on",
+            mocap=mocap,
+            state=args.state,
         )
         session = OffboardSession(
             cfg,
@@ -159,6 +179,8 @@ def run(args: argparse.Namespace) -> int:
         "odometry_age": session.odometry_age(),
         "cycle_budget": session.budget.summary(),
         "odometry_rate": session.odometry_rate,
+        "state": cfg.state,
+        "mocap": session.mocap_stats if session.mocap_ep is not None else None,
     }
     if args.json:
         print(result_json(result, extra))

@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from flightstack.cli.common import add_vehicle_args
-from flightstack.cli.numbers import RATE_HZ
+from flightstack.cli.numbers import RATE_HZ, Number
 from mavlink_bridge.px4.params import PX4_PARAMS_RATE_HZ
 
 NAME = "px4-params"
@@ -39,6 +39,13 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help="the fastest control rate the file is for: IMU_INTEG_RATE (the estimator's "
         "publication rate, which caps ODOMETRY) is the smallest of PX4's rates at least this",
     )
+    p.add_argument(
+        "--mocap-latency-ms",
+        type=Number(float, low=0.0, high=300.0),
+        default=10.0,
+        help="the motion capture's lag from capture to the companion (EKF2_EV_DELAY: the "
+        "stack stamps each pose when it arrives)",
+    )
     return p
 
 
@@ -57,6 +64,7 @@ def run(args: argparse.Namespace) -> int:
         physics_hz=1000.0,
         inner=tuned_gains(values, vehicle.inertia_kg_m2),  # the gains the simulation flies
         hover_thrust=hover_thrust(values, vehicle.mass_kg),
+        mocap_latency_ms=args.mocap_latency_ms,
     )
     write = qgc_file if args.format == "qgc" else airframe_file
     text = write(table, vehicle.name, Path(args.urdf).name)

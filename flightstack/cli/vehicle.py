@@ -29,6 +29,7 @@ from flightstack.cli.numbers import (
 )
 
 NAME = "vehicle"
+MOCAP_DEFAULT = "udpout:127.0.0.1:14600"  # where `flightstack offboard` listens by default
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -121,7 +122,39 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         default=0.0,
         help="odometry loss probability (in --lockstep a lost sample goes again after 0.1 s)",
     )
-    p.add_argument("--noise", action="store_true", help="odometry noise (thesis Table 4.12)")
+    p.add_argument(
+        "--noise",
+        action="store_true",
+        help="Table 4.12 noise on ground truth (with --odometry truth; the estimate has the "
+        "IMU's and the motion capture's)",
+    )
+    p.add_argument(
+        "--odometry",
+        choices=("estimate", "truth"),
+        default="estimate",
+        help="what ODOMETRY and PX4's own position control fly on: the estimator on the IMU "
+        "and the forwarded external vision (as on HR01), or ground truth (a simulation "
+        "option: the thesis' Gazebo flights fed the controller truth)",
+    )
+    p.add_argument(
+        "--mocap",
+        default=MOCAP_DEFAULT,
+        metavar="LINK|none",
+        help="the simulated motion-capture system's channel to the companion computer (its "
+        "own, not through PX4; default %(default)s, none: no motion capture)",
+    )
+    p.add_argument(
+        "--mocap-rate-hz", type=Number(float, low=1.0, high=1000.0), default=100.0,
+        help="motion-capture sample rate (vehicle time)",
+    )  # fmt: skip
+    p.add_argument(
+        "--mocap-latency-ms", type=Number(float, low=0.0, high=500.0), default=10.0,
+        help="motion-capture latency from capture to sending (vehicle time)",
+    )  # fmt: skip
+    p.add_argument(
+        "--mocap-stop-s", type=POSITIVE, default=None,
+        help="the motion capture goes blind at this vehicle time (a test of PX4's position loss)",
+    )  # fmt: skip
     p.add_argument("--seed", type=SEED, default=0)
     p.add_argument(
         "--command-timeout-s",
@@ -160,7 +193,8 @@ def run(args: argparse.Namespace) -> int:
     from mavlink_bridge.px4.telemetry import DEFAULT_HOME
     from mavlink_bridge.vehicle import SimulatedVehicle, VehicleConfig
 
-    for link in (args.link, *args.gcs_link):
+    mocap = None if args.mocap == "none" else args.mocap
+    for link in (args.link, *args.gcs_link, *([mocap] if mocap else [])):
         parse_link(link)
     for link in (args.link, *args.gcs_link):
         if not check_serial_device(NAME, link):
@@ -199,6 +233,11 @@ def run(args: argparse.Namespace) -> int:
             turbulence=args.turbulence,
             tlog=args.tlog,
             engine=args.engine,
+            odometry=args.odometry,
+            mocap=mocap,
+            mocap_rate_hz=args.mocap_rate_hz,
+            mocap_latency_ms=args.mocap_latency_ms,
+            mocap_stop_s=args.mocap_stop_s,
         )
     with options_checked():  # a bad port on stdin (--link-port-from-stdin): exit 2
         vehicle = SimulatedVehicle(cfg, load_vehicle(args.urdf, args.rotor_params))

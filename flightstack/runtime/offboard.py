@@ -49,6 +49,14 @@ EXIT_NO_VEHICLE = 4
 EXIT_REFUSED = 5
 EXIT_MODE_LOST = 6
 EXIT_RATE = 7
+EXIT_POSITION = 8
+# the largest horizontal position uncertainty (ODOMETRY's pose covariance, PX4's eph) the stack
+# flies on with --state px4: PX4's own limit (COM_POS_FS_EPH, 5 m) is for outdoor flight; a lab
+# flight that needs centimetres stops well before it
+MAX_EPH_M = 1.0
+# motion capture older than this (vehicle time, against PX4's ODOMETRY) is lost: twice
+# EV_MAX_INTERVAL, the gap after which EKF2 no longer starts vision fusion
+MOCAP_TIMEOUT_US = 400_000
 MIN_RATE_SHARE = 0.95  # of the control rate, the least ODOMETRY rate the stack flies on
 # PX4's refusals (STATUSTEXT) and the parameter that lifts each, for a lab flight with no RC
 REFUSAL_FIXES = {
@@ -114,6 +122,12 @@ class OffboardConfig:
     # a sample older than this (TIMESYNC-judged age) is stale; None: the controller's
     # tolerance (MAX_ODOMETRY_AGE_MS), 0: not judged
     max_odometry_age_ms: float | None = None
+    # the motion-capture system's channel (None: none; its poses are forwarded to the vehicle
+    # as external vision, codec.encode_vision) and what the controller flies on: "px4" (PX4's
+    # estimate, its ODOMETRY) or "mocap" (the motion-capture sample, PX4's ODOMETRY still the
+    # clock that paces the loop)
+    mocap: str | None = None
+    state: str = "px4"
 
     def __post_init__(self) -> None:
         age = self.max_odometry_age_ms
@@ -121,6 +135,10 @@ class OffboardConfig:
             raise ValueError(f"max_odometry_age_ms must be in [0, 5000] ms, got {age!r}")
         if self.setpoint not in ("motors", "attitude"):
             raise ValueError(f"setpoint must be motors or attitude, got {self.setpoint!r}")
+        if self.state not in ("px4", "mocap"):
+            raise ValueError(f"state must be px4 or mocap, got {self.state!r}")
+        if self.state == "mocap" and not self.mocap:
+            raise ValueError("state mocap flies on the motion capture: give its link (mocap)")
         if not 0.0 <= self.spin_wait_s <= 0.01:
             raise ValueError(f"spin_wait_s must be in [0, 0.01] s, got {self.spin_wait_s!r}")
 
@@ -192,6 +210,18 @@ class OffboardSession:
             signing_key=load_signing_key(cfg.signing_key) if cfg.signing_key else None,
         )
         self.ep.spin_s = cfg.spin_wait_s
+        from mavlink_bridge.mocap import MOCAP_SYSTEM
+
+        self.mocap_ep = (
+            MavEndpoint(cfg.mocap, codec.STACK_SYSTEM, codec.STACK_COMPONENT, (MOCAP_SYSTEM,))
+            if cfg.mocap
+            else None
+        )
+        self.mocap_last: codec.Odometry | None = None
+        self.mocap_stats = {"received": 0, "forwarded": 0, "rejected": 0}
+        self._mocap_lost_said = False
+        self.px4_eph_m: float | None = None  # PX4's horizontal uncertainty, last ODOMETRY
+        self._clock_us = -1  # the newest vehicle time its ODOMETRY showed
         self.announce = announce
         nrot = self.vehicle.n_rotors
         self.log = {
@@ -229,6 +259,13 @@ class OffboardSession:
             out, self._pending = self._pending, []
             return out
         msgs = self.ep.poll(timeout_s)
+        if self.mocap_ep is not None:
+            for msg in msgs:  # the vehicle's clock, newest sample first (vision stamps)
+                if msg.get_type() == "ODOMETRY" and msg.get_srcComponent() == 1:
+                    t, c = msg.time_usec, self._clock_us
+                    if c < 0 or c < t <= c + MAX_ODOMETRY_STEP_US:
+                        self._clock_us = t
+            self._drain_mocap()
         for msg in msgs:
             kind = msg.get_type()
             if kind == "TIMESYNC" and msg.tc1 != 0:  # an answer to one of ours
@@ -242,6 +279,68 @@ class OffboardSession:
                     if self._streaming:
                         self._answer_idle(msg)
         return msgs
+
+    def _drain_mocap(self) -> None:
+        """What the motion capture sent meanwhile: each pose forwarded to the vehicle as
+        external vision (PX4's docs: ODOMETRY, frame_id LOCAL_FRD), stamped on arrival
+        (:meth:`_vehicle_now_us`), the newest kept.  Forwarded
+        before the answer to the ODOMETRY that came with it, on the same socket, so the vehicle
+        has it first (and a lockstep flight stays deterministic)."""
+        assert self.mocap_ep is not None
+        for msg in self.mocap_ep.poll(0.0):
+            if msg.get_type() != "ODOMETRY":
+                continue
+            try:
+                odo = codec.decode_odometry(msg)
+            except codec.CodecError:
+                self.mocap_stats["rejected"] += 1
+                continue
+            last = self.mocap_last
+            if last is not None and odo.time_usec <= last.time_usec:
+                self.mocap_stats["rejected"] += 1  # out of order or repeated
+                continue
+            self.mocap_last = odo
+            self.mocap_stats["received"] += 1
+            stamp = max(odo.time_usec, self._vehicle_now_us())
+            if self.ep.send(codec.encode_vision(odo.state, stamp)):
+                self.mocap_stats["forwarded"] += 1
+
+    def _vehicle_now_us(self) -> int:
+        """The vehicle's clock now, what a forwarded pose is stamped with (its arrival here, as
+        a companion stamps poses; EKF2_EV_DELAY is then the capture-to-arrival lag): from
+        TIMESYNC once the vehicle's clock is seen to run in real time, else (lockstep, where
+        vehicle time waits for the stack) the newest ODOMETRY's time."""
+        off = self.clock.offset_ns
+        if off is not None and self.clock.real_time:
+            return (time.monotonic_ns() + off) // 1000
+        return self._clock_us
+
+    def _px4_eph(self, msg: Any) -> float | None:
+        """PX4's horizontal position uncertainty from an ODOMETRY's pose covariance (None: the
+        sender gives none, as a truth-fed simulation does)."""
+        var = codec.pose_variance(msg)
+        if var is None:
+            return None
+        return math.sqrt(max(0.0, float(var[0] + var[1])))
+
+    def check_position(self) -> None:
+        """Before arming: PX4 flies the auto modes (and arms in Hold) only on a valid local
+        position; refuse with what provides one when its ODOMETRY says it has none."""
+        eph = self.px4_eph_m
+        if eph is not None and eph > MAX_EPH_M:
+            got = (
+                f"motion capture arrives ({self.mocap_stats['forwarded']} poses forwarded), so "
+                "PX4 does not fuse it: EKF2_EV_CTRL must include bits 0 and 1 and EKF2_EV_DELAY "
+                "cover its latency"
+                if self.mocap_stats["forwarded"]
+                else "no motion capture is forwarded: give --mocap LINK (the simulated vehicle "
+                "sends it to udp:127.0.0.1:14600 by default)"
+            )
+            raise OffboardError(
+                f"PX4 has no local position (its ODOMETRY says eph {eph:.1f} m, limit "
+                f"{MAX_EPH_M:g} m): {got}; `flightstack preflight` shows the estimator's lines",
+                EXIT_POSITION,
+            )
 
     def _statustext(self, msg: Any) -> None:
         """Keep the vehicle's texts, a chunked one joined."""
@@ -269,6 +368,7 @@ class OffboardSession:
             t = codec.decode_odometry(msg).time_usec
         except codec.CodecError:
             return
+        self.px4_eph_m = self._px4_eph(msg)
         if self._seen_usec < 0 or self._seen_usec < t <= self._seen_usec + MAX_ODOMETRY_STEP_US:
             self._seen_usec = t
 
@@ -356,12 +456,15 @@ class OffboardSession:
 
     def connect(self) -> None:
         self.ep.open()
+        if self.mocap_ep is not None:
+            self.mocap_ep.open()
         self.announce(
             json.dumps(
                 {
                     "event": "listening" if self.ep.spec.kind == "udpin" else "started",
                     "link": str(self.ep.spec),
                     "local_port": self.ep.local_port,
+                    "mocap_port": None if self.mocap_ep is None else self.mocap_ep.local_port,
                 }
             )
         )
@@ -439,6 +542,7 @@ class OffboardSession:
             self.request_odometry_rate()
             self._prestream(self.cfg.prestream_s)
             self.check_odometry_rate()
+            self.check_position()
             self._command(codec.arm_command(True), "arm")
             self._command(codec.offboard_mode_command(), "OFFBOARD mode", stop_stream=True)
             gc.collect()
@@ -463,6 +567,8 @@ class OffboardSession:
             result = self.result(time.perf_counter() - wall0)
             self.write_logs(result)
             self.ep.close()
+            if self.mocap_ep is not None:
+                self.mocap_ep.close()
         return result
 
     def _idle_setpoint(self, odo: codec.Odometry) -> Any:
@@ -563,6 +669,7 @@ class OffboardSession:
                     continue
                 if self._too_old(odo):
                     continue  # the vehicle's, but late: unanswered, and the stale timer runs on
+                state = self._flight_state(msg, odo)
                 last_valid = time.monotonic()
                 last_us = odo.time_usec
                 if t0_us is None:
@@ -573,9 +680,9 @@ class OffboardSession:
                 c1 = cpu()
                 ref = reference_row(self.table, k)
                 if state_ref is None:
-                    self.controller.reset(self.t_grid[k], odo.state, ref)
+                    self.controller.reset(self.t_grid[k], state, ref)
                     state_ref = True
-                u = self.controller.update(self.t_grid[k], odo.state, ref)
+                u = self.controller.update(self.t_grid[k], state, ref)
                 if not np.all(np.isfinite(u)):
                     raise OffboardError(
                         f"controller produced a non-finite command at t = {self.t_grid[k]:.3f} s; "
@@ -595,7 +702,7 @@ class OffboardSession:
                     )
                 self.ep.send(last_answer)
                 c3 = cpu()
-                s = odo.state
+                s = state
                 self.log["p"][k], self.log["v"][k], self.log["q"][k], self.log["w"][k] = (
                     s.p_W,
                     s.v_W,
@@ -614,6 +721,34 @@ class OffboardSession:
                 c4 = cpu()
                 budget.record(woke, c0, c1, c2, c3, c4)
                 c0 = c4
+
+    def _flight_state(self, msg: Any, odo: codec.Odometry) -> Any:
+        """The state this cycle flies on: PX4's estimate (while its uncertainty allows) or the
+        newest motion-capture sample (while it is recent, in vehicle time)."""
+        eph = self._px4_eph(msg)
+        self.px4_eph_m = eph
+        m = self.mocap_last
+        if self.mocap_ep is not None and (m is None or odo.time_usec - m.time_usec > MOCAP_TIMEOUT_US):
+            if self.cfg.state == "mocap":
+                raise OffboardError(
+                    f"motion capture lost: no pose for more than {MOCAP_TIMEOUT_US / 1e6:g} s of "
+                    "vehicle time (--state mocap flies on it); stopped commanding, PX4's "
+                    "offboard-loss failsafe takes over",
+                    EXIT_STALE,
+                )
+            if not self._mocap_lost_said:
+                self._mocap_lost_said = True
+                self.announce(json.dumps({"event": "mocap lost", "t_us": odo.time_usec}))
+        if self.cfg.state == "mocap":
+            assert m is not None
+            return m.state
+        if eph is not None and eph > MAX_EPH_M:
+            raise OffboardError(
+                f"PX4 lost its local position (eph {eph:.1f} m > {MAX_EPH_M:g} m: no external "
+                "vision fused for too long); stopped commanding, PX4's failsafe takes over",
+                EXIT_POSITION,
+            )
+        return odo.state
 
     def _too_old(self, odo: codec.Odometry) -> bool:
         """Judge a sample's age (a real-time vehicle's, once TIMESYNC knows its clock); warn at
@@ -733,6 +868,8 @@ class OffboardSession:
             "odometry_age": self.odometry_age(),
             "cycle_budget": self.budget.summary(),
             "odometry_rate": self.odometry_rate,
+            "state": self.cfg.state,
+            "mocap": self.mocap_stats if self.mocap_ep is not None else None,
             "kpi": None if result.kpi is None else result.kpi.as_dict(),
         }
         (self.log_dir / "summary.json").write_text(json.dumps(summary, indent=2))

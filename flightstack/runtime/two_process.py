@@ -196,7 +196,7 @@ class _Forked:
         return got["stdout"], got["stderr"]
 
 
-def _port_from(proc: Any, timeout_s: float = 30.0) -> int:
+def _port_from(proc: Any, timeout_s: float = 30.0) -> tuple[int, int | None]:
     deadline = time.monotonic() + timeout_s
     assert proc.stderr is not None
     said = []
@@ -210,7 +210,7 @@ def _port_from(proc: Any, timeout_s: float = 30.0) -> int:
         except json.JSONDecodeError:
             continue
         if obj.get("event") == "listening":
-            return int(obj["local_port"])
+            return int(obj["local_port"]), obj.get("mocap_port")
     try:  # its stderr closed: it is exiting
         code = proc.wait(timeout=5.0)
     except subprocess.TimeoutExpired:
@@ -239,6 +239,9 @@ def mavlink_flight(
     start: str = "exec",
     stack_python: Sequence[str] = (),
     stack_log: Path | None = None,
+    odometry: str = "estimate",
+    state: str = "px4",
+    vehicle_args: Sequence[str] = (),
 ) -> tuple[dict, list[dict], float]:
     """Fly ``task`` with the offboard stack and the lockstep vehicle as two processes.
 
@@ -251,9 +254,17 @@ def mavlink_flight(
     for a stack elsewhere (``bench/pi_check.py``: inside an arm64 userland, through chroot);
     ``stack_log``: its log folder as that Python sees it (default ``out``).
 
+    ``odometry``: what the vehicle's ODOMETRY carries, ``estimate`` (PX4's estimator stand-in
+    on the IMU and the forwarded motion capture; the motion-capture system then sends to the
+    stack, which forwards it) or ``truth`` (ground truth, no motion capture: the thesis'
+    Gazebo setting); ``state``: what the controller flies on (``px4`` or ``mocap``);
+    ``vehicle_args``: more options of ``flightstack vehicle``.
+
     Returns the offboard's JSON result, the vehicle's events and the wall time.  The offboard
     listens on an ephemeral port of 127.0.0.1; logs go to ``out``.
     """
+    if state == "mocap" and odometry != "estimate":
+        raise ValueError("state mocap needs the motion capture, which runs with odometry estimate")
     if start not in START_METHODS:
         raise ValueError(f"start must be one of {START_METHODS}, got {start!r}")
     if start == "fork" and stack_python:
@@ -297,6 +308,10 @@ def mavlink_flight(
             # the simulated vehicle, like PX4's commander, asks for one recent setpoint
             "--prestream-s",
             str(LOCKSTEP_PRESTREAM_S),
+            "--mocap",
+            "udp:127.0.0.1:0" if odometry == "estimate" else "none",
+            "--state",
+            state,
             *extra,
         ],
         how=start,
@@ -319,14 +334,19 @@ def mavlink_flight(
                 "--exit-when-landed",
                 "--tlog",
                 str(out / "vehicle.tlog"),
+                "--odometry",
+                odometry,
+                "--mocap",
+                "udpout:127.0.0.1:14600" if odometry == "estimate" else "none",
+                *vehicle_args,
             ],
             stdin=subprocess.PIPE,
             how=start,
         )
-        port = _port_from(off)
+        port, mocap_port = _port_from(off)
         assert veh.stdin is not None
         try:
-            veh.stdin.write(f"{port}\n")
+            veh.stdin.write(f"{port} {mocap_port}\n" if mocap_port else f"{port}\n")
             veh.stdin.flush()  # left open: communicate() closes it
         except BrokenPipeError:
             veh.wait()

@@ -26,6 +26,12 @@ Rules (PX4's where PX4 has one):
 * offboard loss: armed in OFFBOARD with no setpoint for COM_OF_LOSS_T, the action
   COM_OBL_RC_ACT names (4 Land, 5 Hold, 6/7 motors off; the others, which need sticks or a
   GPS, Land);
+* local position: the modes that fly on it (Hold, take-off, land, and OFFBOARD with position
+  setpoints) need it valid (the vehicle sets ``local_position_valid`` from its estimator);
+  arming in one of them without it is refused with v1.14's "No valid local position
+  estimate" (``modeCheck.cpp``), and losing it in flight in one of them is the failsafe
+  Descend: AUTO.LAND with no position held, level, at MPC_LAND_SPEED on the estimated
+  velocity (PX4's fallback when no mode that needs a position can run);
 * after landing (on the ground for COM_DISARM_LAND in a flight that left the ground, or in
   AUTO.LAND) the vehicle disarms itself.
 """
@@ -88,6 +94,9 @@ class Commander:
         self.gcs_connected = False  # a ground station's HEARTBEAT in the last few seconds
         self.geometry_ok = int(params["CA_ROTOR_COUNT"]) > 0 if "CA_ROTOR_COUNT" in params else True
         self.refusals: list[str] = []  # PX4's words for the last refusal (STATUSTEXT)
+        self.local_position_valid = True  # the estimator's xy and z (the vehicle updates it)
+        self.offboard_needs_position = False  # OFFBOARD with position setpoints
+        self.blind = False  # descending without a position (the failsafe Descend)
 
     # --- what the vehicle reads -------------------------------------------------------------
 
@@ -149,6 +158,7 @@ class Commander:
             self.setpoint = None
         changed = mode is not self.mode
         self.mode = mode
+        self.blind = False
         if changed:
             self._event("mode", mode=mode.px4_name, reason=why)
         if mode is FlightMode.LAND and self.armed and changed:
@@ -165,10 +175,20 @@ class Commander:
             fails.append("Preflight Fail: No connection to the ground control station")
         if not self.geometry_ok:
             fails.append("Preflight Fail: Invalid rotor geometry (CA_ROTOR_COUNT)")
+        if not self.local_position_valid and self._needs_position():
+            fails.append("Preflight Fail: No valid local position estimate")
         return fails
 
+    def _needs_position(self) -> bool:
+        """Whether the current mode flies on the local position (v1.14's mode requirements,
+        ``ModeUtil/mode_requirements.cpp``: Hold, take-off and land do; OFFBOARD when its
+        setpoints are positions or velocities)."""
+        if self.mode is FlightMode.OFFBOARD:
+            return self.offboard_needs_position
+        return not (self.mode is FlightMode.LAND and self.blind)
+
     def _disarm(self, why: str) -> None:
-        self.armed, self.flew, self.in_failsafe = False, False, False
+        self.armed, self.flew, self.in_failsafe, self.blind = False, False, False, False
         self._ground_since = None
         self._event("disarmed", reason=why)
 
@@ -272,6 +292,13 @@ class Commander:
             self.in_failsafe = True
             self._event("failsafe", reason=why, action=mode.px4_name)
             self._set_mode(mode, state, why)
+        if not self.local_position_valid and self._needs_position() and not self.blind:
+            self._event("failsafe", reason="no valid local position", action="Descend")
+            self._set_mode(FlightMode.LAND, state, "local position lost")
+            self.in_failsafe = self.blind = True
+            self.setpoint = Setpoint(
+                np.array(state.p_W, dtype=float), yaw_of(state), descend=True, hold_position=False
+            )
         if self.mode is FlightMode.TAKEOFF and self.setpoint is not None:
             if abs(float(state.p_W[2]) - float(self.setpoint.p_W[2])) < TAKEOFF_REACHED_M:
                 self._set_mode(FlightMode.HOLD, state, "take-off altitude reached")

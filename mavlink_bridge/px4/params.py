@@ -144,6 +144,7 @@ def vehicle_params(
     signing: bool = False,
     inner: tuple[Any, Any] | None = None,
     hover_thrust: float = 0.5,
+    mocap_latency_ms: float = 10.0,
 ) -> ParamTable:
     """The parameter table of the simulated vehicle (PX4 names where PX4 has the parameter).
 
@@ -204,7 +205,9 @@ def vehicle_params(
     ]
     params += position_params(hover_thrust)
     params += inner_loop_params(*(inner or (None, None)))
-    params += lab_params(rate_hz, n_rotors=int(airframe.get("CA_ROTOR_COUNT", 0)))
+    params += lab_params(
+        rate_hz, n_rotors=int(airframe.get("CA_ROTOR_COUNT", 0)), mocap_latency_ms=mocap_latency_ms
+    )
     return ParamTable(params)
 
 
@@ -226,7 +229,10 @@ def imu_integ_rate_for(rate_hz: float) -> int:
     return IMU_INTEG_RATES[-1]
 
 
-def lab_params(rate_hz: float, n_rotors: int) -> list[Param]:
+MOCAP_LATENCY_MS = 10.0  # the lab's motion capture (and the simulated one's default)
+
+
+def lab_params(rate_hz: float, n_rotors: int, mocap_latency_ms: float = MOCAP_LATENCY_MS) -> list[Param]:
     """What a no-RC, motion-capture lab flight with a companion on TELEM2 needs (SPEC §15):
     each value is the one ``px4-params`` writes, each ``doc`` the reason written beside it;
     :data:`PX4_V1_14_DEFAULTS` holds PX4's stock values of the same parameters."""
@@ -256,6 +262,22 @@ def lab_params(rate_hz: float, n_rotors: int) -> list[Param]:
               doc="TELEM 2 runs at the companion's 921600 baud"),
         Param("IMU_INTEG_RATE", imu_integ_rate_for(rate_hz), INT32, True, allowed=IMU_INTEG_RATES,
               doc="the estimator publishes (and ODOMETRY can go out) at least at the control rate"),
+        # EKF2 on motion capture, no GPS (PX4's user guide, "Using Vision or Motion Capture")
+        Param("EKF2_EV_CTRL", 11, INT32, True, 0, 15,
+              doc="fuse vision horizontal (1) and vertical (2) position and yaw (8); the stack "
+                  "forwards poses, no velocity (4)"),
+        Param("EKF2_HGT_REF", 3, INT32, True, allowed=(0, 1, 2, 3),
+              doc="3: height from vision (motion capture), not the barometer indoors"),
+        Param("EKF2_GPS_CTRL", 0, INT32, True, 0, 15,
+              doc="no GPS indoors (and its 110 ms delay out of EKF2's fusion horizon)"),
+        Param("EKF2_EV_DELAY", mocap_latency_ms, REAL32, True, 0.0, 300.0,
+              doc="the motion capture's capture-to-companion lag [ms]: poses are stamped on arrival"),
+        Param("EKF2_EVP_NOISE", 0.01, REAL32, True, 0.01, 10.0,
+              doc="vision position noise [m]: PX4's least; motion capture is better (sub-mm)"),
+        Param("EKF2_EVA_NOISE", 0.05, REAL32, True, 0.05, 1.0,
+              doc="vision attitude noise [rad]: PX4's least; motion capture is better"),
+        Param("EKF2_NOAID_TOUT", 5_000_000, INT32, True, 500_000, 50_000_000,
+              doc="local position invalid after this long without vision [us] (PX4's default)"),
     ]  # fmt: skip
     for i in range(1, n_rotors + 1):
         out.append(
@@ -267,7 +289,8 @@ def lab_params(rate_hz: float, n_rotors: int) -> list[Param]:
 
 # PX4 v1.14's stock values of the parameters above (commander_params.c, navigator_params.c,
 # mavlink/module.yaml: MAV_x_CONFIG [TEL1, 0, 0], MAV_x_MODE [0, 2, 0], MAV_x_RATE [1200, 0, 0];
-# imu_parameters.c; output functions unassigned); what ``vehicle --params px4-defaults`` loads
+# imu_parameters.c; ekf2 params: vision and its height off, a GPS on; output functions
+# unassigned); what ``vehicle --params px4-defaults`` loads
 PX4_V1_14_DEFAULTS: dict[str, float] = {
     "COM_RC_IN_MODE": 3,
     "COM_RCL_EXCEPT": 0,
@@ -281,6 +304,13 @@ PX4_V1_14_DEFAULTS: dict[str, float] = {
     "MAV_1_RATE": 0,
     "SER_TEL2_BAUD": 921600,
     "IMU_INTEG_RATE": 200,
+    "EKF2_EV_CTRL": 0,
+    "EKF2_HGT_REF": 1,
+    "EKF2_GPS_CTRL": 7,
+    "EKF2_EV_DELAY": 0.0,
+    "EKF2_EVP_NOISE": 0.1,
+    "EKF2_EVA_NOISE": 0.1,
+    "EKF2_NOAID_TOUT": 5_000_000,
     "COM_OF_LOSS_T": 1.0,
     "COM_OBL_RC_ACT": 0,
     "COM_DISARM_LAND": 2.0,
