@@ -80,6 +80,14 @@ class MotionCapture:
         self._line.append((t_s + self.cfg.latency_ms * 1e-3, msg))
         self.taken += 1
 
+    def restart(self, t_s: float, rng: np.random.Generator) -> None:
+        """Start the sampling again at ``t_s`` with a fresh noise stream; what is on its way is
+        dropped (the lockstep vehicle's start of a flight)."""
+        self.noise = MeasurementNoise(self.cfg.noise, rng)
+        self._line.clear()
+        self._k0 = math.floor(t_s * self.cfg.rate_hz + 1e-6)
+        self._k = self._k0 - 1
+
     def released(self, t_s: float) -> list[Any]:
         """The samples whose latency has passed at vehicle time ``t_s``, oldest first."""
         out = []

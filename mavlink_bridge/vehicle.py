@@ -91,6 +91,7 @@ INFO_COMMANDS = frozenset(
 )
 PARAMS_PER_TICK = 8  # PARAM_VALUE answers to a list request, paced per loop turn
 PX4_DEFAULTS = "px4-defaults"  # --params: PX4 v1.14's stock values instead of a file
+MOCAP_INTERNAL = "internal"  # --mocap: the motion capture fed to the estimator directly
 LOSS_ACTIONS = {v: k for k, v in OBL_ACTIONS.items()}
 
 
@@ -140,7 +141,9 @@ class VehicleConfig:
     # on the real vehicle) or "truth" (the simulator's state, as the thesis' Gazebo flights
     # fed their controllers; a simulation option, never the default)
     odometry: str = "estimate"
-    # the simulated motion-capture system's channel to the companion (None: no system)
+    # the simulated motion-capture system's channel to the companion (None: no system;
+    # "internal": straight into the estimator, as a companion forwarding it would, for a
+    # session with no companion, a ground station flying the vehicle)
     mocap: str | None = None
     mocap_rate_hz: float = 100.0
     mocap_latency_ms: float = 10.0
@@ -304,6 +307,7 @@ class SimulatedVehicle:
             else None
         )
         self.mocap_ep: MavEndpoint | None = None
+        self._wire_mav: Any = None
         self.geo = tm.Geodetic(config.home, start.p_W)
         self.uid = zlib.crc32(self.vehicle.source.encode()) if self.vehicle.source else 1
         self.encoder = tm.Encoder(self.vehicle, self.geo, uid=self.uid)
@@ -382,7 +386,7 @@ class SimulatedVehicle:
             )
             self.links.append(_Link(ep, self._stream_set(i, ep)))
         self.ep = self.links[0].ep
-        if self.mocap is not None and mocap_link:
+        if self.mocap is not None and mocap_link and mocap_link != MOCAP_INTERNAL:
             self.mocap_ep = MavEndpoint(mocap_link, MOCAP_SYSTEM, MOCAP_COMPONENT, peer_systems=())
         self._reply_to: _Link = self.links[0]
         self.silent_because = self._companion_link_problem()
@@ -594,6 +598,12 @@ class SimulatedVehicle:
 
             self.estimator.push_vision(VisionSample(ev.time_usec, ev.p_ned, ev.q_ned_frd, ev.p_var))
 
+    def _wire(self, msg: Any) -> Any:
+        """``msg`` packed and parsed again, as it would arrive over a link."""
+        if self._wire_mav is None:
+            self._wire_mav = m2.MAVLink(None, srcSystem=MOCAP_SYSTEM, srcComponent=MOCAP_COMPONENT)
+        return self._wire_mav.parse_buffer(bytes(msg.pack(self._wire_mav)))[0]
+
     def nav_state(self) -> State:
         """The state PX4's own chain flies on: the estimate (or the truth, ``odometry truth``)."""
         est = self.estimate
@@ -605,6 +615,27 @@ class SimulatedVehicle:
             q_ned_frd_to_enu_flu(est.q),
             frd_to_flu(est.w_frd),
         )
+
+    def _restart_sensors(self) -> None:
+        """Lockstep, at the start of OFFBOARD: the IMU's and the motion capture's noise start
+        again from their seeds and the estimator from the pose it holds, aided, at rest.  Before
+        OFFBOARD the vehicle runs on the wall clock for as long as the stack takes to start,
+        and a different number of noisy samples would otherwise make each run differ; after
+        this, a lockstep flight repeats to the last digit.  (On the ground, with vision, the
+        estimator has converged long before: nothing else changes.)"""
+        cfg = self.cfg
+        self.imu.rng = np.random.default_rng([cfg.seed, 3])
+        if self.mocap is not None:
+            self.mocap.restart(self.sim.t_s, np.random.default_rng([cfg.seed, 4]))
+        if self.estimator is not None and self.estimate is not None:
+            s = self.sim.state
+            self.estimate = self.estimator.restart(
+                int(round(self.sim.t_s * 1e6)), enu_to_ned(s.p_W), q_enu_flu_to_ned_frd(s.q_WB)
+            )
+            # the samples already in the latency line were taken at rest: taken again
+            line = self._lockstep_line
+            for i, (t_us, _, taken) in enumerate(line):
+                line[i] = (t_us, self._odometry_message(t_us), taken)
 
     def _estimate_tick(self) -> None:
         """The IMU's sample of the period just flown, into the estimator."""
@@ -752,6 +783,7 @@ class SimulatedVehicle:
             self._ack(msg, result)
             self._drain_commander_events()
             if self.offboard and not was_offboard and self.cfg.lockstep:
+                self._restart_sensors()
                 self._send_odometry(time.monotonic())  # lockstep: the first sample to answer
                 self.links[0].streams.mark_sent(tm.ODOMETRY, self.sim.t_s)
             return
@@ -885,6 +917,11 @@ class SimulatedVehicle:
             for msg in self.mocap.released(t):
                 if self.mocap_ep is not None and self.mocap_ep.send(msg):
                     self.stats["mocap_sent"] += 1
+                elif self.cfg.mocap == MOCAP_INTERNAL:
+                    # forwarded as the stack forwards it, stamped on arrival (now), each hop
+                    # through the wire's float32 (the same numbers as a stack's forwarding)
+                    odo = codec.decode_odometry(self._wire(msg))
+                    self._vision(self._wire(codec.encode_vision(odo.state, int(round(t * 1e6)))))
         new = self._estimator_published()
         sampled = False
         for i, link in enumerate(self.links):
@@ -1444,11 +1481,12 @@ def _with_port(link: str, port: str) -> str:
 def _ports_from_stdin(link: str, mocap: str | None) -> tuple[str, str | None]:
     """``link`` (and ``mocap``) with their ports replaced by the numbers on the first line of
     stdin: ``PORT`` or ``PORT MOCAP_PORT``."""
-    words = sys.stdin.readline().split()
-    if not words:
-        raise ValueError("--link-port-from-stdin: expected a port on stdin, got nothing")
+    line = sys.stdin.readline().strip()
+    words = line.split()
+    if not words or not all(w.isdigit() for w in words):
+        raise ValueError(f"--link-port-from-stdin: expected a port on stdin, got {line!r}")
     first = _with_port(link, words[0])
-    if mocap and len(words) > 1:
+    if mocap and mocap != MOCAP_INTERNAL and len(words) > 1:
         mocap = _with_port(mocap, words[1])
     return first, mocap
 

@@ -100,6 +100,7 @@ def _run_mavlink(run: CampaignRun) -> dict[str, Any]:
             setpoint=cfg.setpoint,
             actuator_protection=cfg.protected,
             start=str(_START["how"]),
+            odometry=run.odometry,
         )
         series = None
         if run.keep_series:
@@ -110,7 +111,8 @@ def _run_mavlink(run: CampaignRun) -> dict[str, Any]:
 
 def run_hash(run: CampaignRun) -> str:
     """The store key of a campaign run: its configuration, the URDF's content, how it flies."""
-    return config_hash(run.config, mavlink=run.mavlink, keep_series=run.keep_series)
+    extra = {"odometry": run.odometry} if run.odometry != "truth" else {}
+    return config_hash(run.config, mavlink=run.mavlink, keep_series=run.keep_series, **extra)
 
 
 def execute(

@@ -34,6 +34,9 @@ class Row:
     label: str
     config: RunConfig
     mavlink: bool = False
+    # a MAVLink row's ODOMETRY: "truth" (the thesis' Gazebo setting, `vehicle --odometry
+    # truth`) or "estimate" (PX4's estimator on the IMU and the forwarded motion capture)
+    odometry: str = "truth"
 
     @property
     def noisy(self) -> bool:
@@ -59,6 +62,7 @@ class CampaignRun:
     config: RunConfig
     mavlink: bool = False
     keep_series: bool = False
+    odometry: str = "truth"  # a MAVLink run's ODOMETRY source (Row.odometry)
 
 
 def _nt01(controller: str = "hc", **kw: Any) -> RunConfig:
@@ -195,17 +199,21 @@ def thesis_groups() -> tuple[Group, ...]:
     physics = tuple(
         Row(
             c.upper(),
-            c.upper(),
+            f"{c.upper()} (ground truth)",
             physics_nt03(c),
             mavlink=True,
         )
         for c in ("hc", "fc")
+    ) + (
+        # the same flight as the real vehicle flies it: ODOMETRY from PX4's estimator stand-in
+        # on the simulated IMU and the motion capture the stack forwards
+        Row("HC_EST", "HC (PX4's estimate)", physics_nt03("hc"), mavlink=True, odometry="estimate"),
     ) + tuple(
         # beside the per-motor path, the same flight through PX4's own offboard interface
         # (SET_ATTITUDE_TARGET, the vehicle's emulation of PX4's inner loop): SPEC §13
         Row(
             f"{c.upper()}_PX4",
-            f"{c.upper()} via PX4 attitude",
+            f"{c.upper()} via PX4 attitude (ground truth)",
             dataclasses.replace(physics_nt03(c), setpoint="attitude"),
             mavlink=True,
         )
@@ -245,7 +253,7 @@ def configure(
     return cfg
 
 
-def run_key(cfg: RunConfig, mavlink: bool) -> str:
+def run_key(cfg: RunConfig, mavlink: bool, odometry: str = "truth") -> str:
     """A stable identifier of a configuration (the fields that differ from the defaults)."""
     default = RunConfig()
     parts = [
@@ -253,7 +261,8 @@ def run_key(cfg: RunConfig, mavlink: bool) -> str:
         for f in dataclasses.fields(cfg)
         if getattr(cfg, f.name) != getattr(default, f.name) or f.name in ("controller", "task")
     ]
-    return ("mavlink," if mavlink else "") + ",".join(parts)
+    head = ("mavlink," if mavlink else "") + ("odometry=estimate," if odometry != "truth" else "")
+    return head + ",".join(parts)
 
 
 def plan(
@@ -280,11 +289,12 @@ def plan(
             for policy in mine:
                 for seed in range(1, seeds + 1) if row.noisy else (0,):
                     cfg = configure(row, policy, seed, quick, protection)
-                    key = run_key(cfg, row.mavlink)
+                    key = run_key(cfg, row.mavlink, row.odometry)
                     if key not in runs or (keep and not runs[key].keep_series):
                         runs[key] = CampaignRun(
-                            key, cfg, row.mavlink, keep_series=keep and policy == "exact"
-                        )
+                            key, cfg, row.mavlink, keep_series=keep and policy == "exact",
+                            odometry=row.odometry,
+                        )  # fmt: skip
                     index[(group.name, row.thesis_key, policy, seed)] = key
     return list(runs.values()), index
 

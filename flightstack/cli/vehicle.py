@@ -141,7 +141,9 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         default=MOCAP_DEFAULT,
         metavar="LINK|none",
         help="the simulated motion-capture system's channel to the companion computer (its "
-        "own, not through PX4; default %(default)s, none: no motion capture)",
+        "own, not through PX4; default %(default)s); internal: fed to the estimator as a "
+        "companion would forward it (a ground station flying without a stack); none: no "
+        "motion capture",
     )
     p.add_argument(
         "--mocap-rate-hz", type=Number(float, low=1.0, high=1000.0), default=100.0,
@@ -194,7 +196,7 @@ def run(args: argparse.Namespace) -> int:
     from mavlink_bridge.vehicle import SimulatedVehicle, VehicleConfig
 
     mocap = None if args.mocap == "none" else args.mocap
-    for link in (args.link, *args.gcs_link, *([mocap] if mocap else [])):
+    for link in (args.link, *args.gcs_link, *([mocap] if mocap and mocap != "internal" else [])):
         parse_link(link)
     for link in (args.link, *args.gcs_link):
         if not check_serial_device(NAME, link):

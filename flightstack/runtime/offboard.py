@@ -221,7 +221,7 @@ class OffboardSession:
         self.mocap_stats = {"received": 0, "forwarded": 0, "rejected": 0}
         self._mocap_lost_said = False
         self.px4_eph_m: float | None = None  # PX4's horizontal uncertainty, last ODOMETRY
-        self._clock_us = -1  # the newest vehicle time its ODOMETRY showed
+        self._vision_out: list[codec.Odometry] = []  # poses to forward with the next sample
         self.announce = announce
         nrot = self.vehicle.n_rotors
         self.log = {
@@ -260,11 +260,6 @@ class OffboardSession:
             return out
         msgs = self.ep.poll(timeout_s)
         if self.mocap_ep is not None:
-            for msg in msgs:  # the vehicle's clock, newest sample first (vision stamps)
-                if msg.get_type() == "ODOMETRY" and msg.get_srcComponent() == 1:
-                    t, c = msg.time_usec, self._clock_us
-                    if c < 0 or c < t <= c + MAX_ODOMETRY_STEP_US:
-                        self._clock_us = t
             self._drain_mocap()
         for msg in msgs:
             kind = msg.get_type()
@@ -301,19 +296,34 @@ class OffboardSession:
                 continue
             self.mocap_last = odo
             self.mocap_stats["received"] += 1
-            stamp = max(odo.time_usec, self._vehicle_now_us())
-            if self.ep.send(codec.encode_vision(odo.state, stamp)):
-                self.mocap_stats["forwarded"] += 1
+            if self._real_time_clock():
+                self._forward(odo, self._vehicle_now_us())
+            else:
+                self._vision_out.append(odo)
+
+    def _real_time_clock(self) -> bool:
+        return self.clock.offset_ns is not None and self.clock.real_time
+
+    def _forward(self, odo: codec.Odometry, stamp_us: int) -> None:
+        if self.ep.send(codec.encode_vision(odo.state, max(odo.time_usec, stamp_us))):
+            self.mocap_stats["forwarded"] += 1
+
+    def _forward_pending(self, now_us: int) -> None:
+        """A vehicle whose clock does not run in real time (lockstep): the poses that came
+        are forwarded as its next ODOMETRY is handled, stamped with that sample's time (the
+        vehicle's "now"), whenever they were read: the run does not depend on how the reads
+        fell between the two sockets."""
+        for odo in self._vision_out:
+            self._forward(odo, now_us)
+        self._vision_out.clear()
 
     def _vehicle_now_us(self) -> int:
-        """The vehicle's clock now, what a forwarded pose is stamped with (its arrival here, as
-        a companion stamps poses; EKF2_EV_DELAY is then the capture-to-arrival lag): from
-        TIMESYNC once the vehicle's clock is seen to run in real time, else (lockstep, where
-        vehicle time waits for the stack) the newest ODOMETRY's time."""
+        """The vehicle's clock now (TIMESYNC's offset; a vehicle whose clock runs in real
+        time): what a forwarded pose is stamped with, its arrival here, as a companion stamps
+        poses (EKF2_EV_DELAY is then the capture-to-arrival lag)."""
         off = self.clock.offset_ns
-        if off is not None and self.clock.real_time:
-            return (time.monotonic_ns() + off) // 1000
-        return self._clock_us
+        assert off is not None
+        return (time.monotonic_ns() + off) // 1000
 
     def _px4_eph(self, msg: Any) -> float | None:
         """PX4's horizontal position uncertainty from an ODOMETRY's pose covariance (None: the
@@ -356,6 +366,8 @@ class OffboardSession:
         except codec.CodecError:
             self.rejected_odometry += 1
             return
+        if self._vision_out:
+            self._forward_pending(odo.time_usec)
         self.ep.send(self._idle_setpoint(odo))
         self._idle_sent += 1
         if len(self._sample_usec) < 10_000:
@@ -669,6 +681,8 @@ class OffboardSession:
                     continue
                 if self._too_old(odo):
                     continue  # the vehicle's, but late: unanswered, and the stale timer runs on
+                if self._vision_out:
+                    self._forward_pending(odo.time_usec)
                 state = self._flight_state(msg, odo)
                 last_valid = time.monotonic()
                 last_us = odo.time_usec

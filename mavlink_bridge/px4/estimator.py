@@ -197,7 +197,7 @@ class Estimate:
 
     @property
     def eph_m(self) -> float:
-        return math.sqrt(float(self.p_var[0] + self.p_var[1]))
+        return math.sqrt(max(0.0, float(self.p_var[0] + self.p_var[1])))
 
 
 class _Nav:
@@ -262,6 +262,28 @@ class Estimator:
             int(round(params.max_delay_ms * 1000 + params.predict_us / 2)) + self.imu_interval_us
         )
 
+    def restart(self, t_us: int, p_ned: Vec, q: Vec) -> Estimate:
+        """Start again from a known pose at rest, aided (the lockstep vehicle's start of a
+        flight: what the filter converges to on the ground, without the wall-clock history
+        before it, so that a lockstep flight repeats to the last digit)."""
+        p = self.params
+        var = p.evp_noise_m**2
+        P = np.zeros((3, 2, 2))
+        P[:, 0, 0] = var
+        P[:, 1, 1] = var
+        self._nav = _Nav(int(t_us), np.asarray(p_ned, dtype=float).copy(), np.zeros(3),
+                         np.asarray(q, dtype=float).copy(), P, p.eva_noise_rad**2)  # fmt: skip
+        self._imu.clear()
+        self._vision.clear()
+        self._prev_vision_t = int(t_us)  # vision stamped before this is refused
+        self.fusing = bool(p.ev_ctrl & EV_CTRL_HPOS)
+        self.fusing_z = bool(p.ev_ctrl & EV_CTRL_VPOS)
+        self._last_hpos_us = self._last_vpos_us = int(t_us)
+        dt = self.imu_interval_us * 1e-6
+        self._last_imu = ImuSample(int(t_us), dt, np.zeros(3), np.zeros(3))  # at rest
+        self._out = self._output()
+        return self._out
+
     # --- inputs -------------------------------------------------------------------------------
 
     def push_vision(self, sample: VisionSample) -> bool:
@@ -320,9 +342,10 @@ class Estimator:
             # the reset EKF2 makes when vision fusion starts: position (and yaw) to vision's
             axes = [i for i, on in ((0, want_h and not self.fusing), (1, want_h and not self.fusing),
                                      (2, want_v and not self.fusing_z)) if on]  # fmt: skip
-            for i in axes:
+            for i in axes:  # a position reset: its variance the measurement's, uncorrelated
                 nav.p[i] = ev.p_ned[i]
                 nav.P[i, 0, 0] = var[i]
+                nav.P[i, 0, 1] = nav.P[i, 1, 0] = 0.0
             if ev.q is not None and p.ev_ctrl & EV_CTRL_YAW:
                 nav.q = np.asarray(ev.q, dtype=float).copy()
                 nav.att_var = p.eva_noise_rad**2

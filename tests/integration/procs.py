@@ -93,11 +93,25 @@ class Proc:
 def fly(
     tmp_path, offboard_args: list[str], vehicle_args: list[str], name: str = "run"
 ) -> tuple[Proc, Proc]:
-    """Offboard listening on an ephemeral port, then the vehicle sending to it."""
+    """Offboard listening on an ephemeral port, then the vehicle sending to it; the vehicle's
+    motion capture to the stack's own ephemeral port (forwarded as external vision), unless
+    the vehicle flies on ground truth (``--odometry truth``) or the test wires it."""
     log = tmp_path / name
-    off = Proc("offboard", "--link", "udp:127.0.0.1:0", "--log", str(log), "--json", *offboard_args)
-    port = off.wait_event("listening")["local_port"]
-    veh = Proc("vehicle", "--link", f"udpout:127.0.0.1:{port}", *vehicle_args)
+    truth = "truth" in vehicle_args and "--odometry" in vehicle_args
+    wired = "--mocap" in offboard_args or "--mocap" in vehicle_args
+    mocap_off = [] if wired else ["--mocap", "none" if truth else "udp:127.0.0.1:0"]
+    if "--mocap" in vehicle_args and "--mocap" not in offboard_args:
+        mocap_off = ["--mocap", "none"]  # the vehicle's motion capture goes elsewhere
+    off = Proc(
+        "offboard", "--link", "udp:127.0.0.1:0", "--log", str(log), "--json",
+        *mocap_off, *offboard_args,
+    )  # fmt: skip
+    ready = off.wait_event("listening")
+    port, mocap_port = ready["local_port"], ready.get("mocap_port")
+    mocap_veh = []
+    if not wired:
+        mocap_veh = ["--mocap", "none" if truth else f"udpout:127.0.0.1:{mocap_port}"]
+    veh = Proc("vehicle", "--link", f"udpout:127.0.0.1:{port}", *mocap_veh, *vehicle_args)
     return off, veh
 
 

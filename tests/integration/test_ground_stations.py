@@ -137,6 +137,10 @@ def test_mavproxy_follows_a_flight_and_flies_the_vehicle(tmp_path):
             f"udpout:127.0.0.1:{gcs_port}",
             "--tlog",
             str(tmp_path / "vehicle.tlog"),
+            # PX4 keeps its position after the stack has gone (MAVProxy flies on): the motion
+            # capture goes to the estimator as a bridge beside the stack would forward it
+            "--mocap",
+            "internal",
         ],
         "stack",
     )
@@ -195,8 +199,19 @@ class _Client:
         self.pending: list = []
 
     def vehicle(self, *args: str) -> Proc:
-        veh = Proc("vehicle", "--link", f"udpout:127.0.0.1:{self.ep.local_port}", *args)
+        """A vehicle for this ground station; no companion forwards its motion capture, so
+        the simulated one feeds PX4's estimator itself (``--mocap internal``)."""
+        mocap = [] if "--mocap" in args else ["--mocap", "internal"]
+        veh = Proc("vehicle", "--link", f"udpout:127.0.0.1:{self.ep.local_port}", *mocap, *args)
         self.wait("HEARTBEAT", 20)
+        # as on PX4, arming waits for the estimator: SYS_STATUS says when its checks pass (a
+        # vehicle meant to refuse never says so; then this gives up after a few seconds)
+        prearm = mavlink2.MAV_SYS_STATUS_PREARM_CHECK
+        deadline = time.monotonic() + 5.0
+        while time.monotonic() < deadline:
+            st = self.wait("SYS_STATUS", 1.0)
+            if st is not None and st.onboard_control_sensors_health & prearm:
+                break
         return veh
 
     def wait(self, kind: str, timeout_s: float = 3.0, **match):

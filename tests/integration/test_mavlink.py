@@ -351,7 +351,7 @@ def test_lockstep_survives_lost_samples_and_flies_the_same_flight(tmp_path):
     stats = veh.wait_event("exit", 1)["stats"]
     # ~2 % of ~700 samples lost: some in lockstep for sure (P(none) ~ 1e-5)
     assert stats["odometry_lost"] >= 1 and stats["lockstep_resends"] >= 1
-    _flight(tmp_path, "clean", [], ["--duration-s", "6"])
+    _flight(tmp_path, "clean", ["--seed", "4"], ["--duration-s", "6"])  # the same sensor noise
     assert (tmp_path / "lossy" / "offboard.csv").read_text() == (
         tmp_path / "clean" / "offboard.csv"
     ).read_text()

@@ -13,11 +13,12 @@ from mavlink_bridge.link import read_tlog
 from tests.integration.procs import fly
 
 
-def _attitude_flight(tmp_path, controller: str, name: str):
+def _attitude_flight(tmp_path, controller: str, name: str, vehicle=(), stack=()):
     off, veh = fly(
         tmp_path,
-        ["--controller", controller, "--task", "nt03", "--setpoint", "attitude"],
-        ["--lockstep", "--exit-when-landed", "--tlog", str(tmp_path / f"{name}-vehicle.tlog")],
+        ["--controller", controller, "--task", "nt03", "--setpoint", "attitude", *stack],
+        ["--lockstep", "--exit-when-landed", "--tlog", str(tmp_path / f"{name}-vehicle.tlog"),
+         *vehicle],  # fmt: skip
         name,
     )
     try:
@@ -31,7 +32,8 @@ def _attitude_flight(tmp_path, controller: str, name: str):
 
 @pytest.mark.parametrize("controller", ["hc", "fc"])
 def test_nt03_through_the_emulated_px4_meets_the_gazebo_figures(tmp_path, controller):
-    result, veh = _attitude_flight(tmp_path, controller, controller)
+    """On ground truth, as the thesis' Gazebo flights and the in-process flight fly."""
+    result, veh = _attitude_flight(tmp_path, controller, controller, ["--odometry", "truth"])
     kpi = result["kpi"]
     assert result["cycles"] == 6000
     # the thesis' Gazebo HC: 0.146 m, 0.433 deg; the issue's bound 0.15 m and 1 deg
@@ -55,6 +57,24 @@ def test_nt03_through_the_emulated_px4_meets_the_gazebo_figures(tmp_path, contro
     # the clock exchange PX4's mavlink module answers, mavlink_timesync.cpp)
     assert set(kinds) <= {"HEARTBEAT", "COMMAND_LONG", "SET_ATTITUDE_TARGET", "TIMESYNC"}, kinds
     assert veh.wait_event("descent", 1)["reason"] == "land commanded"
+
+
+@pytest.mark.parametrize("state", ["px4", "mocap"])
+def test_nt03_on_px4_s_estimate_or_the_motion_capture_keeps_the_gazebo_bounds(tmp_path, state):
+    """The strict vehicle: ODOMETRY from the estimator on the simulated IMU and the motion
+    capture the stack forwards; the controller flies on PX4's estimate or on the motion
+    capture directly.  Both keep the issue's bounds (0.15 m, 1 deg)."""
+    result, veh = _attitude_flight(tmp_path, "hc", state, stack=["--state", state])
+    kpi = result["kpi"]
+    assert result["cycles"] == 6000 and result["state"] == state
+    assert kpi["ep_norm_m"] <= 0.15 and kpi["ea_deg"] <= 1.0, kpi
+    m = result["mocap"]
+    assert m["forwarded"] >= 6000 and m["rejected"] == 0, m
+    stats = veh.wait_event("exit", 1)["stats"]
+    assert stats["vision_received"] >= 6000 and stats["vision_refused"] == 0
+    kinds = {msg.get_type() for _, msg in read_tlog(tmp_path / state / "offboard.tlog")
+             if msg.get_srcComponent() == 191}  # fmt: skip
+    assert "ODOMETRY" in kinds  # the forwarded vision (PX4 takes ODOMETRY, LOCAL_FRD)
 
 
 def test_offboard_is_refused_until_setpoints_stream(tmp_path):

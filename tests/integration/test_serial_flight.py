@@ -34,14 +34,14 @@ def _stack(device: str, log, *extra: str, lockstep: bool = True) -> Proc:
     return Proc(
         "offboard", "--link", f"serial:{device}:{BAUD}", "--controller", "hc", "--task", "nt03",
         "--gains", "physics", "--rate-hz", "100", "--log", str(log), "--json",
-        "--actuator-protection", "on", *settings, *extra,
+        "--actuator-protection", "on", "--mocap", "none", *settings, *extra,
     )  # fmt: skip
 
 
 def _vehicle(device: str, *extra: str) -> Proc:
     return Proc(
         "vehicle", "--link", f"serial:{device}:{BAUD}", "--rate-hz", "100", "--exit-when-landed",
-        *extra,
+        "--mocap", "internal", *extra,
     )  # fmt: skip
 
 

@@ -54,7 +54,7 @@ def _preflight(
     main, ground = free_udp_port(), free_udp_port()
     veh = Proc(
         "vehicle", "--link", f"udpout:127.0.0.1:{main}", "--gcs-link", f"udpout:127.0.0.1:{ground}",
-        *vehicle_args,
+        "--mocap", "internal", *vehicle_args,
     )  # fmt: skip
     try:
         veh.wait_event("started", 30)
@@ -181,7 +181,9 @@ def test_a_lockstep_step_is_the_next_odometry_sample_at_the_requested_rate(tmp_p
             tmp_path,
             ["--task", "nt03", "--rate-hz", "100", "--duration-s", "6", "--odometry-timeout-s", "5",
              "--spin-wait-ms", "2", "--prestream-s", "0.3"],
-            ["--lockstep", "--rate-hz", str(vehicle_hz), "--exit-when-landed"],
+            # on ground truth: an estimator at 200 Hz integrates its IMU (and draws its noise)
+            # twice as often as one at 100 Hz, which is another flight
+            ["--lockstep", "--rate-hz", str(vehicle_hz), "--exit-when-landed", "--odometry", "truth"],
             f"v{vehicle_hz}",
         )  # fmt: skip
         assert rc == 0, "".join(off.err)[-1000:]

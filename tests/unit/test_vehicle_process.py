@@ -16,6 +16,9 @@ from mavlink_bridge.vehicle import SimulatedVehicle, VehicleConfig
 
 
 def _vehicle(hr01, **kw):
+    """A vehicle on ground truth (these tests are about its state machine; the estimator's
+    rules have tests of their own below) unless ``odometry`` says otherwise."""
+    kw.setdefault("odometry", "truth")
     v = SimulatedVehicle(VehicleConfig(link=f"udpout:127.0.0.1:{free_udp_port()}", **kw), hr01)
     v.ep.open()
     return v
@@ -135,9 +138,85 @@ def test_the_link_port_can_come_from_stdin(hr01, monkeypatch):
     finally:
         for link in veh.links:
             link.ep.close()
+    mocap = free_udp_port()
+    monkeypatch.setattr("sys.stdin", io.StringIO(f"{port} {mocap}\n"))
+    veh = SimulatedVehicle(
+        VehicleConfig(
+            link="udpout:127.0.0.1:9", link_port_from_stdin=True, mocap="udpout:127.0.0.1:9"
+        ),
+        hr01,
+    )
+    try:  # a second number: the motion capture's port
+        assert veh.ep.spec.port == port and veh.mocap_ep.spec.port == mocap
+    finally:
+        for link in veh.links:
+            link.ep.close()
     monkeypatch.setattr("sys.stdin", io.StringIO("not a port\n"))
     with pytest.raises(ValueError, match="expected a port on stdin, got 'not a port'"):
         SimulatedVehicle(VehicleConfig(link="udpout:127.0.0.1:9", link_port_from_stdin=True), hr01)
     monkeypatch.setattr("sys.stdin", io.StringIO(""))  # the orchestrator died first: EOF
     with pytest.raises(ValueError, match="expected a port on stdin, got ''"):
         SimulatedVehicle(VehicleConfig(link="udpout:127.0.0.1:9", link_port_from_stdin=True), hr01)
+
+
+def _vision(v, t_us=None):
+    """External vision of the vehicle's true pose, as the stack forwards it (LOCAL_FRD)."""
+    t = int(round(v.sim.t_s * 1e6)) if t_us is None else t_us
+    return _from(codec.encode_vision(v.sim.state, t))
+
+
+def test_without_external_vision_px4_has_no_position_and_refuses_to_arm(hr01):
+    """The estimate (the default): no vision, no local position, and arming in Hold is
+    refused with v1.14's words; vision forwarded at 100 Hz validates it and arming passes."""
+    v = _vehicle(hr01, odometry="estimate")
+    sent = []
+    v.ep.send = lambda msg: sent.append(msg) or True
+    try:
+        for _ in range(20):
+            v.tick()
+        assert not v.estimate.xy_valid
+        v.handle(_from(codec.arm_command(True)), 0.0)
+        assert not v.armed
+        texts = [m.text for m in sent if m.get_type() == "STATUSTEXT"]
+        assert "Preflight Fail: No valid local position estimate" in texts
+        for _ in range(30):
+            v.handle(_vision(v), 0.0)
+            v.tick()
+        assert v.estimate.xy_valid and v.estimate.z_valid and v.estimate.eph_m < 0.05
+        v.handle(_from(codec.arm_command(True)), 0.0)
+        assert v.armed
+    finally:
+        v.ep.close()
+
+
+def test_losing_vision_in_hold_dead_reckons_then_descends_without_a_position(hr01):
+    """Hold on vision; the vision stops: EKF2_NOAID_TOUT later the local position is invalid
+    and the failsafe is Descend (AUTO.LAND, no position held), which lands and disarms."""
+    from dynamics.state import State
+
+    v = _vehicle(hr01, odometry="estimate")
+    v.params.set("EKF2_NOAID_TOUT", 1_000_000)  # 1 s, to keep the test short
+    try:
+        v.sim.reset(State.at_rest(np.array([0.0, 0.0, 1.5]), np.array([1.0, 0, 0, 0])))
+        for _ in range(8):  # vision fusion starts (it falls a few cm meanwhile)
+            v.handle(_vision(v), 0.0)
+            v.tick()
+        v.handle(_from(codec.arm_command(True)), 0.0)
+        assert v.armed and v.commander.mode.px4_name == "AUTO.LOITER"
+        z_hold = float(v.commander.setpoint.p_W[2])
+        for _ in range(300):  # 3 s of Hold on vision
+            v.handle(_vision(v), 0.0)
+            v.tick()
+        assert abs(v.sim.state.p_W[2] - z_hold) < 0.1 and v.commander.mode.px4_name == "AUTO.LOITER"
+        for _ in range(80):  # 0.8 s without: still valid (dead reckoning), still holding
+            v.tick()
+        assert v.estimate.xy_valid and v.commander.mode.px4_name == "AUTO.LOITER"
+        for _ in range(3000):
+            v.tick()
+            if not v.armed:
+                break
+        assert v.commander.blind or not v.armed
+        assert v.sim.touchdown_speed_m_s is not None and v.sim.touchdown_speed_m_s < 1.0
+        assert not v.armed
+    finally:
+        v.ep.close()
