@@ -172,7 +172,7 @@ def decode_vision(msg: Any) -> Vision:
         if not np.all(np.isfinite(p)):
             raise CodecError("VISION_POSITION_ESTIMATE has a non-finite position")
         rpy = np.array([msg.roll, msg.pitch, msg.yaw], dtype=float)
-        q = quat_from_euler_zyx(rpy) if np.all(np.isfinite(rpy)) else None
+        q: Vec | None = quat_from_euler_zyx(rpy) if np.all(np.isfinite(rpy)) else None
         c = msg.covariance
         var = (
             np.array([c[0], c[6], c[11]], dtype=float)
@@ -181,18 +181,20 @@ def decode_vision(msg: Any) -> Vision:
         )
         return Vision(int(msg.usec), p, q, var)
     if msg.frame_id not in VISION_FRAMES:
-        raise CodecError(f"vision ODOMETRY frame_id {msg.frame_id} is neither LOCAL_FRD nor LOCAL_NED")
+        raise CodecError(
+            f"vision ODOMETRY frame_id {msg.frame_id} is neither LOCAL_FRD nor LOCAL_NED"
+        )
     p = np.array([msg.x, msg.y, msg.z], dtype=float)
     if not np.all(np.isfinite(p)):
         raise CodecError("vision ODOMETRY has a non-finite position")
-    q = np.array(msg.q, dtype=float)
-    n = float(np.linalg.norm(q)) if np.all(np.isfinite(q)) else 0.0
-    var = pose_variance(msg)
+    qa = np.array(msg.q, dtype=float)
+    n = float(np.linalg.norm(qa)) if np.all(np.isfinite(qa)) else 0.0
+    pose_var = pose_variance(msg)
     return Vision(
         int(msg.time_usec),
         p,
-        q / n if abs(n - 1.0) < 1e-2 else None,
-        var[:3] if var is not None else np.full(3, math.nan),
+        qa / n if abs(n - 1.0) < 1e-2 else None,
+        pose_var[:3] if pose_var is not None else np.full(3, math.nan),
     )
 
 

@@ -49,7 +49,9 @@ class MocapConfig:
         if not (1.0 <= self.rate_hz <= 1000.0):
             raise ValueError(f"motion-capture rate must be in [1, 1000] Hz, got {self.rate_hz!r}")
         if not (0.0 <= self.latency_ms <= 500.0):
-            raise ValueError(f"motion-capture latency must be in [0, 500] ms, got {self.latency_ms!r}")
+            raise ValueError(
+                f"motion-capture latency must be in [0, 500] ms, got {self.latency_ms!r}"
+            )
 
 
 class MotionCapture:

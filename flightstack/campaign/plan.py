@@ -196,28 +196,38 @@ def thesis_groups() -> tuple[Group, ...]:
         Row(c.upper(), c.upper(), RunConfig(controller=c, task="nt02", noise=True))
         for c in ("hc", "fc")
     )
-    physics = tuple(
-        Row(
-            c.upper(),
-            f"{c.upper()} (ground truth)",
-            physics_nt03(c),
-            mavlink=True,
+    physics = (
+        tuple(
+            Row(
+                c.upper(),
+                f"{c.upper()} (ground truth)",
+                physics_nt03(c),
+                mavlink=True,
+            )
+            for c in ("hc", "fc")
         )
-        for c in ("hc", "fc")
-    ) + (
-        # the same flight as the real vehicle flies it: ODOMETRY from PX4's estimator stand-in
-        # on the simulated IMU and the motion capture the stack forwards
-        Row("HC_EST", "HC (PX4's estimate)", physics_nt03("hc"), mavlink=True, odometry="estimate"),
-    ) + tuple(
-        # beside the per-motor path, the same flight through PX4's own offboard interface
-        # (SET_ATTITUDE_TARGET, the vehicle's emulation of PX4's inner loop): SPEC §13
-        Row(
-            f"{c.upper()}_PX4",
-            f"{c.upper()} via PX4 attitude (ground truth)",
-            dataclasses.replace(physics_nt03(c), setpoint="attitude"),
-            mavlink=True,
+        + (
+            # the same flight as the real vehicle flies it: ODOMETRY from PX4's estimator stand-in
+            # on the simulated IMU and the motion capture the stack forwards
+            Row(
+                "HC_EST",
+                "HC (PX4's estimate)",
+                physics_nt03("hc"),
+                mavlink=True,
+                odometry="estimate",
+            ),
         )
-        for c in ("hc", "fc")
+        + tuple(
+            # beside the per-motor path, the same flight through PX4's own offboard interface
+            # (SET_ATTITUDE_TARGET, the vehicle's emulation of PX4's inner loop): SPEC §13
+            Row(
+                f"{c.upper()}_PX4",
+                f"{c.upper()} via PX4 attitude (ground truth)",
+                dataclasses.replace(physics_nt03(c), setpoint="attitude"),
+                mavlink=True,
+            )
+            for c in ("hc", "fc")
+        )
     )
     return (
         Group("Original vs improved HC (NT01, ideal)", "4.3", "4.4", rows_43),

@@ -39,6 +39,7 @@ from mavlink_bridge import codec
 from mavlink_bridge.clock import GcWatch
 from mavlink_bridge.link import MavEndpoint, load_signing_key
 from mavlink_bridge.px4.modes import FlightMode, mode_name, split_custom_mode
+from mavlink_bridge.px4.preflight import MAX_EPH_M
 from mavlink_bridge.px4.streams import measured_rate_hz
 
 MAX_ODOMETRY_STEP_US = 1_000_000  # a later sample more than 1 s ahead is refused
@@ -50,10 +51,6 @@ EXIT_REFUSED = 5
 EXIT_MODE_LOST = 6
 EXIT_RATE = 7
 EXIT_POSITION = 8
-# the largest horizontal position uncertainty (ODOMETRY's pose covariance, PX4's eph) the stack
-# flies on with --state px4: PX4's own limit (COM_POS_FS_EPH, 5 m) is for outdoor flight; a lab
-# flight that needs centimetres stops well before it
-MAX_EPH_M = 1.0
 # motion capture older than this (vehicle time, against PX4's ODOMETRY) is lost: twice
 # EV_MAX_INTERVAL, the gap after which EKF2 no longer starts vision fusion
 MOCAP_TIMEOUT_US = 400_000
@@ -63,6 +60,10 @@ REFUSAL_FIXES = {
     "Preflight Fail: No manual control input": "set COM_RC_IN_MODE to 4 (no RC transmitter)",
     "Preflight Fail: No connection to the ground control station": (
         "set NAV_DLL_ACT to 0, or connect a ground station"
+    ),
+    "Preflight Fail: No valid local position estimate": (
+        "forward motion capture (--mocap LINK) and let EKF2 fuse it: EKF2_EV_CTRL = 11, "
+        "EKF2_HGT_REF = 3"
     ),
 }
 
@@ -742,7 +743,9 @@ class OffboardSession:
         eph = self._px4_eph(msg)
         self.px4_eph_m = eph
         m = self.mocap_last
-        if self.mocap_ep is not None and (m is None or odo.time_usec - m.time_usec > MOCAP_TIMEOUT_US):
+        if self.mocap_ep is not None and (
+            m is None or odo.time_usec - m.time_usec > MOCAP_TIMEOUT_US
+        ):
             if self.cfg.state == "mocap":
                 raise OffboardError(
                     f"motion capture lost: no pose for more than {MOCAP_TIMEOUT_US / 1e6:g} s of "

@@ -9,6 +9,7 @@ health bit) and the vehicle's STATUSTEXT.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -34,6 +35,8 @@ class Readings:
     values: dict[str, float] = field(default_factory=dict)
     param_count: int = 0
     odometry_hz: float | None = None
+    eph_m: float | None = None  # the estimator's horizontal uncertainty (ODOMETRY covariance)
+    eph_known: bool = False  # an ODOMETRY came (eph_m None then: it gives no covariance)
     interval_ack: int | None = None
     prearm_ok: bool | None = None
     statustext: list[str] = field(default_factory=list)
@@ -78,8 +81,12 @@ class PreflightSession:
                 text = self._texts.add(m)
                 if text is not None:
                     self.r.statustext.append(text)
-            elif kind == "ODOMETRY" and self._measuring:
-                self._odo_usec.append(int(m.time_usec))
+            elif kind == "ODOMETRY":
+                var = codec.pose_variance(m)
+                self.r.eph_known = True
+                self.r.eph_m = None if var is None else math.sqrt(max(0.0, var[0] + var[1]))
+                if self._measuring:
+                    self._odo_usec.append(int(m.time_usec))
             elif kind == "COMMAND_ACK" and m.command == mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL:
                 self.r.interval_ack = int(m.result)
         return msgs

@@ -209,16 +209,36 @@ class _Nav:
         self.t_us, self.p, self.v, self.q, self.P, self.att_var = t_us, p, v, q, P, att_var
 
     def copy(self) -> _Nav:
-        return _Nav(self.t_us, self.p.copy(), self.v.copy(), self.q.copy(), self.P.copy(), self.att_var)
+        return _Nav(
+            self.t_us, self.p.copy(), self.v.copy(), self.q.copy(), self.P.copy(), self.att_var
+        )
 
-    def predict(self, imu: ImuSample, acc_noise: float, gyr_noise: float) -> None:
+    def predict(self, imu: ImuSample, acc_noise: float, gyr_noise: float, cov: bool = True) -> None:
+        """One IMU sample (scalar arithmetic: this runs a few times per vehicle tick);
+        ``cov`` False: the state only (the output predictor's pass)."""
         dt = imu.dt_s
-        q_new = quat_mul(self.q, _quat_exp(imu.delta_angle))
-        q_mid = quat_mul(self.q, _quat_exp(0.5 * imu.delta_angle))
-        dv = quat_to_rot(q_mid) @ imu.delta_velocity + G_NED * dt
-        self.p = self.p + (self.v + 0.5 * dv) * dt
-        self.v = self.v + dv
-        self.q = q_new / float(np.linalg.norm(q_new))
+        ax, ay, az = imu.delta_angle.tolist()
+        w, x, y, z = self.q.tolist()
+        # the attitude at the sample's middle (half the delta angle) and at its end
+        q0 = (w, x, y, z)
+        mw, mx, my, mz = _qmul(q0, _qexp(0.5 * ax, 0.5 * ay, 0.5 * az))
+        nw, nx, ny, nz = _qmul(q0, _qexp(ax, ay, az))
+        n = math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+        self.q = np.array([nw / n, nx / n, ny / n, nz / n])
+        # the delta velocity rotated to NED at the middle attitude, gravity added
+        vx, vy, vz = imu.delta_velocity.tolist()
+        dvx, dvy, dvz = _rotate(mw, mx, my, mz, vx, vy, vz)
+        dvz += 9.80665 * dt
+        p, v = self.p, self.v
+        p0, p1, p2 = p.tolist()
+        v0, v1, v2 = v.tolist()
+        self.p = np.array(
+            [p0 + (v0 + 0.5 * dvx) * dt, p1 + (v1 + 0.5 * dvy) * dt, p2 + (v2 + 0.5 * dvz) * dt]
+        )
+        self.v = np.array([v0 + dvx, v1 + dvy, v2 + dvz])
+        self.t_us = imu.t_us
+        if not cov:
+            return
         # per axis [p, v]: F = [[1, dt], [0, 1]], the velocity noise (acc_noise dt)^2 entering
         # through G = [dt/2, 1]
         P = self.P  # shape (3, 2, 2)
@@ -229,7 +249,43 @@ class _Nav:
         n11 = p11 + qv
         P[:, 0, 0], P[:, 0, 1], P[:, 1, 0], P[:, 1, 1] = n00, n01, n01, n11
         self.att_var += (gyr_noise * dt) ** 2
-        self.t_us = imu.t_us
+
+
+Quat = tuple[float, float, float, float]
+
+
+def _qexp(x: float, y: float, z: float) -> Quat:
+    """The unit quaternion of the rotation vector (x, y, z)."""
+    a = math.sqrt(x * x + y * y + z * z)
+    if a < 1e-12:
+        return (1.0, 0.5 * x, 0.5 * y, 0.5 * z)
+    s = math.sin(0.5 * a) / a
+    return (math.cos(0.5 * a), x * s, y * s, z * s)
+
+
+def _qmul(p: Quat, q: Quat) -> Quat:
+    """The Hamilton product ``p * q``."""
+    pw, px, py, pz = p
+    qw, qx, qy, qz = q
+    return (
+        pw * qw - px * qx - py * qy - pz * qz,
+        pw * qx + px * qw + py * qz - pz * qy,
+        pw * qy - px * qz + py * qw + pz * qx,
+        pw * qz + px * qy - py * qx + pz * qw,
+    )
+
+
+def _rotate(
+    w: float, x: float, y: float, z: float, vx: float, vy: float, vz: float
+) -> tuple[float, float, float]:
+    """The vector (vx, vy, vz) rotated by the unit quaternion (w, x, y, z)."""
+    xx, yy, zz = x * x, y * y, z * z
+    xy, xz, yz, wx, wy, wz = x * y, x * z, y * z, w * x, w * y, w * z
+    return (
+        (1 - 2 * (yy + zz)) * vx + 2 * (xy - wz) * vy + 2 * (xz + wy) * vz,
+        2 * (xy + wz) * vx + (1 - 2 * (xx + zz)) * vy + 2 * (yz - wx) * vz,
+        2 * (xz - wy) * vx + 2 * (yz + wx) * vy + (1 - 2 * (xx + yy)) * vz,
+    )
 
 
 class Estimator:
@@ -399,7 +455,7 @@ class Estimator:
         out = nav.copy()
         p = self.params
         for s in self._imu:  # the output predictor: the buffered samples again
-            out.predict(s, p.acc_noise_m_s2, p.gyr_noise_rad_s)
+            out.predict(s, p.acc_noise_m_s2, p.gyr_noise_rad_s, cov=False)
         imu = self._last_imu
         w = imu.delta_angle / imu.dt_s if imu.dt_s > 0 else np.zeros(3)
         p_var = out.P[:, 0, 0].copy()
@@ -447,7 +503,12 @@ def _tilt_from_accel(imu: ImuSample) -> Vec:
     d = f / n  # the NED down axis seen in the body frame
     roll = math.atan2(d[1], d[2])
     pitch = -math.asin(max(-1.0, min(1.0, d[0])))
-    cr, sr, cp, sp = math.cos(roll / 2), math.sin(roll / 2), math.cos(pitch / 2), math.sin(pitch / 2)
+    cr, sr, cp, sp = (
+        math.cos(roll / 2),
+        math.sin(roll / 2),
+        math.cos(pitch / 2),
+        math.sin(pitch / 2),
+    )
     return np.array([cr * cp, sr * cp, cr * sp, -sr * sp])
 
 

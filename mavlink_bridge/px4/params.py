@@ -232,7 +232,9 @@ def imu_integ_rate_for(rate_hz: float) -> int:
 MOCAP_LATENCY_MS = 10.0  # the lab's motion capture (and the simulated one's default)
 
 
-def lab_params(rate_hz: float, n_rotors: int, mocap_latency_ms: float = MOCAP_LATENCY_MS) -> list[Param]:
+def lab_params(
+    rate_hz: float, n_rotors: int, mocap_latency_ms: float = MOCAP_LATENCY_MS
+) -> list[Param]:
     """What a no-RC, motion-capture lab flight with a companion on TELEM2 needs (SPEC §15):
     each value is the one ``px4-params`` writes, each ``doc`` the reason written beside it;
     :data:`PX4_V1_14_DEFAULTS` holds PX4's stock values of the same parameters."""

@@ -14,6 +14,10 @@ from mavlink_bridge.px4 import streams as px4_streams
 from mavlink_bridge.px4.params import PWM_MOTOR_1, TELEM2, imu_integ_rate_for
 
 GEOMETRY_REL = 1e-4  # float32 on the wire, 6 significant digits in a QGroundControl file
+# the largest horizontal position uncertainty (ODOMETRY's pose covariance, PX4's eph) the stack
+# flies on with --state px4 (flightstack.runtime.offboard): PX4's own limit (COM_POS_FS_EPH,
+# 5 m) is for outdoor flight; a lab flight that needs centimetres stops well before it
+MAX_EPH_M = 1.0
 
 
 @dataclass(frozen=True)
@@ -66,6 +70,7 @@ def checklist(
     baud: int | None = None,
     signing_asked: bool = False,
     signed: bool | None = None,
+    eph_m: float | None = math.nan,
 ) -> list[Check]:
     """Every line of the checklist (see the module docstring)."""
     out: list[Check] = []
@@ -187,6 +192,18 @@ def checklist(
         ))  # fmt: skip
     else:
         out.append(Check("external vision", None, "no EKF2_* parameters reported"))
+    # eph_m: NaN no ODOMETRY seen; None an ODOMETRY without covariance (a truth-fed simulation)
+    if eph_m is None:
+        out.append(Check("local position", None, "ODOMETRY gives no covariance (ground truth?)"))
+    elif math.isnan(eph_m):
+        out.append(Check("local position", False, "no ODOMETRY arrived", "see the lines above"))
+    else:
+        out.append(Check(
+            "local position", eph_m <= MAX_EPH_M,
+            f"the estimator's horizontal uncertainty is {eph_m:.3f} m (ODOMETRY covariance)",
+            "forward motion capture (`flightstack offboard --mocap LINK`) with the external "
+            "vision line above right; EKF2_EV_DELAY = the capture-to-companion lag",
+        ))  # fmt: skip
     if prearm_ok is None:
         out.append(Check("arming", False, "no SYS_STATUS arrived", "see the lines above"))
     else:

@@ -240,8 +240,16 @@ def main() -> int:
     work = Path(sys.argv[1])
     loopback_up()
     veh = subprocess.Popen(
-        [sys.executable, "-m", "flightstack", "vehicle", "--link", "udpout:127.0.0.1:14540",
-         "--mocap", "internal"],  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "flightstack",
+            "vehicle",
+            "--link",
+            "udpout:127.0.0.1:14540",
+            "--mocap",
+            "internal",
+        ],  # fmt: skip
         stdout=(work / "mavsdk_vehicle.log").open("w"),
         stderr=subprocess.STDOUT,
     )

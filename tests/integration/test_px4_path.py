@@ -17,8 +17,13 @@ def _attitude_flight(tmp_path, controller: str, name: str, vehicle=(), stack=())
     off, veh = fly(
         tmp_path,
         ["--controller", controller, "--task", "nt03", "--setpoint", "attitude", *stack],
-        ["--lockstep", "--exit-when-landed", "--tlog", str(tmp_path / f"{name}-vehicle.tlog"),
-         *vehicle],  # fmt: skip
+        [
+            "--lockstep",
+            "--exit-when-landed",
+            "--tlog",
+            str(tmp_path / f"{name}-vehicle.tlog"),
+            *vehicle,
+        ],  # fmt: skip
         name,
     )
     try:
