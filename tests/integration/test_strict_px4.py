@@ -90,6 +90,8 @@ def test_preflight_accepts_the_generated_file_and_lists_every_fix_for_stock_valu
         ("estimator rate", "IMU_INTEG_RATE = 250"),
         ("ODOMETRY rate", "IMU_INTEG_RATE"),
         ("motor outputs", "PWM_MAIN_FUNC1 = 101"),
+        ("external vision", "EKF2_EV_CTRL = 11"),
+        ("local position", "--mocap"),
         ("arming", ""),
     ):
         assert name in failed and param in failed[name]["fix"], (name, failed.get(name))
@@ -109,6 +111,8 @@ def test_preflight_accepts_the_generated_file_and_lists_every_fix_for_stock_valu
         ("PWM_MAIN_FUNC3", 0, "motor outputs", [], 100),
         ("SER_TEL2_BAUD", 57600, "link", ["--baud", "921600"], 100),
         ("MAV_1_CONFIG", 0, "link", [], 100),
+        ("EKF2_EV_CTRL", 0, "local position", [], 100),
+        ("EKF2_HGT_REF", 1, "external vision", [], 100),
     ],
 )
 def test_one_wrong_value_fails_the_line_that_names_it(
@@ -158,6 +162,42 @@ def test_the_stack_refuses_with_px4_s_reasons_and_the_fix(params_file, tmp_path)
     # stock PX4: nothing on TELEM 2
     rc, err = _stack_against(["--params", "px4-defaults"], tmp_path / "c")
     assert rc == 4 and "no HEARTBEAT" in err, err
+    # no motion capture at all: PX4 has no local position, and the stack says what gives one
+    rc, err = _stack_against(["--mocap", "none"], tmp_path / "d")
+    assert rc == 8 and "PX4 has no local position" in err and "--mocap" in err, err
+    # motion capture forwarded, but EKF2 told not to fuse it
+    bad = _changed(params_file, tmp_path / "ev.params", EKF2_EV_CTRL=0)
+    rc, err = _stack_against(["--params", str(bad)], tmp_path / "e")
+    assert rc == 8 and "EKF2_EV_CTRL must include bits 0 and 1" in err, err
+
+
+@pytest.mark.parametrize(("state", "code"), [("mocap", 3), ("px4", 8)])
+def test_losing_the_motion_capture_in_flight_lands_as_px4_does(tmp_path, state, code):
+    """The motion capture goes blind 8 s into NT03.  On --state mocap the stack stops at once
+    (exit 3); on --state px4 it flies on PX4's dead reckoning until PX4's uncertainty passes
+    1 m (exit 8).  Then PX4: the offboard-loss failsafe lands it, and once EKF2_NOAID_TOUT
+    has passed without vision the local position is invalid and the landing goes on as
+    Descend (no position held); it touches down gently and disarms."""
+    off, veh, rc = fly_to_end(
+        tmp_path,
+        ["--task", "nt03", "--duration-s", "30", "--state", state, "--odometry-timeout-s", "5",
+         "--spin-wait-ms", "2", "--prestream-s", "0.3"],
+        ["--lockstep", "--exit-when-landed", "--mocap-stop-s", "8", "--max-sim-s", "120"],
+        state,
+    )  # fmt: skip
+    err = "".join(off.err)
+    assert rc == code, err[-1500:]
+    assert ("motion capture lost" if state == "mocap" else "PX4 lost its local position") in err
+    events = veh.all_events()
+    kinds = [e["event"] for e in events]
+    assert "mocap_stopped" in kinds
+    touch = [e for e in events if e["event"] == "touchdown"]
+    assert touch and touch[0]["speed_m_s"] < 1.0, touch
+    assert any(e["event"] == "disarmed" and e.get("reason") == "landed" for e in events)
+    stopped = next(e["t_s"] for e in events if e["event"] == "mocap_stopped")
+    blind = [e for e in events if e["event"] == "failsafe" and e.get("action") == "Descend"]
+    if blind:  # still in the air EKF2_NOAID_TOUT after the vision stopped
+        assert blind[0]["t_s"] >= stopped + 4.9, (blind, stopped)
 
 
 def test_the_generated_file_flies_and_a_swapped_motor_output_crashes(params_file, tmp_path):
