@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from pathlib import Path
 
@@ -67,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
         checks = checklist(
             r.values, airframe, args.rate_hz,
             odometry_hz=r.odometry_hz, prearm_ok=r.prearm_ok, statustext=r.statustext,
-            eph_m=r.eph_m if r.eph_known else math.nan,
+            eph_m=r.eph_m,
             file_values=file_values, baud=spec.baud if spec.kind == "serial" else None,
             signing_asked=key is not None, signed=r.signed,
         )  # fmt: skip

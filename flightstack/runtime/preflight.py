@@ -36,7 +36,6 @@ class Readings:
     param_count: int = 0
     odometry_hz: float | None = None
     eph_m: float | None = None  # the estimator's horizontal uncertainty (ODOMETRY covariance)
-    eph_known: bool = False  # an ODOMETRY came (eph_m None then: it gives no covariance)
     interval_ack: int | None = None
     prearm_ok: bool | None = None
     statustext: list[str] = field(default_factory=list)
@@ -83,7 +82,6 @@ class PreflightSession:
                     self.r.statustext.append(text)
             elif kind == "ODOMETRY":
                 var = codec.pose_variance(m)
-                self.r.eph_known = True
                 self.r.eph_m = None if var is None else math.sqrt(max(0.0, var[0] + var[1]))
                 if self._measuring:
                     self._odo_usec.append(int(m.time_usec))

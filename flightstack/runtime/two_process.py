@@ -223,6 +223,18 @@ def _port_from(proc: Any, timeout_s: float = 30.0) -> tuple[int, int | None]:
 LOCKSTEP_ODOMETRY_TIMEOUT_S = 5.0
 LOCKSTEP_SPIN_WAIT_MS = 2.0
 LOCKSTEP_PRESTREAM_S = 0.3  # long enough to measure the ODOMETRY rate (30 samples at 100 Hz)
+_LOCKSTEP_STACK = (
+    # lockstep: vehicle time waits for the stack, so a wall-clock gap (a loaded machine not
+    # running the vehicle for a moment) is not stale odometry
+    "--odometry-timeout-s",
+    str(LOCKSTEP_ODOMETRY_TIMEOUT_S),
+    # the two processes take turns: poll for the next sample before blocking
+    "--spin-wait-ms",
+    str(LOCKSTEP_SPIN_WAIT_MS),
+    # the simulated vehicle, like PX4's commander, asks for one recent setpoint
+    "--prestream-s",
+    str(LOCKSTEP_PRESTREAM_S),
+)
 
 
 def mavlink_flight(
@@ -242,6 +254,7 @@ def mavlink_flight(
     odometry: str = "estimate",
     state: str = "px4",
     vehicle_args: Sequence[str] = (),
+    lockstep: bool = True,
 ) -> tuple[dict, list[dict], float]:
     """Fly ``task`` with the offboard stack and the lockstep vehicle as two processes.
 
@@ -258,7 +271,8 @@ def mavlink_flight(
     on the IMU and the forwarded motion capture; the motion-capture system then sends to the
     stack, which forwards it) or ``truth`` (ground truth, no motion capture: the thesis'
     Gazebo setting); ``state``: what the controller flies on (``px4`` or ``mocap``);
-    ``vehicle_args``: more options of ``flightstack vehicle``.
+    ``vehicle_args``: more options of ``flightstack vehicle``; ``lockstep`` False: the
+    vehicle runs on the wall clock (the stack with its real-time defaults).
 
     Returns the offboard's JSON result, the vehicle's events and the wall time.  The offboard
     listens on an ephemeral port of 127.0.0.1; logs go to ``out``.
@@ -298,16 +312,7 @@ def mavlink_flight(
             setpoint,
             "--actuator-protection",
             "on" if actuator_protection else "off",
-            # lockstep: vehicle time waits for the stack, so a wall-clock gap (a loaded machine
-            # not running the vehicle for a moment) is not stale odometry
-            "--odometry-timeout-s",
-            str(LOCKSTEP_ODOMETRY_TIMEOUT_S),
-            # the two processes take turns: poll for the next sample before blocking
-            "--spin-wait-ms",
-            str(LOCKSTEP_SPIN_WAIT_MS),
-            # the simulated vehicle, like PX4's commander, asks for one recent setpoint
-            "--prestream-s",
-            str(LOCKSTEP_PRESTREAM_S),
+            *(_LOCKSTEP_STACK if lockstep else ()),
             "--mocap",
             "udp:127.0.0.1:0" if odometry == "estimate" else "none",
             "--state",
@@ -328,7 +333,7 @@ def mavlink_flight(
                 "--link",
                 "udpout:127.0.0.1:14550",
                 "--link-port-from-stdin",
-                "--lockstep",
+                *(("--lockstep",) if lockstep else ()),
                 "--rate-hz",
                 str(rate_hz),
                 "--exit-when-landed",

@@ -70,7 +70,7 @@ def checklist(
     baud: int | None = None,
     signing_asked: bool = False,
     signed: bool | None = None,
-    eph_m: float | None = math.nan,
+    eph_m: float | None = None,
 ) -> list[Check]:
     """Every line of the checklist (see the module docstring)."""
     out: list[Check] = []
@@ -192,17 +192,16 @@ def checklist(
         ))  # fmt: skip
     else:
         out.append(Check("external vision", None, "no EKF2_* parameters reported"))
-    # eph_m: NaN no ODOMETRY seen; None an ODOMETRY without covariance (a truth-fed simulation)
+    # eph_m: the horizontal uncertainty ODOMETRY's covariance gave; None: none given (no
+    # ODOMETRY, which the rate line reports, or a truth-fed simulation's without covariance)
     if eph_m is None:
-        out.append(Check("local position", None, "ODOMETRY gives no covariance (ground truth?)"))
-    elif math.isnan(eph_m):
-        out.append(Check("local position", False, "no ODOMETRY arrived", "see the lines above"))
+        out.append(Check("local position", None, "no ODOMETRY covariance (ground truth?)"))
     else:
         out.append(Check(
             "local position", eph_m <= MAX_EPH_M,
             f"the estimator's horizontal uncertainty is {eph_m:.3f} m (ODOMETRY covariance)",
-            "forward motion capture (`flightstack offboard --mocap LINK`) with the external "
-            "vision line above right; EKF2_EV_DELAY = the capture-to-companion lag",
+            "forward motion capture (`flightstack offboard --mocap LINK`) and let EKF2 fuse it: "
+            "EKF2_EV_CTRL = 11, EKF2_HGT_REF = 3, EKF2_EV_DELAY = the capture-to-companion lag",
         ))  # fmt: skip
     if prearm_ok is None:
         out.append(Check("arming", False, "no SYS_STATUS arrived", "see the lines above"))

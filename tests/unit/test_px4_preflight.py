@@ -21,10 +21,28 @@ def _table(hr01):
 def test_the_generated_values_pass_every_line(hr01):
     t = _table(hr01)
     checks = checklist(
-        t.values(), dict(airframe_values(hr01)), 250, odometry_hz=250.0, prearm_ok=True
-    )
+        t.values(), dict(airframe_values(hr01)), 250, odometry_hz=250.0, prearm_ok=True,
+        eph_m=0.004,
+    )  # fmt: skip
     assert [c.name for c in checks if c.ok is False] == []
-    assert {c.name for c in checks if c.ok is None} == {"external vision"}  # no EKF2_* here
+    assert {c.name for c in checks if c.ok is None} == set()
+    # a truth-fed vehicle gives no covariance: the local-position line cannot judge (n/a)
+    checks = checklist(t.values(), dict(airframe_values(hr01)), 250, odometry_hz=250.0,
+                       prearm_ok=True)  # fmt: skip
+    assert {c.name for c in checks if c.ok is None} == {"local position"}
+
+
+def test_no_local_position_and_vision_not_fused_name_their_fixes(hr01):
+    t = _table(hr01)
+    t.set("EKF2_EV_CTRL", 8)  # yaw only
+    checks = {c.name: c for c in checklist(t.values(), dict(airframe_values(hr01)), 100,
+                                           odometry_hz=100.0, prearm_ok=False, eph_m=14.14)}  # fmt: skip
+    assert (
+        checks["external vision"].ok is False
+        and "EKF2_EV_CTRL = 11" in checks["external vision"].fix
+    )
+    assert checks["local position"].ok is False and "--mocap" in checks["local position"].fix
+    assert "14.140 m" in checks["local position"].text
 
 
 def test_stock_values_fail_with_each_fix_named(hr01):
