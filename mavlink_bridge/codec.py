@@ -137,6 +137,16 @@ class Vision:
 
 
 VISION_FRAMES = (mavlink2.MAV_FRAME_LOCAL_FRD, mavlink2.MAV_FRAME_LOCAL_NED)
+# PX4's user guide asks for external vision at 30-50 Hz; each ODOMETRY is ~244 bytes on the wire
+# (12 kB/s at 50 Hz, 13 % of a 921600-baud UART), so a companion forwards no faster than this
+VISION_HZ = 50.0
+
+
+def vision_due(capture_us: int, last_us: int | None, hz: float = VISION_HZ) -> bool:
+    """Whether a pose captured at ``capture_us`` is forwarded, the last one forwarded having
+    been captured at ``last_us``: one per 1/``hz`` of capture time (1 ms of slack for the
+    samples' grid), decided on the capture times alone so a lockstep run repeats."""
+    return last_us is None or capture_us - last_us >= 1e6 / hz - 1000
 
 
 def encode_vision(state: State, time_usec: int) -> mavlink2.MAVLink_odometry_message:

@@ -42,7 +42,6 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from dynamics.frames import (
     enu_to_ned,
-    flu_to_frd,
     frd_to_flu,
     ned_to_enu,
     q_enu_flu_to_ned_frd,
@@ -59,36 +58,25 @@ from mavlink_bridge import codec
 from mavlink_bridge.clock import GcWatch
 from mavlink_bridge.link import LinkError, MavEndpoint, load_signing_key, parse_link, wait_any
 from mavlink_bridge.mocap import MOCAP_COMPONENT, MOCAP_SYSTEM, MocapConfig, MotionCapture
+from mavlink_bridge.px4 import mavlink_receiver as rx
 from mavlink_bridge.px4 import streams as px4_streams
 from mavlink_bridge.px4 import telemetry as tm
 from mavlink_bridge.px4.airframe import airframe_values, mav_type
 from mavlink_bridge.px4.commander import COMMANDER_COMMANDS, Commander
+from mavlink_bridge.px4.control_chain import ControlChain, OffboardSetpoint
 from mavlink_bridge.px4.estimator import Estimate, Estimator, EstimatorParams, Imu, ImuNoise
-from mavlink_bridge.px4.inner_loop import InnerLoop, hover_thrust, tuned_gains
-from mavlink_bridge.px4.mc_pos_control import PositionControl, Setpoint, yaw_of
+from mavlink_bridge.px4.inner_loop import hover_thrust, tuned_gains
+from mavlink_bridge.px4.mc_pos_control import Setpoint, yaw_of
 from mavlink_bridge.px4.modes import FlightMode
 from mavlink_bridge.px4.param_files import apply_param_file, read_param_file
 from mavlink_bridge.px4.params import (
     OBL_ACTIONS,
-    PWM_MOTOR_1,
     PX4_PARAMS_RATE_HZ,
-    ParamError,
-    inner_loop_gains,
     load_px4_defaults,
-    position_gains,
     vehicle_params,
 )
 
 m2 = mavlink2
-# Commands that only ask for information: answered even from outside --allow-systems.
-INFO_COMMANDS = frozenset(
-    {
-        m2.MAV_CMD_REQUEST_MESSAGE,
-        m2.MAV_CMD_GET_HOME_POSITION,
-        m2.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
-        m2.MAV_CMD_GET_MESSAGE_INTERVAL,
-    }
-)
 PARAMS_PER_TICK = 8  # PARAM_VALUE answers to a list request, paced per loop turn
 PX4_DEFAULTS = "px4-defaults"  # --params: PX4 v1.14's stock values instead of a file
 MOCAP_INTERNAL = "internal"  # --mocap: the motion capture fed to the estimator directly
@@ -270,20 +258,18 @@ class SimulatedVehicle:
         if config.loss_action is not None:
             self.params.set("COM_OBL_RC_ACT", LOSS_ACTIONS[config.loss_action])
         self.params.on_change = self._param_changed
-        self.pos_ctrl = self._position_control()
-        self.inner = self._inner_loop()
-        self._v_prev_ned = np.zeros(3)  # for the measured acceleration (the D term)
-        self.pos_ctrl_idle = True  # its integrals start from zero when it takes over
-        self.sp_kind = "motors"  # what drives the rotors in OFFBOARD: motors, attitude, position
+        # PX4's modules after the estimator (position controller, inner loop, allocator,
+        # outputs) and the offboard setpoint topic they read
+        self.chain = ControlChain(
+            self.params, self.airframe, self.vehicle.max_speed_hz, config.physics_hz, config.rate_hz
+        )
+        self.osp = OffboardSetpoint(self.vehicle.n_rotors)
         self.answering = False  # setpoints answer our samples one by one (the stack does)
         self._offboard_from_usec = 0
-        self.position_sp: Setpoint | None = None
         self._setpoint_wall: deque[float] = deque(maxlen=2)  # the last two setpoint arrivals
         self._gcs_seen = -math.inf  # wall time of a ground station's last HEARTBEAT
         self._reported_fails: list[str] = []  # the failing arming checks last reported
         self._report_again = 0.0
-        self._inner_i = 0
-        self._u_inner = np.zeros(self.vehicle.n_rotors)
         self.commander = Commander(
             self.params, home_z_m=float(start.p_W[2]), home_alt_amsl_m=config.home[2]
         )
@@ -308,17 +294,16 @@ class SimulatedVehicle:
         )
         self.mocap_ep: MavEndpoint | None = None
         self._wire_mav: Any = None
+        self._forwarded_us: int | None = None  # --mocap internal: the last pose forwarded
         self.geo = tm.Geodetic(config.home, start.p_W)
         self.uid = zlib.crc32(self.vehicle.source.encode()) if self.vehicle.source else 1
         self.encoder = tm.Encoder(self.vehicle, self.geo, uid=self.uid)
         self.battery = tm.Battery()
-        self.u_cmd = np.zeros(self.vehicle.n_rotors)
         self.u_applied = np.zeros(self.vehicle.n_rotors)
         # called after every control period with (t_s, state, u applied): a live view's hook
         self.observer: Callable[[float, State, np.ndarray], None] | None = None
         self.last_command_wall: float | None = None
         self.got_command = False
-        self.commanding = False
         self.load = 0.0
         self.stats: dict[str, Any] = {
             "missed_cycles": 0,  # the stack had at least half a period and did not answer
@@ -391,7 +376,6 @@ class SimulatedVehicle:
         self._reply_to: _Link = self.links[0]
         self.silent_because = self._companion_link_problem()
         self.links[0].enabled = self.silent_because is None
-        self._outputs = self._output_map()
 
     # --- state seen from outside ----------------------------------------------------------
 
@@ -412,34 +396,13 @@ class SimulatedVehicle:
         """True while an armed vehicle flies itself (land, hold, take-off, failsafe)."""
         return self.armed and not self.offboard
 
-    def _position_control(self) -> PositionControl:
-        return PositionControl(position_gains(self.params))
-
-    def _inner_loop(self) -> InnerLoop:
-        if self.cfg.physics_hz % self.params["IMU_GYRO_RATEMAX"]:
-            raise ValueError(
-                f"IMU_GYRO_RATEMAX ({self.params['IMU_GYRO_RATEMAX']:g} Hz) must divide the "
-                f"physics rate ({self.cfg.physics_hz:g} Hz)"
-            )
-        att, rate = inner_loop_gains(self.params)
-        return InnerLoop(self.airframe, self.vehicle.max_speed_hz, att, rate)
-
     def _param_changed(self, name: str, value: float) -> None:
-        if name.startswith("MPC_"):
-            integral = self.pos_ctrl.vel_int
-            self.pos_ctrl = self._position_control()
-            self.pos_ctrl.vel_int = integral
         if name.startswith("EKF2_") and self.estimator is not None:
             self.estimator.set_params(EstimatorParams.from_table(self.params))
-        if name.startswith(("MC_", "IMU_")):
-            old = self.inner
-            try:
-                self.inner = self._inner_loop()
-            except ValueError as exc:
-                self.event("param_refused", param=name, reason=str(exc))
-                return
-            self.inner.sp[:] = old.sp  # the setpoint carries over
-            self.inner.u_hold[:] = old.u_hold
+        refused = self.chain.param_changed(name)
+        if refused is not None:
+            self.event("param_refused", param=name, reason=refused)
+            return
         self.event("param", param=name, value=value)
 
     def _snapshot(self) -> tm.Snapshot:
@@ -459,12 +422,12 @@ class SimulatedVehicle:
             if name == "mode" and data.get("mode") == FlightMode.OFFBOARD.px4_name:
                 self.event("offboard", t_s=data["t_s"])
             if name == "disarmed":
-                self.commanding = False
-                self.u_cmd = np.zeros(self.vehicle.n_rotors)
+                self.osp.stop()
+                self.osp.u = np.zeros(self.vehicle.n_rotors)
                 if self.cfg.exit_when_landed and data.get("reason") == "landed":
                     self._stop = True
             if name in ("mode", "disarmed") and data.get("mode") != FlightMode.OFFBOARD.px4_name:
-                self.commanding = False
+                self.osp.stop()
         self.commander.events.clear()
 
     # --- message handling -----------------------------------------------------------------
@@ -475,13 +438,6 @@ class SimulatedVehicle:
     def _allowed(self, msg: Any) -> bool:
         allow = self.cfg.allow_systems
         return allow is None or msg.get_srcSystem() in allow
-
-    @staticmethod
-    def _for_us(target_system: int, target_component: int) -> bool:
-        return target_system in (0, codec.VEHICLE_SYSTEM) and target_component in (
-            0,
-            codec.VEHICLE_COMPONENT,
-        )
 
     def handle(self, msg: Any, now: float, link: _Link | None = None) -> bool:
         """Process one message; True when it was an actuator command (a lockstep tick)."""
@@ -504,47 +460,34 @@ class SimulatedVehicle:
         if kind in ("COMMAND_LONG", "COMMAND_INT"):
             self._command(msg)
         elif kind == "PARAM_REQUEST_LIST":
-            if self._for_us(msg.target_system, msg.target_component):
+            if rx.for_us(msg.target_system, msg.target_component):
                 self._reply_to.param_queue.extend(self.params.names)
         elif kind == "PARAM_REQUEST_READ":
-            self._param_read(msg)
+            self._answer(rx.param_read(self.params, msg))
         elif kind == "PARAM_SET":
-            self._param_set(msg)
-        elif kind == "MISSION_REQUEST_LIST":
-            if self._for_us(msg.target_system, msg.target_component):
-                self._send(
-                    m2.MAVLink_mission_count_message(
-                        msg.get_srcSystem(), msg.get_srcComponent(), 0, msg.mission_type
-                    )
-                )
-        elif kind in ("MISSION_COUNT", "MISSION_CLEAR_ALL"):
-            if self._for_us(msg.target_system, msg.target_component):
-                result = (
-                    m2.MAV_MISSION_ACCEPTED
-                    if kind == "MISSION_CLEAR_ALL"
-                    else m2.MAV_MISSION_UNSUPPORTED
-                )
-                self._send(
-                    m2.MAVLink_mission_ack_message(
-                        msg.get_srcSystem(), msg.get_srcComponent(), result, msg.mission_type
-                    )
-                )
+            name = rx.param_name(msg.param_id)
+            self._answer(rx.param_set(self.params, msg, self._allowed(msg)), param=name)
+        elif kind in ("MISSION_REQUEST_LIST", "MISSION_COUNT", "MISSION_CLEAR_ALL"):
+            self._answer(rx.mission(msg))
         elif kind == "PING":
-            if msg.target_system == 0 and msg.target_component == 0:  # a request, not an answer
-                self._send(
-                    m2.MAVLink_ping_message(
-                        msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent()
-                    )
-                )
+            self._answer(rx.ping(msg))
         elif kind == "FILE_TRANSFER_PROTOCOL":
-            if self._for_us(msg.target_system, msg.target_component):
-                self._send(_ftp_nak(msg))
+            self._answer(rx.ftp(msg))
         elif kind == "TIMESYNC":
-            # a request: answer with our clock (ns) and the sender's ts1; in lockstep vehicle
-            # time is no clock to synchronise with (it waits for the stack), and none is offered
-            if msg.tc1 == 0 and not self.cfg.lockstep:
-                self._send(m2.MAVLink_timesync_message(self._clock_ns(now), msg.ts1))
+            # in lockstep vehicle time is no clock to synchronise with: none is offered
+            self._answer(rx.timesync(msg, None if self.cfg.lockstep else self._clock_ns(now)))
         return False
+
+    def _answer(self, answer: rx.Answer, **about: Any) -> None:
+        """Send what the receiver answers to the sender's link; count it."""
+        for reply in answer.replies:
+            self._send(reply)
+        if answer.telemetry is not None:
+            self._send_telemetry(self._reply_to, answer.telemetry)
+        if answer.count is not None:
+            self.stats[answer.count] += 1
+        if answer.refused is not None:
+            self.event("param_refused", reason=answer.refused, **about)
 
     def _actuators(self, msg: Any, now: float) -> bool:
         if msg.get_srcSystem() != codec.STACK_SYSTEM or not self._allowed(msg):
@@ -575,11 +518,11 @@ class SimulatedVehicle:
         self._setpoint_arrived(time.monotonic())
         self.got_command = True
         self.answering = True
-        self.sp_kind = "motors"
+        self.osp.kind = "motors"
         if self.armed and self.offboard and codec.actuators_armed(msg):
-            self.u_cmd = u
-            self.commanding = True
-        return self.commanding and self.offboard
+            self.osp.u = u
+            self.osp.active = True
+        return self.osp.active and self.offboard
 
     def _vision(self, msg: Any) -> None:
         """External vision (``mavlink_receiver.cpp``, ``handle_message_odometry`` and
@@ -625,6 +568,7 @@ class SimulatedVehicle:
         estimator has converged long before: nothing else changes.)"""
         cfg = self.cfg
         self.imu.rng = np.random.default_rng([cfg.seed, 3])
+        self._forwarded_us = None
         if self.mocap is not None:
             self.mocap.restart(self.sim.t_s, np.random.default_rng([cfg.seed, 4]))
         if self.estimator is not None and self.estimate is not None:
@@ -648,10 +592,10 @@ class SimulatedVehicle:
         imu = self.imu.sample(t_us, 1.0 / self.cfg.rate_hz, q0, q1, v0, v1)
         self.estimate = self.estimator.predict(imu)
         self.commander.local_position_valid = self.estimate.xy_valid and self.estimate.z_valid
-        self.commander.offboard_needs_position = self.sp_kind == "position"
+        self.commander.offboard_needs_position = self.osp.kind == "position"
 
     def _setpoint_allowed(self, msg: Any) -> bool:
-        if not self._for_us(msg.target_system, msg.target_component):
+        if not rx.for_us(msg.target_system, msg.target_component):
             self.stats["commands_not_for_us"] += 1
             return False
         if not self._allowed(msg):
@@ -674,11 +618,13 @@ class SimulatedVehicle:
             self.stats["stale_setpoints"] += 1  # the stream's answer to a pre-OFFBOARD sample
             return False
         if target.q_ned_frd is not None:
-            self.inner.set_attitude(target.q_ned_frd, target.thrust_frd, target.yaw_rate_rad_s)
+            self.chain.inner.set_attitude(
+                target.q_ned_frd, target.thrust_frd, target.yaw_rate_rad_s
+            )
         else:
             assert target.rates_frd is not None
-            self.inner.set_rates(target.rates_frd, target.thrust_frd)
-        self.sp_kind = "attitude"
+            self.chain.inner.set_rates(target.rates_frd, target.thrust_frd)
+        self.osp.kind = "attitude"
         self.last_command_wall = now
         self._setpoint_arrived(time.monotonic())
         # an answer names the sample it answers (time_boot_ms = its time): one we sent, not
@@ -700,8 +646,8 @@ class SimulatedVehicle:
             self.got_command = True
         self.answering = answers
         if self.armed and self.offboard:
-            self.commanding = True
-        return answers and self.commanding and self.offboard
+            self.osp.active = True
+        return answers and self.osp.active and self.offboard
 
     def _position_target(self, msg: Any) -> None:
         """SET_POSITION_TARGET_LOCAL_NED: a position and/or velocity for the onboard position
@@ -715,18 +661,18 @@ class SimulatedVehicle:
             return
         state = self.nav_state()
         yaw = target.yaw_enu_rad if target.yaw_enu_rad is not None else yaw_of(state)
-        self.position_sp = Setpoint(
+        self.osp.position = Setpoint(
             target.p_W if target.p_W is not None else np.array(state.p_W, dtype=float),
             yaw,
             v_W=target.v_W,
             hold_position=target.p_W is not None,
         )
-        self.sp_kind = "position"
+        self.osp.kind = "position"
         self.answering = False
         self.last_command_wall = time.monotonic()
         self._setpoint_arrived(self.last_command_wall)
         if self.armed and self.offboard:
-            self.commanding = True
+            self.osp.active = True
 
     def _setpoint_arrived(self, now: float) -> None:
         """A setpoint (the offboard signal) arrived at wall time ``now``."""
@@ -741,27 +687,16 @@ class SimulatedVehicle:
         w = self._setpoint_wall
         return bool(w) and now - w[-1] < self.params["COM_OF_LOSS_T"]
 
-    def _ack(self, msg: Any, result: int) -> None:
-        self._send(
-            m2.MAVLink_command_ack_message(
-                msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
-            )
-        )
-
     def _command(self, msg: Any) -> None:
-        if not self._for_us(msg.target_system, msg.target_component):
+        if not rx.for_us(msg.target_system, msg.target_component):
             self.stats["commands_not_for_us"] += 1
             return  # PX4 leaves commands for other systems and components alone
         cmd = msg.command
-        if not self._allowed(msg) and cmd not in INFO_COMMANDS:
+        if not self._allowed(msg) and cmd not in rx.INFO_COMMANDS:
             self.stats["commands_refused"] += 1
-            self._ack(msg, m2.MAV_RESULT_DENIED)
+            self._send(rx.ack(msg, m2.MAV_RESULT_DENIED))
             return
-        if msg.get_type() == "COMMAND_INT":
-            # x, y are scaled integers (degE7), z a float: as floats they mean the same here
-            p = [msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z]
-        else:
-            p = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7]
+        p = rx.command_params(msg)
         if cmd in COMMANDER_COMMANDS:
             was_offboard = self.offboard
             self.commander.offboard_signal = self._offboard_signal(time.monotonic())
@@ -780,74 +715,14 @@ class SimulatedVehicle:
                 # answers to samples sent before OFFBOARD (the client's stream) that arrive
                 # now must not fly nor tick: the flight starts with this sample
                 self._offboard_from_usec = self._last_odometry_usec
-            self._ack(msg, result)
+            self._send(rx.ack(msg, result))
             self._drain_commander_events()
             if self.offboard and not was_offboard and self.cfg.lockstep:
                 self._restart_sensors()
                 self._send_odometry(time.monotonic())  # lockstep: the first sample to answer
                 self.links[0].streams.mark_sent(tm.ODOMETRY, self.sim.t_s)
             return
-        if cmd == m2.MAV_CMD_REQUEST_MESSAGE:
-            msg_id = int(p[0]) if math.isfinite(p[0]) else -1
-            if msg_id not in tm.ON_REQUEST:
-                self._ack(msg, m2.MAV_RESULT_UNSUPPORTED)
-                return
-            self._ack(msg, m2.MAV_RESULT_ACCEPTED)
-            self._send_telemetry(self._reply_to, msg_id)
-        elif cmd == m2.MAV_CMD_GET_HOME_POSITION:
-            self._ack(msg, m2.MAV_RESULT_ACCEPTED)
-            self._send_telemetry(self._reply_to, m2.MAVLINK_MSG_ID_HOME_POSITION)
-        elif cmd == m2.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            self._ack(msg, m2.MAV_RESULT_ACCEPTED)
-            self._send_telemetry(self._reply_to, m2.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
-        elif cmd == m2.MAV_CMD_SET_MESSAGE_INTERVAL:
-            msg_id = int(p[0]) if math.isfinite(p[0]) else -1
-            ok = self._reply_to.streams.set_interval(msg_id, p[1])
-            self._ack(msg, m2.MAV_RESULT_ACCEPTED if ok else m2.MAV_RESULT_DENIED)
-        elif cmd == m2.MAV_CMD_GET_MESSAGE_INTERVAL:
-            msg_id = int(p[0]) if math.isfinite(p[0]) else -1
-            if msg_id not in tm.ON_REQUEST:
-                self._ack(msg, m2.MAV_RESULT_UNSUPPORTED)
-                return
-            self._ack(msg, m2.MAV_RESULT_ACCEPTED)
-            self._send(
-                m2.MAVLink_message_interval_message(
-                    msg_id, self._reply_to.streams.interval_us(msg_id)
-                )
-            )
-        else:
-            self.stats["unsupported_commands"] += 1
-            self._ack(msg, m2.MAV_RESULT_UNSUPPORTED)
-
-    def _param_read(self, msg: Any) -> None:
-        if not self._for_us(msg.target_system, msg.target_component):
-            return
-        if 0 <= msg.param_index < len(self.params):
-            name = self.params.names[msg.param_index]
-        else:
-            name = _param_name(msg.param_id)
-            if name not in self.params:
-                self.stats["param_refused"] += 1
-                return  # PX4 stays silent about a parameter it does not have
-        self._send(self.params.value_message(name))
-
-    def _param_set(self, msg: Any) -> None:
-        if not self._for_us(msg.target_system, msg.target_component):
-            return
-        name = _param_name(msg.param_id)
-        if name not in self.params:
-            self.stats["param_refused"] += 1
-            return
-        if not self._allowed(msg):
-            self.stats["commands_refused"] += 1
-        else:
-            try:
-                self.params.set_from_wire(name, msg.param_value, msg.param_type)
-                self.stats["param_sets"] += 1
-            except ParamError as exc:
-                self.stats["param_refused"] += 1
-                self.event("param_refused", param=name, reason=str(exc))
-        self._send(self.params.value_message(name))  # the value now held, changed or not
+        self._answer(rx.information_command(msg, self._reply_to.streams))
 
     # --- telemetry ------------------------------------------------------------------------
 
@@ -918,10 +793,13 @@ class SimulatedVehicle:
                 if self.mocap_ep is not None and self.mocap_ep.send(msg):
                     self.stats["mocap_sent"] += 1
                 elif self.cfg.mocap == MOCAP_INTERNAL:
-                    # forwarded as the stack forwards it, stamped on arrival (now), each hop
-                    # through the wire's float32 (the same numbers as a stack's forwarding)
+                    # forwarded as the stack forwards it (codec.VISION_HZ of them, stamped on
+                    # arrival, now), each hop through the wire's float32: the same numbers
                     odo = codec.decode_odometry(self._wire(msg))
-                    self._vision(self._wire(codec.encode_vision(odo.state, int(round(t * 1e6)))))
+                    if codec.vision_due(odo.time_usec, self._forwarded_us):
+                        self._forwarded_us = odo.time_usec
+                        t_us = int(round(t * 1e6))
+                        self._vision(self._wire(codec.encode_vision(odo.state, t_us)))
         new = self._estimator_published()
         sampled = False
         for i, link in enumerate(self.links):
@@ -957,131 +835,21 @@ class SimulatedVehicle:
             )
         return None
 
-    def _output_map(self) -> np.ndarray | None:
-        """PWM_MAIN_FUNCn: which motor (allocation index) drives rotor n, -1 none; None when
-        output n drives Motor n for every rotor (the command passes as it is)."""
-        n = self.vehicle.n_rotors
-        out = np.full(n, -1)
-        for i in range(n):
-            name = f"PWM_MAIN_FUNC{i + 1}"
-            f = int(self.params[name]) if name in self.params else PWM_MOTOR_1 + i
-            if PWM_MOTOR_1 <= f < PWM_MOTOR_1 + n:
-                out[i] = f - PWM_MOTOR_1
-        return None if np.array_equal(out, np.arange(n)) else out
-
-    def _rotor_command(self) -> np.ndarray:
-        """What each rotor gets: the motor commands through the output functions."""
-        u = self._motor_command()
-        if self._outputs is None:
-            return u
-        mapped = np.zeros_like(u)
-        ok = self._outputs >= 0
-        mapped[ok] = u[self._outputs[ok]]
-        return mapped
-
-    def _position_setpoint(self) -> Setpoint | None:
-        """The setpoint PX4's position controller flies now: OFFBOARD's position/velocity
-        setpoint, or the auto mode's (Hold, take-off, land, failsafe); None when it is idle."""
-        c = self.commander
-        if not c.armed:
-            return None
-        if c.offboard:
-            ok = self.commanding and self.sp_kind == "position"
-            return self.position_sp if ok else None
-        return c.setpoint if c.auto_flying(self.sim.on_ground) else None
-
-    def _inner_drives(self) -> bool:
-        """Whether PX4's inner loop (attitude, rates, allocator) drives the rotors: OFFBOARD
-        with attitude or position setpoints, or an auto mode through the position controller."""
-        c = self.commander
-        if not c.armed:
-            return False
-        if c.offboard:
-            return self.commanding and self.sp_kind in ("attitude", "position")
-        return self._position_setpoint() is not None
-
-    def _fly_position(self, sp: Setpoint) -> None:
-        """One period of v1.14's mc_pos_control: the setpoint (ENU) in NED, the state's
-        position, velocity and measured acceleration, -> the attitude and collective thrust the
-        inner loop then flies (``PositionControl::getAttitudeSetpoint``)."""
-        s = self.nav_state()
-        period = 1.0 / self.cfg.rate_hz
-        pos, vel = enu_to_ned(s.p_W), enu_to_ned(s.v_W)
-        acc = (vel - self._v_prev_ned) / period
-        self._v_prev_ned = vel
-        nan3 = np.full(3, np.nan)
-        pos_sp = enu_to_ned(sp.p_W) if sp.hold_position else nan3.copy()
-        vel_sp = enu_to_ned(sp.v_W) if sp.v_W is not None else nan3.copy()
-        down = None
-        if sp.descend:  # landing: the descent speed, the horizontal position held
-            pos_sp[2] = np.nan
-            vel_sp = np.array([np.nan, np.nan, self.params["MPC_LAND_SPEED"]])
-            down = self.params["MPC_LAND_SPEED"]
-        up = self.params["MPC_TKO_SPEED"] if self.commander.mode is FlightMode.TAKEOFF else None
-        if self.pos_ctrl_idle:
-            self.pos_ctrl.reset()
-            self.pos_ctrl_idle = False
-        self.pos_ctrl.update(pos, vel, acc, pos_sp, vel_sp, period, speed_up=up, speed_down=down)
-        q_sp, thrust = self.pos_ctrl.attitude_setpoint(math.pi / 2 - sp.yaw_rad)
-        self.inner.set_attitude(q_sp, thrust)
-
-    def _motor_command(self) -> np.ndarray:
-        if self._inner_drives():
-            return self._inner_command()
-        c = self.commander
-        if c.armed and c.offboard and self.commanding and self.sp_kind == "motors":
-            return self.u_cmd
-        return np.zeros(self.vehicle.n_rotors)
-
-    def _command_held(self) -> bool:
-        """Whether :meth:`_rotor_command` holds one value over the whole control period: the
-        offboard rotor commands (or none), not PX4's inner loop."""
-        return not self._inner_drives()
-
-    def _inner_command(self) -> np.ndarray:
-        """PX4's inner loop (attitude, rates, allocator) at IMU_GYRO_RATEMAX, held between."""
-        every = self._inner_every()
-        if self._inner_i % every == 0:
-            s = self.sim.state
-            self.inner.update(
-                q_enu_flu_to_ned_frd(s.q_WB),
-                flu_to_frd(s.w_B),
-                every / self.cfg.physics_hz,
-                landed=self.sim.on_ground,
-            )
-        self._inner_i += 1
-        return self.inner.u_hold
-
-    def _inner_every(self) -> int:
-        return int(round(self.cfg.physics_hz / self.params["IMU_GYRO_RATEMAX"]))
-
-    def _inner_flies(self) -> bool:
-        """Whether the whole control period is PX4's inner loop (attitude setpoints, or the
-        position controller's), so one kernel call can fly it (compiled engine)."""
-        return bool(self.sim.kernel_args) and self._outputs is None and self._inner_drives()
-
     def tick(self) -> None:
         """Advance one control period."""
         t0 = time.perf_counter()
-        sp = self._position_setpoint()
-        if sp is not None:
-            self._fly_position(sp)  # once per period, as mc_pos_control runs on each estimate
-        else:
-            self.pos_ctrl_idle = True
-            self._v_prev_ned = enu_to_ned(self.nav_state().v_W)
-        held = self._command_held()
-        if held or self._inner_flies():  # one kernel call for the whole period
+        c, osp, chain, on_ground = self.commander, self.osp, self.chain, self.sim.on_ground
+        # mc_pos_control once per period, as it runs on each estimate
+        chain.update(c, osp, self.nav_state(), on_ground)
+        held = chain.held(c, osp, on_ground)
+        if held or (self.sim.kernel_args and chain.one_kernel(c, osp, on_ground)):
+            # one kernel call for the whole period
             before = self.sim.touchdown_t_s
             if held:
-                u = self._rotor_command()
+                u = chain.rotor_command(c, osp, self.sim.state, on_ground)
                 self.sim.step_many(u, self.sub)
             else:
-                every = self._inner_every()
-                self.inner.fly(
-                    self.sim, self.sub, self._inner_i, every, every / self.cfg.physics_hz
-                )
-                self._inner_i += self.sub
-                u = self.inner.u_hold.copy()
+                u = chain.fly_kernel(self.sim, self.sub)
             self.u_applied = u
             if self.sim.touchdown_t_s is not None and self.sim.touchdown_t_s != before:
                 self.event(
@@ -1089,7 +857,7 @@ class SimulatedVehicle:
                 )
         else:
             for _ in range(self.sub):
-                u = self._rotor_command()
+                u = chain.rotor_command(c, osp, self.sim.state, self.sim.on_ground)
                 was_flying = not self.sim.on_ground
                 self.sim.step(u)
                 self.u_applied = u
@@ -1398,7 +1166,7 @@ class SimulatedVehicle:
         otherwise the vehicle was late itself (``short_cycles``)."""
         hz = self.links[0].streams.effective_hz(tm.ODOMETRY)
         interval = 1.0 / hz if hz > 0 else 1.0 / self.cfg.rate_hz
-        if self.commanding and self.offboard and self.answering and not self.got_command:
+        if self.osp.active and self.offboard and self.answering and not self.got_command:
             sent = self._odometry_sent_at
             if sent is not None and now - sent < 0.5 * interval:
                 self.stats["short_cycles"] += 1
@@ -1426,31 +1194,6 @@ class SimulatedVehicle:
             if age > self.params["COM_OF_LOSS_T"]:
                 self.commander.update(self.sim.t_s, self.nav_state(), self.sim.on_ground, age)
                 self._drain_commander_events()
-
-
-FTP_NAK, FTP_ERR_UNKNOWN_COMMAND = 129, 7
-
-
-def _ftp_nak(msg: Any) -> Any:
-    """MAVLink FTP answered "unknown command": this vehicle has no file system to serve, and
-    clients (MAVProxy's parameter download, say) fall back to the parameter protocol."""
-    payload = bytes(msg.payload)
-    seq = (payload[0] | payload[1] << 8) if len(payload) >= 2 else 0
-    session = payload[2] if len(payload) > 2 else 0
-    opcode = payload[3] if len(payload) > 3 else 0
-    reply = bytearray(251)
-    reply[0:2] = ((seq + 1) & 0xFFFF).to_bytes(2, "little")
-    reply[2], reply[3], reply[4], reply[5] = session, FTP_NAK, 1, opcode
-    reply[12] = FTP_ERR_UNKNOWN_COMMAND
-    return m2.MAVLink_file_transfer_protocol_message(
-        0, msg.get_srcSystem(), msg.get_srcComponent(), list(reply)
-    )
-
-
-def _param_name(param_id: Any) -> str:
-    if isinstance(param_id, bytes):
-        param_id = param_id.decode("ascii", errors="replace")
-    return str(param_id).split("\x00", 1)[0]
 
 
 def _poll_all(

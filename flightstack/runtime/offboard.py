@@ -223,6 +223,8 @@ class OffboardSession:
         self._mocap_lost_said = False
         self.px4_eph_m: float | None = None  # PX4's horizontal uncertainty, last ODOMETRY
         self._vision_out: list[codec.Odometry] = []  # poses to forward with the next sample
+        self._forwarded_us: int | None = None  # the capture time of the last pose forwarded
+        self._flight_t0_us: int | None = None  # the flight's first sample time
         self.announce = announce
         nrot = self.vehicle.n_rotors
         self.log = {
@@ -292,15 +294,31 @@ class OffboardSession:
                 self.mocap_stats["rejected"] += 1
                 continue
             last = self.mocap_last
+            t0 = self._flight_t0_us
+            if t0 is not None and odo.time_usec < t0:
+                continue  # captured before the flight (the vehicle restarted its sensors)
             if last is not None and odo.time_usec <= last.time_usec:
                 self.mocap_stats["rejected"] += 1  # out of order or repeated
                 continue
             self.mocap_last = odo
             self.mocap_stats["received"] += 1
+            if not codec.vision_due(odo.time_usec, self._forwarded_us):
+                continue  # the controller may fly on it; PX4 gets VISION_HZ of them
+            self._forwarded_us = odo.time_usec
             if self._real_time_clock():
                 self._forward(odo, self._vehicle_now_us())
             else:
                 self._vision_out.append(odo)
+
+    def _start_flight_vision(self, t0_us: int) -> None:
+        """The flight's first sample: motion capture from before it is not flown on nor
+        forwarded any more, and the forwarding's decimation starts again (a lockstep vehicle
+        restarts its sensors here, and a run must not depend on the wall-clock time before)."""
+        self._flight_t0_us = t0_us
+        self._forwarded_us = None
+        self._vision_out = [o for o in self._vision_out if o.time_usec >= t0_us]
+        if self.mocap_last is not None and self.mocap_last.time_usec < t0_us:
+            self.mocap_last = None
 
     def _real_time_clock(self) -> bool:
         return self.clock.offset_ns is not None and self.clock.real_time
@@ -682,6 +700,8 @@ class OffboardSession:
                     continue
                 if self._too_old(odo):
                     continue  # the vehicle's, but late: unanswered, and the stale timer runs on
+                if first:
+                    self._start_flight_vision(odo.time_usec)
                 if self._vision_out:
                     self._forward_pending(odo.time_usec)
                 state = self._flight_state(msg, odo)
@@ -743,9 +763,9 @@ class OffboardSession:
         eph = self._px4_eph(msg)
         self.px4_eph_m = eph
         m = self.mocap_last
-        if self.mocap_ep is not None and (
-            m is None or odo.time_usec - m.time_usec > MOCAP_TIMEOUT_US
-        ):
+        t0 = self._flight_t0_us if self._flight_t0_us is not None else odo.time_usec
+        since = odo.time_usec - (m.time_usec if m is not None else t0)
+        if self.mocap_ep is not None and since > MOCAP_TIMEOUT_US:
             if self.cfg.state == "mocap":
                 raise OffboardError(
                     f"motion capture lost: no pose for more than {MOCAP_TIMEOUT_US / 1e6:g} s of "
@@ -756,9 +776,8 @@ class OffboardSession:
             if not self._mocap_lost_said:
                 self._mocap_lost_said = True
                 self.announce(json.dumps({"event": "mocap lost", "t_us": odo.time_usec}))
-        if self.cfg.state == "mocap":
-            assert m is not None
-            return m.state
+        if self.cfg.state == "mocap" and m is not None:
+            return m.state  # (until the flight's first pose has come, its latency: PX4's)
         if eph is not None and eph > MAX_EPH_M:
             raise OffboardError(
                 f"PX4 lost its local position (eph {eph:.1f} m > {MAX_EPH_M:g} m: no external "

@@ -265,7 +265,18 @@ def test_latency_loss_and_noise_options(tmp_path):
     off, veh = fly(
         tmp_path,
         ["--task", "nt03", "--duration-s", "8"],
-        ["--latency-ms", "3", "--loss", "0.02", "--noise", "--seed", "3", "--exit-when-landed"],
+        [
+            "--latency-ms",
+            "3",
+            "--loss",
+            "0.02",
+            "--noise",
+            "--seed",
+            "3",
+            "--exit-when-landed",
+            "--odometry",
+            "truth",
+        ],  # --noise: Table 4.12 on ground truth
         "lossy",
     )
     try:

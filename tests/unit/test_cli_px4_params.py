@@ -74,8 +74,8 @@ def test_the_file_carries_the_inner_loop_gains_the_vehicle_flies(tmp_path, hr01)
     path = tmp_path / "hr01.params"
     path.write_text(path.read_text().replace("MC_YAW_WEIGHT\t0.4\t", "MC_YAW_WEIGHT\t0.5\t"))
     v = SimulatedVehicle(VehicleConfig(link="udpout:127.0.0.1:9", params_file=str(path)), hr01)
-    assert v.inner.att.yaw_w == pytest.approx(0.5)
-    assert v.inner.rate.p[1] == pytest.approx(rate.p[1], rel=1e-6)
+    assert v.chain.inner.att.yaw_w == pytest.approx(0.5)
+    assert v.chain.inner.rate.p[1] == pytest.approx(rate.p[1], rel=1e-6)
 
 
 def test_stdout_by_default_and_types_in_the_qgc_file():

@@ -59,7 +59,7 @@ def test_motor_output_is_refused_while_disarmed(hr01, capsys):
         assert v.armed  # PX4 refuses a disarm in the air ...
         force = codec.command_long(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0.0, 21196.0)
         v.handle(_from(force), 0.0)  # ... unless forced with its magic number
-        assert not v.armed and np.all(v.u_cmd == 0)
+        assert not v.armed and np.all(v.osp.u == 0) and not v.osp.active
     finally:
         v.ep.close()
     assert '"event": "armed"' in capsys.readouterr().out
