@@ -794,12 +794,13 @@ class SimulatedVehicle:
                     self.stats["mocap_sent"] += 1
                 elif self.cfg.mocap == MOCAP_INTERNAL:
                     # forwarded as the stack forwards it (codec.VISION_HZ of them, stamped on
-                    # arrival, now), each hop through the wire's float32: the same numbers
+                    # arrival), each hop through the wire's float32: the same numbers
                     odo = codec.decode_odometry(self._wire(msg))
                     if codec.vision_due(odo.time_usec, self._forwarded_us):
                         self._forwarded_us = odo.time_usec
-                        t_us = int(round(t * 1e6))
-                        self._vision(self._wire(codec.encode_vision(odo.state, t_us)))
+                        lag_us = int(round(self.cfg.mocap_latency_ms * 1000))
+                        stamp = odo.time_usec + lag_us  # its arrival, as a stack stamps it
+                        self._vision(self._wire(codec.encode_vision(odo.state, stamp)))
         new = self._estimator_published()
         sampled = False
         for i, link in enumerate(self.links):

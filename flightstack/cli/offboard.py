@@ -17,7 +17,7 @@ from flightstack.cli.common import (
     request_realtime,
     result_json,
 )
-from flightstack.cli.numbers import AGE_MS, POSITIVE, PRESTREAM_S, RATE_HZ, SPIN_WAIT_MS
+from flightstack.cli.numbers import AGE_MS, POSITIVE, PRESTREAM_S, RATE_HZ, SPIN_WAIT_MS, Number
 from flightstack.runtime.budget import PHASES
 
 NAME = "offboard"
@@ -74,6 +74,14 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help="the motion-capture system's channel (ODOMETRY from system 250; the simulated "
         "vehicle sends there by default): each pose is forwarded to the vehicle as external "
         "vision; none: no motion capture (default %(default)s)",
+    )
+    p.add_argument(
+        "--mocap-latency-ms",
+        type=Number(float, low=0.0, high=300.0),
+        default=10.0,
+        help="the motion capture's lag to the stack: a pose is stamped with its arrival, which "
+        "TIMESYNC gives on a real-time vehicle; a lockstep vehicle offers no clock, and the "
+        "stamp is then its capture time plus this (the simulated system's default 10 ms)",
     )
     p.add_argument(
         "--state",
@@ -147,6 +155,7 @@ def run(args: argparse.Namespace) -> int:
             actuator_protection=args.actuator_protection == "on",
             mocap=mocap,
             state=args.state,
+            mocap_latency_ms=args.mocap_latency_ms,
         )
         session = OffboardSession(
             cfg,

@@ -129,6 +129,9 @@ class OffboardConfig:
     # clock that paces the loop)
     mocap: str | None = None
     state: str = "px4"
+    # the motion capture's lag from capture to the stack [ms]: a lockstep vehicle offers no
+    # clock, and a forwarded pose is then stamped with its capture time plus this
+    mocap_latency_ms: float = 10.0
 
     def __post_init__(self) -> None:
         age = self.max_odometry_age_ms
@@ -327,13 +330,16 @@ class OffboardSession:
         if self.ep.send(codec.encode_vision(odo.state, max(odo.time_usec, stamp_us))):
             self.mocap_stats["forwarded"] += 1
 
-    def _forward_pending(self, now_us: int) -> None:
-        """A vehicle whose clock does not run in real time (lockstep): the poses that came
-        are forwarded as its next ODOMETRY is handled, stamped with that sample's time (the
-        vehicle's "now"), whenever they were read: the run does not depend on how the reads
-        fell between the two sockets."""
+    def _forward_pending(self) -> None:
+        """A vehicle whose clock does not run in real time (lockstep) has no clock to stamp
+        an arrival with: the poses that came are forwarded as its next ODOMETRY is handled,
+        stamped with their capture time plus the motion capture's nominal lag (the arrival a
+        real-time vehicle's clock would show).  Stamps and forwarding then depend on capture
+        times alone, not on how the reads fell between the two sockets (a pose one turn late
+        is fused at the same instant: EKF2's horizon covers it), and a run repeats."""
+        lag_us = int(round(self.cfg.mocap_latency_ms * 1000))
         for odo in self._vision_out:
-            self._forward(odo, now_us)
+            self._forward(odo, odo.time_usec + lag_us)
         self._vision_out.clear()
 
     def _vehicle_now_us(self) -> int:
@@ -386,7 +392,7 @@ class OffboardSession:
             self.rejected_odometry += 1
             return
         if self._vision_out:
-            self._forward_pending(odo.time_usec)
+            self._forward_pending()
         self.ep.send(self._idle_setpoint(odo))
         self._idle_sent += 1
         if len(self._sample_usec) < 10_000:
@@ -703,7 +709,7 @@ class OffboardSession:
                 if first:
                     self._start_flight_vision(odo.time_usec)
                 if self._vision_out:
-                    self._forward_pending(odo.time_usec)
+                    self._forward_pending()
                 state = self._flight_state(msg, odo)
                 last_valid = time.monotonic()
                 last_us = odo.time_usec

@@ -74,9 +74,9 @@ def test_nt03_on_px4_s_estimate_or_the_motion_capture_keeps_the_gazebo_bounds(tm
     assert result["cycles"] == 6000 and result["state"] == state
     assert kpi["ep_norm_m"] <= 0.15 and kpi["ea_deg"] <= 1.0, kpi
     m = result["mocap"]
-    assert m["forwarded"] >= 6000 and m["rejected"] == 0, m
+    assert m["forwarded"] >= 3000 and m["rejected"] == 0, m  # 50 Hz of the 100 Hz poses
     stats = veh.wait_event("exit", 1)["stats"]
-    assert stats["vision_received"] >= 6000 and stats["vision_refused"] == 0
+    assert stats["vision_received"] >= 3000 and stats["vision_refused"] == 0
     kinds = {msg.get_type() for _, msg in read_tlog(tmp_path / state / "offboard.tlog")
              if msg.get_srcComponent() == 191}  # fmt: skip
     assert "ODOMETRY" in kinds  # the forwarded vision (PX4 takes ODOMETRY, LOCAL_FRD)
