@@ -31,6 +31,10 @@ def main() -> None:
     parser.add_argument("--controller", default="hc")
     parser.add_argument("--setpoint", choices=("motors", "attitude"), default="motors")
     parser.add_argument("--start", choices=START_METHODS, default="exec")
+    parser.add_argument(
+        "--odometry", choices=("estimate", "truth"), default="estimate",
+        help="the vehicle's ODOMETRY: PX4's estimator on the forwarded motion capture, or truth",
+    )  # fmt: skip
     args = parser.parse_args()
     os.chdir(tempfile.gettempdir())
     if args.start == "fork" and not prepare_fork():
@@ -38,8 +42,9 @@ def main() -> None:
 
     def flight(d: str) -> float:
         return mavlink_flight(
-            Path(d), args.controller, "nt03", setpoint=args.setpoint, start=args.start
-        )[2]
+            Path(d), args.controller, "nt03", setpoint=args.setpoint, start=args.start,
+            odometry=args.odometry,
+        )[2]  # fmt: skip
 
     # one flight first: a checkout whose kernels are not yet in its cache compiles them here
     with tempfile.TemporaryDirectory() as d:
@@ -52,7 +57,7 @@ def main() -> None:
             whole.append(time.perf_counter() - t0)
     print(
         f"NT03 lockstep, {args.controller}, {args.setpoint} path, {args.start} start, 100 Hz, "
-        f"{args.repeat} flights"
+        f"odometry {args.odometry}, {args.repeat} flights"
     )
     print(
         f"  mavlink_flight wall: median {statistics.median(walls):.2f} s "

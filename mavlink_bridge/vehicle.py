@@ -277,6 +277,8 @@ class SimulatedVehicle:
         # vehicle ticks), and the motion-capture system beside the vehicle
         self.estimator: Estimator | None = None
         self.estimate: Estimate | None = None
+        self._nav_of: Estimate | None = None  # the estimate self._nav was converted from
+        self._nav: State | None = None
         self.imu = Imu(ImuNoise(), np.random.default_rng([config.seed, 3]))
         if config.odometry == "estimate":
             self.estimator = Estimator(
@@ -552,12 +554,15 @@ class SimulatedVehicle:
         est = self.estimate
         if est is None:
             return self.sim.state
-        return State(
-            ned_to_enu(est.p_ned),
-            ned_to_enu(est.v_ned),
-            q_ned_frd_to_enu_flu(est.q),
-            frd_to_flu(est.w_frd),
-        )
+        if self._nav is None or self._nav_of is not est:  # converted once per estimate
+            self._nav_of = est
+            self._nav = State(
+                ned_to_enu(est.p_ned),
+                ned_to_enu(est.v_ned),
+                q_ned_frd_to_enu_flu(est.q),
+                frd_to_flu(est.w_frd),
+            )
+        return self._nav
 
     def _restart_sensors(self) -> None:
         """Lockstep, at the start of OFFBOARD: the IMU's and the motion capture's noise start

@@ -226,6 +226,8 @@ class OffboardSession:
         self._mocap_lost_said = False
         self.px4_eph_m: float | None = None  # PX4's horizontal uncertainty, last ODOMETRY
         self._vision_out: list[codec.Odometry] = []  # poses to forward with the next sample
+        # a real-time flight's poses (and their arrival stamps) to forward after the setpoint
+        self._vision_late: list[tuple[codec.Odometry, int]] = []
         self._forwarded_us: int | None = None  # the capture time of the last pose forwarded
         self._flight_t0_us: int | None = None  # the flight's first sample time
         self.announce = announce
@@ -309,7 +311,10 @@ class OffboardSession:
                 continue  # the controller may fly on it; PX4 gets VISION_HZ of them
             self._forwarded_us = odo.time_usec
             if self._real_time_clock():
-                self._forward(odo, self._vehicle_now_us())
+                if self._flying:  # after this cycle's setpoint: it must not wait behind a pose
+                    self._vision_late.append((odo, self._vehicle_now_us()))
+                else:
+                    self._forward(odo, self._vehicle_now_us())
             else:
                 self._vision_out.append(odo)
 
@@ -742,6 +747,10 @@ class OffboardSession:
                         u, self.vehicle.max_speed_hz, odo.time_usec, armed=True
                     )
                 self.ep.send(last_answer)
+                if self._vision_late:  # on a UART a pose ahead would delay the setpoint 2.6 ms
+                    for pose, stamp in self._vision_late:
+                        self._forward(pose, stamp)
+                    self._vision_late.clear()
                 c3 = cpu()
                 s = state
                 self.log["p"][k], self.log["v"][k], self.log["q"][k], self.log["w"][k] = (
