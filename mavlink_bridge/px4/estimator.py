@@ -309,6 +309,8 @@ class Estimator:
         self.rejected = 0  # vision samples refused (gate, too old, out of order)
         self.fused = 0
         self._out: Estimate | None = None
+        self._onav: _Nav | None = None  # the output predictor's state (at the present)
+        self._rebuild = True  # re-propagate it from the delayed state (start, reset)
 
     def set_params(self, params: EstimatorParams) -> None:
         """New EKF2_* values (a PARAM_SET); the horizon follows (EKF2 sizes its buffers at
@@ -337,6 +339,7 @@ class Estimator:
         self._last_hpos_us = self._last_vpos_us = int(t_us)
         dt = self.imu_interval_us * 1e-6
         self._last_imu = ImuSample(int(t_us), dt, np.zeros(3), np.zeros(3))  # at rest
+        self._rebuild = True
         self._out = self._output()
         return self._out
 
@@ -368,13 +371,19 @@ class Estimator:
         self._imu.append(imu)
         self._last_imu = imu
         nav = self._nav
-        horizon = imu.t_us - self.horizon_us
         p = self.params
+        onav = self._onav
+        if onav is not None:
+            onav.predict(imu, p.acc_noise_m_s2, p.gyr_noise_rad_s, cov=False)
+        horizon = imu.t_us - self.horizon_us
         while self._imu and self._imu[0].t_us <= horizon:
             s = self._imu.popleft()
             nav.predict(s, p.acc_noise_m_s2, p.gyr_noise_rad_s)
             while self._vision and self._vision[0].t_us <= nav.t_us:
+                before = (nav.p.copy(), nav.v.copy(), nav.q.copy())
                 self._fuse(self._vision.popleft())
+                if onav is not None and not self._rebuild:
+                    _carry(onav, nav, *before)
             self._no_aid_bound()
         self._out = self._output()
         return self._out
@@ -408,6 +417,7 @@ class Estimator:
             self.fusing = self.fusing or want_h
             self.fusing_z = self.fusing_z or want_v
             self.reset_counter += 1
+            self._rebuild = True
         for i, on in ((0, want_h), (1, want_h), (2, want_v)):
             if not on:
                 continue
@@ -452,25 +462,31 @@ class Estimator:
     def _output(self) -> Estimate:
         nav = self._nav
         assert nav is not None and self._last_imu is not None
-        out = nav.copy()
         p = self.params
-        for s in self._imu:  # the output predictor: the buffered samples again
-            out.predict(s, p.acc_noise_m_s2, p.gyr_noise_rad_s, cov=False)
+        if self._onav is None or self._rebuild:
+            # the output predictor from the delayed state: the buffered samples again (at the
+            # start and after a reset); between, it runs on each sample and takes each fusion's
+            # correction carried to the present (:func:`_carry`), as EKF2's does
+            out = nav.copy()
+            for s in self._imu:
+                out.predict(s, p.acc_noise_m_s2, p.gyr_noise_rad_s, cov=False)
+            self._onav, self._rebuild = out, False
+        out = self._onav
         imu = self._last_imu
         w = imu.delta_angle / imu.dt_s if imu.dt_s > 0 else np.zeros(3)
-        p_var = out.P[:, 0, 0].copy()
+        p_var = nav.P[:, 0, 0].copy()
         if not self.fusing:
             p_var[:2] = max(p.noaid_noise_m**2, float(p_var[:2].max()))
         if not self.fusing_z:
             p_var[2] = max(p.noaid_noise_m**2, float(p_var[2]))
         return Estimate(
             t_us=imu.t_us,
-            p_ned=out.p,
-            v_ned=out.v,
-            q=out.q,
+            p_ned=out.p.copy(),
+            v_ned=out.v.copy(),
+            q=out.q.copy(),
             w_frd=w,
             p_var=p_var,
-            att_var=out.att_var,
+            att_var=nav.att_var,
             xy_valid=self.fusing,
             z_valid=self.fusing_z,
             reset_counter=self.reset_counter,
@@ -483,6 +499,18 @@ class Estimator:
     @property
     def local_position_valid(self) -> bool:
         return self.fusing and self.fusing_z
+
+
+def _carry(out: _Nav, nav: _Nav, p0: Vec, v0: Vec, q0: Vec) -> None:
+    """A fusion moved the delayed state from (p0, v0, q0) to ``nav``'s: the same correction at
+    the present (the position's with the velocity's over the horizon; the attitude's turned on
+    in the world frame)."""
+    dv = nav.v - v0
+    out.p = out.p + (nav.p - p0) + dv * ((out.t_us - nav.t_us) * 1e-6)
+    out.v = out.v + dv
+    dq = quat_mul(nav.q, quat_conj(q0))
+    q = quat_mul(dq, out.q)
+    out.q = q / float(np.linalg.norm(q))
 
 
 def _quat_exp(rotvec: Vec) -> Vec:
