@@ -267,7 +267,11 @@ class OffboardSession:
             out, self._pending = self._pending, []
             return out
         msgs = self.ep.poll(timeout_s)
-        if self.mocap_ep is not None:
+        # the motion capture is read when a sample of the vehicle's came (it is needed then),
+        # not for every batch: a flood of other messages costs no extra reads
+        if self.mocap_ep is not None and (
+            not self._flying or any(m.get_type() == "ODOMETRY" for m in msgs)
+        ):
             self._drain_mocap()
         for msg in msgs:
             kind = msg.get_type()

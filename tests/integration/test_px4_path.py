@@ -130,7 +130,7 @@ def test_the_attitude_path_fits_a_921600_baud_uart_in_real_time(tmp_path):
     assert link["uart_dropped"] <= 0.001 * (link["sent"] + link["received"]), link
     use = result["link_utilisation"]
     # ODOMETRY (~250 B) at 250 Hz and the PX4 streams fill about 3/4 of the line; the
-    # setpoints (63 B, ~17 %) and the forwarded motion capture (~244 B at 50 Hz, ~13 %) about
-    # a third of the other direction
-    assert 60 < use["received_pct_921600"] < 85 and 20 < use["sent_pct_921600"] < 40, use
+    # setpoints (63 B, ~17 %), with the forwarded motion capture (~244 B at 50 Hz, ~13 %) when
+    # the vehicle flies on its estimate, up to a third of the other direction
+    assert 60 < use["received_pct_921600"] < 85 and 10 < use["sent_pct_921600"] < 40, use
     assert result["kpi"]["ep_norm_m"] < 0.15

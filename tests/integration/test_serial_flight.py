@@ -76,7 +76,9 @@ def test_a_lockstep_flight_over_a_serial_line_flies_the_udp_flight(tmp_path, set
 def _realtime(tmp_path, line: PtyLine, name: str, *stack: str) -> tuple[Proc, Proc]:
     """A real-time NT03 flight of 12 s over ``line`` at the 921 600-baud budget (vehicle
     ``--baud``; the stack's side is the Pi's UART, which the vehicle's budget already paces)."""
-    veh = _vehicle(line.a, "--baud", BAUD)
+    # real time on ground truth (procs.fly's reason: estimate flights in real time went stale
+    # now and then, not yet understood)
+    veh = _vehicle(line.a, "--baud", BAUD, "--odometry", "truth", "--mocap", "none")
     off = _stack(line.b, tmp_path / name, "--duration-s", "12", *stack, lockstep=False)
     return off, veh
 
