@@ -87,8 +87,7 @@ class MotionCapture:
         dropped (the lockstep vehicle's start of a flight)."""
         self.noise = MeasurementNoise(self.cfg.noise, rng)
         self._line.clear()
-        self._k0 = math.floor(t_s * self.cfg.rate_hz + 1e-6)
-        self._k = self._k0 - 1
+        self._k = math.floor(t_s * self.cfg.rate_hz + 1e-6) - 1
 
     def released(self, t_s: float) -> list[Any]:
         """The samples whose latency has passed at vehicle time ``t_s``, oldest first."""

@@ -19,6 +19,7 @@ from flightstack.cli.common import (
 )
 from flightstack.cli.numbers import AGE_MS, POSITIVE, PRESTREAM_S, RATE_HZ, SPIN_WAIT_MS, Number
 from flightstack.runtime.budget import PHASES
+from mavlink_bridge.px4.params import MOCAP_LATENCY_MS
 
 NAME = "offboard"
 
@@ -78,7 +79,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument(
         "--mocap-latency-ms",
         type=Number(float, low=0.0, high=300.0),
-        default=10.0,
+        default=MOCAP_LATENCY_MS,
         help="the motion capture's lag to the stack: a pose is stamped with its arrival, which "
         "TIMESYNC gives on a real-time vehicle; a lockstep vehicle offers no clock, and the "
         "stamp is then its capture time plus this (the simulated system's default 10 ms)",

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from flightstack.cli.common import add_vehicle_args
 from flightstack.cli.numbers import RATE_HZ, Number
-from mavlink_bridge.px4.params import PX4_PARAMS_RATE_HZ
+from mavlink_bridge.px4.params import MOCAP_LATENCY_MS, PX4_PARAMS_RATE_HZ
 
 NAME = "px4-params"
 
@@ -42,7 +42,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument(
         "--mocap-latency-ms",
         type=Number(float, low=0.0, high=300.0),
-        default=10.0,
+        default=MOCAP_LATENCY_MS,
         help="the motion capture's lag from capture to the companion (EKF2_EV_DELAY: the "
         "stack stamps each pose when it arrives)",
     )
