@@ -204,6 +204,10 @@ LOCKSTEP_SPIN_S = 0.002
 # lockstep: with no answer for this long (wall clock), the last sample is sent again; half the
 # stack's default odometry timeout (0.2 s), so that one lost sample does not stop the stack
 LOCKSTEP_RESEND_S = 0.1
+# real time: a late wake-up up to this long is caught up (the physics advances every period that
+# passed, so the vehicle's clock, like PX4's, keeps the wall clock's pace); a longer stall (the
+# process suspended) skips the time, and the clock steps back, which the stack's TIMESYNC sees
+MAX_CATCH_UP_S = 0.5
 
 
 class SimulatedVehicle:
@@ -313,6 +317,8 @@ class SimulatedVehicle:
             "short_cycles": 0,  # the vehicle itself was late: the stack had < half a period
             "late_ticks": 0,  # ticks that started more than half a period after their time
             "overrun_periods": 0,  # control periods the vehicle advanced in a catch-up tick
+            "clock_resyncs": 0,  # stalls longer than the catch-up limit: vehicle time skipped
+            "clock_skipped_s": 0.0,
             "rejected_commands": 0,  # HIL_ACTUATOR_CONTROLS refused (non-finite, range, time)
             "rejected_command_long": 0,  # commands denied for their parameters or state
             "commands_not_for_us": 0,  # addressed to another system or component
@@ -1132,7 +1138,9 @@ class SimulatedVehicle:
                 next_tick = min(next_tick, now)
             if not lock and not ticked and now >= next_tick:
                 late = now - next_tick
-                if late > 10 * period:  # fell far behind (suspended): resynchronise
+                if late > MAX_CATCH_UP_S:  # suspended: resynchronise (time skipped)
+                    self.stats["clock_resyncs"] += 1
+                    self.stats["clock_skipped_s"] = round(self.stats["clock_skipped_s"] + late, 4)
                     next_tick, late = now, 0.0
                 # A late wake-up (the host did not run us on time) advances the physics by every
                 # period that passed, in one tick with one odometry sample: back-to-back catch-up

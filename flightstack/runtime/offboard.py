@@ -252,6 +252,7 @@ class OffboardSession:
         self.clock = ClockSync()
         self._next_timesync = 0.0
         self.ages_ms: list[float] = []  # of each sample judged (a real-time vehicle's)
+        self._oldest: tuple[float, int] = (-1.0, 0)  # the oldest judged sample: age, stamp
         self.old_odometry = 0  # samples older than cfg.age_limit_ms, left unanswered
         self._last_old_ms = 0.0
         self._sample_usec: list[int] = []  # the prestream's sample times: the rate we get
@@ -589,10 +590,12 @@ class OffboardSession:
             self._prestream(self.cfg.prestream_s)
             self.check_odometry_rate()
             self.check_position()
+            # keep the start-up heap out of collections during the control loop; collected
+            # before arming, so that the first samples of the flight do not wait out its pause
+            gc.collect()
+            gc.freeze()
             self._command(codec.arm_command(True), "arm")
             self._command(codec.offboard_mode_command(), "OFFBOARD mode", stop_stream=True)
-            gc.collect()
-            gc.freeze()  # keep the start-up heap out of collections during the control loop
             self._gc_watch = GcWatch()
             self.budget.begin()
             try:
@@ -813,6 +816,8 @@ class OffboardSession:
             return False
         age_ms = age_s * 1e3
         self.ages_ms.append(age_ms)
+        if age_ms > self._oldest[0]:
+            self._oldest = (age_ms, odo.time_usec)
         limit = self.cfg.age_limit_ms
         if limit <= 0 or age_ms <= limit:
             return False
@@ -833,6 +838,8 @@ class OffboardSession:
             "median_ms": float(np.median(a)) if a.size else None,
             "p99_ms": float(np.percentile(a, 99)) if a.size else None,
             "max_ms": float(a.max()) if a.size else None,
+            # the oldest sample's stamp, in the vehicle's clock [s]: where to look in its log
+            "max_at_vehicle_s": round(self._oldest[1] * 1e-6, 3) if a.size else None,
             "too_old": self.old_odometry,
             "limit_ms": self.cfg.age_limit_ms,
             "vehicle_clock_real_time": self.clock.real_time,

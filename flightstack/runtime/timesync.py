@@ -12,6 +12,13 @@ here the exchange with the shortest round trip of the last :data:`WINDOW` is tak
 delayed one, whose midpoint guess is the best: NTP's rule), which follows a step at once.  A
 sample's age is the stack's clock, moved into the vehicle's, less the sample's stamp.
 
+Each exchange bounds the true offset to its midpoint guess ± half its round trip.  When the
+newest exchange's bounds and the chosen one's do not meet (beyond :data:`STEP_MARGIN_NS`), the
+vehicle's clock has stepped: the window restarts from the newest exchange, as PX4's
+``Timesync`` resets its filter on a run of deviating samples.  Kept, the old offset would age
+every later sample by the step, and a step back of more than the age limit would leave the
+stack refusing every sample as too old.
+
 A vehicle whose clock does not run at wall-clock speed (a lockstep simulation, faster than
 real time) has no meaningful age: :attr:`ClockSync.real_time` says so, and no age is judged.
 """
@@ -27,6 +34,9 @@ WINDOW = 8
 # the window and between each two exchanges RATE_SPAN_S or more apart in it
 RATE_TOLERANCE = 0.05
 RATE_SPAN_S = 0.4
+# slack on the bounds of two exchanges before their disagreement counts as a step of the clock:
+# far above a crystal's drift over the window (50 ppm × 4 s = 0.2 ms)
+STEP_MARGIN_NS = 1_000_000
 
 
 @dataclass
@@ -38,6 +48,7 @@ class ClockSync:
     _samples: deque[tuple[int, int, int, int]] = field(default_factory=lambda: deque(maxlen=WINDOW))
     # whether the vehicle's clock is known to run at wall-clock speed (judged at each exchange)
     real_time: bool = False
+    steps: int = 0  # steps of the vehicle's clock seen (each restarted the window)
 
     def add(self, ts1_ns: int, tc1_ns: int, now_ns: int) -> bool:
         """One answer: our request sent at ``ts1_ns``, the vehicle's clock ``tc1_ns`` when it
@@ -46,7 +57,13 @@ class ClockSync:
         if not (0 <= rtt < 1_000_000_000) or tc1_ns <= 0:
             return False
         middle = ts1_ns + rtt // 2  # our clock when the vehicle read its own, at best guess
-        self._samples.append((rtt, tc1_ns - middle, middle, tc1_ns))
+        offset = tc1_ns - middle
+        if self._samples:
+            best_rtt, best_offset = min(self._samples)[:2]
+            if abs(offset - best_offset) > (rtt + best_rtt) // 2 + STEP_MARGIN_NS:
+                self._samples.clear()  # the clock stepped: what came before no longer holds
+                self.steps += 1
+        self._samples.append((rtt, offset, middle, tc1_ns))
         self.real_time = self._judge_rate()
         return True
 

@@ -97,15 +97,6 @@ def fly(
     motion capture to the stack's own ephemeral port (forwarded as external vision), unless
     the vehicle flies on ground truth (``--odometry truth``) or the test wires it."""
     log = tmp_path / name
-    if (
-        "--lockstep" not in vehicle_args
-        and "--odometry" not in vehicle_args
-        and "--mocap" not in vehicle_args
-    ):
-        # real time on ground truth unless the test asks: real-time flights on the estimate
-        # went stale now and then (samples ~100 ms old, 3 of ~70 flights) and are not yet
-        # understood; lockstep flights and bench/bench_strict.py fly the estimate
-        vehicle_args = [*vehicle_args, "--odometry", "truth"]
     truth = "truth" in vehicle_args and "--odometry" in vehicle_args
     wired = "--mocap" in offboard_args or "--mocap" in vehicle_args
     mocap_off = [] if wired else ["--mocap", "none" if truth else "udp:127.0.0.1:0"]

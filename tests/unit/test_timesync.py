@@ -65,6 +65,36 @@ def test_a_change_of_pace_is_seen_within_one_exchange():
     assert not sync.real_time
 
 
+@pytest.mark.parametrize("step_ms", [-120, -3, 40])
+def test_a_step_of_the_vehicles_clock_is_followed_at_the_next_exchange(step_ms):
+    """A simulated vehicle that skipped time after a stall (or a clock set anew) moves its
+    offset: the old, faster exchanges no longer hold, and ages are not judged until the rate is
+    known again, then judged on the new offset."""
+    sync = ClockSync()
+    for k in range(8):
+        t = k * S // 2
+        _exchange(sync, t, 3 * S + t + 50_000, 50_000, 50_000)  # a fast link
+    assert sync.real_time and sync.offset_ns == pytest.approx(3 * S, abs=1)
+    step = step_ms * 1_000_000
+    t = 4 * S
+    _exchange(sync, t, 3 * S + step + t + 1_000_000, 1_000_000, 1_000_000)  # slower, after it
+    assert sync.steps == 1 and not sync.real_time
+    assert sync.offset_ns == pytest.approx(3 * S + step, abs=1)
+    _exchange(sync, t + S // 2, 3 * S + step + t + S // 2 + 1_000_000, 1_000_000, 1_000_000)
+    assert sync.real_time and sync.steps == 1
+    now = t + S
+    assert sync.age_s((now + 3 * S + step - 20_000_000) // 1000, now) == pytest.approx(0.020)
+
+
+def test_jitter_within_the_round_trips_is_not_a_step():
+    sync = ClockSync()
+    for k in range(16):
+        t = k * S // 2
+        up = 100_000 if k % 3 else 4_000_000  # the vehicle answered late now and then
+        _exchange(sync, t, 3 * S + t + up, up, 100_000)
+    assert sync.steps == 0 and sync.real_time
+
+
 def test_too_few_or_bogus_answers_judge_nothing():
     sync = ClockSync()
     assert sync.offset_ns is None and sync.age_s(0, 0) is None
