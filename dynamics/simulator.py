@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 from dynamics.aero import RotorAero
 from dynamics.allocation import Allocation, shared_allocation
 from dynamics.disturbances import ConstantWrench, PlantMismatch
+from dynamics.failures import RotorFailure, RotorFailures
 from dynamics.frames import quat_to_rot, wxyz_to_xyzw
 from dynamics.integrate import INTEGRATORS, stepper
 from dynamics.motors import MotorConfig, Motors
@@ -60,6 +61,9 @@ class SimulatorConfig:
     engine : str
         ``"pinocchio"`` (default, the reference: ``pin.aba`` and ``pin.integrate``) or
         ``"compiled"`` (the same equations and integrator in :mod:`dynamics.kernels`).
+    rotor_failures : tuple of RotorFailure
+        Rotors that fail during the run (:mod:`dynamics.failures`); with any, the plant steps
+        one physics step at a time, so that each failure begins at its step.
     """
 
     dt_s: float = 1e-3
@@ -72,6 +76,7 @@ class SimulatorConfig:
     aero: bool = False
     wind: WindConfig = field(default_factory=WindConfig)
     engine: str = "pinocchio"
+    rotor_failures: tuple[RotorFailure, ...] = ()
 
     def __post_init__(self) -> None:
         if self.engine not in ENGINES:
@@ -147,6 +152,61 @@ class Simulator:
         self.touchdown_speed_m_s: float | None = None
         self.touchdown_t_s: float | None = None
         self.u_applied_hz2 = np.zeros(vehicle.n_rotors)
+        self._stepped = False
+        self.failures = RotorFailures(vehicle.n_rotors, tuple(self.config.rotor_failures))
+        self._aero0 = (
+            None
+            if self.aero is None
+            else (self.aero._c_f, self.aero._c_tau, self.aero.c_drag, self.aero.c_roll)  # noqa: SLF001
+        )
+        self._kernel_aero0 = self.kernel_args["aero"].copy() if self.kernel_args else None
+
+    # --- rotor failures ---------------------------------------------------------------------
+
+    def inject(self, failure: RotorFailure) -> None:
+        """``failure`` happens now (its ``t_s`` is not looked at): MAVLink's
+        MAV_CMD_INJECT_FAILURE, or a planned one at its time."""
+        if failure.rotor >= self.vehicle.n_rotors:
+            raise ValueError(
+                f"no rotor {failure.rotor + 1}: the vehicle has rotors 1 to {self.vehicle.n_rotors}"
+            )
+        i = failure.rotor
+        self.failures.begin(failure, self.t_s, float(self.rotor_speed_hz()[i]))
+        self._rescale()
+
+    def rotor_speed_hz(self) -> Vec:
+        """Each rotor's speed [rev/s] (signed as ``u = |w| w``): the motor model's, or with ideal
+        motors that of the command last applied (the reset speed before the first step)."""
+        m = self.config.motors
+        if m.lag or m.saturate or not self._stepped:
+            return np.array(self.motors.speed_hz, dtype=float)
+        u = np.asarray(self.u_applied_hz2, dtype=float)
+        return np.sign(u) * np.sqrt(np.abs(u))
+
+    def clear_failures(self, rotor: int | None = None) -> None:
+        """The rotor (every rotor with ``None``) works again."""
+        self.failures.clear(rotor)
+        self._rescale()
+
+    def _rescale(self) -> None:
+        """The effectiveness of the rotors with the thrust share each has left."""
+        eff = self.failures.efficiency()
+        self._A = self.allocation.A * eff  # a new array: the allocation is shared
+        if self.aero is not None and self._aero0 is not None:
+            a = self.aero
+            a._c_f, a._c_tau, a.c_drag, a.c_roll = (c * eff for c in self._aero0)  # noqa: SLF001
+        if self.kernel_args:
+            self.kernel_args["A"] = np.ascontiguousarray(self._A)
+            if self._kernel_aero0 is not None:
+                aero = self._kernel_aero0.copy()
+                aero[:, 6:10] *= eff[:, None]  # c_f, c_tau, c_drag, c_roll
+                self.kernel_args["aero"] = aero
+
+    def _failed_command(self, u_cmd_hz2: Vec) -> Vec:
+        """Begin the failures that are due, then what reaches the motors of ``u_cmd_hz2``."""
+        for f in self.failures.due(self.t_s):
+            self.inject(f)
+        return self.failures.command(u_cmd_hz2)
 
     # --- state in and out -----------------------------------------------------------------
 
@@ -169,6 +229,7 @@ class Simulator:
         n = self.vehicle.n_rotors
         self.motors.reset(np.zeros(n) if u_hz2 is None else np.asarray(u_hz2, dtype=float))
         self.u_applied_hz2 = np.zeros(n)
+        self._stepped = False
 
     @property
     def state(self) -> State:
@@ -236,6 +297,9 @@ class Simulator:
 
     def step(self, u_cmd_hz2: Vec) -> None:
         """Advance one ``dt_s`` with rotor commands ``u_cmd_hz2`` [Hz^2] held over the step."""
+        if self.failures.any:
+            u_cmd_hz2 = self._failed_command(u_cmd_hz2)
+        self._stepped = True
         if self._kernel is not None:
             self._kernel_step(u_cmd_hz2)
             return
@@ -264,7 +328,7 @@ class Simulator:
     def step_many(self, u_cmd_hz2: Vec, n: int) -> None:
         """``n`` :meth:`step` under one held command; with the compiled engine one kernel call
         (:func:`dynamics.kernels.plant_steps`), the same numbers as ``n`` steps."""
-        if self._kernel is None:
+        if self._kernel is None or self.failures.any:
             for _ in range(n):
                 self.step(u_cmd_hz2)
             return
@@ -294,6 +358,7 @@ class Simulator:
         ``kernel_args`` (``flags[5]`` kept current): the state, the last applied command, a
         touchdown (its speed, or -1, and the step it happened in) and the clock."""
         self.q, self.v, self.u_applied_hz2 = q, v, u
+        self._stepped = True
         self.on_ground = bool(self.kernel_args["flags"][5])
         dt = self.config.dt_s
         if touch >= 0.0:

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import struct
 from collections.abc import Sequence
+from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
 
@@ -109,4 +110,110 @@ class MAVLink_set_attitude_target_message(mavlink2.MAVLink_message):  # noqa: N8
 mavlink2.MAVLink_set_attitude_target_message = MAVLink_set_attitude_target_message
 mavlink2.mavlink_map[mavlink2.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET] = (
     MAVLink_set_attitude_target_message
+)
+
+
+# --- ESC_INFO (#290) and ESC_STATUS (#291) --------------------------------------------------
+# common.xml has carried both since 2019 (PX4 streams them from its esc_status topic:
+# src/modules/mavlink/streams/ESC_INFO.hpp, ESC_STATUS.hpp), but pymavlink 2.4.50's bundled
+# common does not.  The classes below are built from the upstream definitions: fields in XML
+# order, each with its struct code and array length; the wire order is MAVLink's (by type
+# size, largest first, stable), and each CRC extra was recomputed here from that wire order
+# with pymavlink's own x25crc (tests/unit/test_dialect.py checks the rule on a message
+# pymavlink ships).
+
+_SIZES = {"Q": 8, "I": 4, "i": 4, "f": 4, "H": 2, "h": 2, "B": 1}
+C_TYPES = {"Q": "uint64_t", "I": "uint32_t", "i": "int32_t", "f": "float", "H": "uint16_t",
+           "h": "int16_t", "B": "uint8_t"}  # fmt: skip
+
+
+def _message_class(
+    msg_id: int, name: str, fields: list[tuple[str, str, int]], crc_extra: int, instance: str
+) -> type:
+    """A pymavlink message class for a message of ``fields`` (name, struct code, array
+    length or 0), in XML order."""
+    wire = sorted(range(len(fields)), key=lambda i: -_SIZES[fields[i][1]])  # stable
+    names = [f[0] for f in fields]
+    wire_fields = [fields[i] for i in wire]
+    fmt = "<" + "".join(f"{n}{c}" if n else c for _, c, n in wire_fields)
+    offset = 0
+    for fname, code, n in wire_fields:
+        if fname == instance:
+            break
+        offset += _SIZES[code] * max(1, n)
+
+    def __init__(self: Any, *args: Any) -> None:  # noqa: N807 - pymavlink's protocol
+        _Base.__init__(self, msg_id, name)
+        self._fieldnames = names
+        self._instance_field = instance
+        self._instance_offset = offset
+        for fname, value in zip(names, args):
+            setattr(self, fname, list(value) if isinstance(value, (list, tuple)) else value)
+
+    def pack(self: Any, mav: mavlink2.MAVLink, force_mavlink1: bool = False) -> bytes:
+        flat: list[Any] = []
+        for fname, _, n in wire_fields:
+            value = getattr(self, fname)
+            flat.extend(value) if n else flat.append(value)
+        payload = self.unpacker.pack(*flat)
+        return self._pack(mav, self.crc_extra, payload, force_mavlink1=force_mavlink1)
+
+    attrs = {
+        "id": msg_id,
+        "msgname": name,
+        "fieldnames": names,
+        "ordered_fieldnames": [f[0] for f in wire_fields],
+        "fieldtypes": [C_TYPES[f[1]] for f in fields],
+        "fielddisplays_by_name": {},
+        "fieldenums_by_name": {},
+        "fieldunits_by_name": {},
+        "native_format": bytearray(("<" + "".join(c for _, c, _ in wire_fields)).encode()),
+        "orders": [wire.index(i) for i in range(len(fields))],
+        "lengths": [max(1, n) for _, _, n in wire_fields],
+        "array_lengths": [n for _, _, n in wire_fields],
+        "crc_extra": crc_extra,
+        "unpacker": struct.Struct(fmt),
+        "instance_field": instance,
+        "instance_offset": offset,
+        "__init__": __init__,
+        "pack": pack,
+    }
+    cls = type(f"MAVLink_{name.lower()}_message", (mavlink2.MAVLink_message,), attrs)
+    mavlink2.mavlink_map[msg_id] = cls
+    return cls
+
+
+MAVLINK_MSG_ID_ESC_INFO = 290
+MAVLINK_MSG_ID_ESC_STATUS = 291
+ESC_CONNECTION_TYPE_DSHOT = 5  # ESC_CONNECTION_TYPE (common.xml)
+
+MAVLink_esc_info_message = _message_class(
+    MAVLINK_MSG_ID_ESC_INFO,
+    "ESC_INFO",
+    [
+        ("index", "B", 0),
+        ("time_usec", "Q", 0),
+        ("counter", "H", 0),
+        ("count", "B", 0),
+        ("connection_type", "B", 0),
+        ("info", "B", 0),  # bit i: ESC index + i online
+        ("failure_flags", "H", 4),
+        ("error_count", "I", 4),
+        ("temperature", "h", 4),  # [cdegC], INT16_MAX: unknown
+    ],
+    crc_extra=251,
+    instance="index",
+)
+MAVLink_esc_status_message = _message_class(
+    MAVLINK_MSG_ID_ESC_STATUS,
+    "ESC_STATUS",
+    [
+        ("index", "B", 0),
+        ("time_usec", "Q", 0),
+        ("rpm", "i", 4),
+        ("voltage", "f", 4),  # [V]
+        ("current", "f", 4),  # [A]
+    ],
+    crc_extra=10,
+    instance="index",
 )

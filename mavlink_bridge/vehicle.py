@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
+from dynamics.failures import RotorFailure
 from dynamics.frames import (
     enu_to_ned,
     frd_to_flu,
@@ -58,6 +59,7 @@ from mavlink_bridge import codec
 from mavlink_bridge.clock import GcWatch
 from mavlink_bridge.link import LinkError, MavEndpoint, load_signing_key, parse_link, wait_any
 from mavlink_bridge.mocap import MOCAP_COMPONENT, MOCAP_SYSTEM, MocapConfig, MotionCapture
+from mavlink_bridge.px4 import esc
 from mavlink_bridge.px4 import mavlink_receiver as rx
 from mavlink_bridge.px4 import streams as px4_streams
 from mavlink_bridge.px4 import telemetry as tm
@@ -136,6 +138,8 @@ class VehicleConfig:
     mocap_rate_hz: float = 100.0
     mocap_latency_ms: float = 10.0
     mocap_stop_s: float | None = None  # the motion-capture system goes blind at this time
+    # the ESCs report (DShot telemetry): ESC_INFO and ESC_STATUS stream (.px4.esc)
+    esc_telemetry: bool = True
 
     def __post_init__(self) -> None:
         if not (1.0 <= self.rate_hz <= 1000.0):
@@ -305,6 +309,9 @@ class SimulatedVehicle:
         self.uid = zlib.crc32(self.vehicle.source.encode()) if self.vehicle.source else 1
         self.encoder = tm.Encoder(self.vehicle, self.geo, uid=self.uid)
         self.battery = tm.Battery()
+        self.injector = esc.FailureInjector(self.vehicle.n_rotors)
+        self._esc_counter = 0
+        self._c_tau = np.array([r.torque_coeff_nm_per_hz2 for r in self.vehicle.rotors])
         self.u_applied = np.zeros(self.vehicle.n_rotors)
         # called after every control period with (t_s, state, u applied): a live view's hook
         self.observer: Callable[[float, State, np.ndarray], None] | None = None
@@ -317,6 +324,7 @@ class SimulatedVehicle:
             "short_cycles": 0,  # the vehicle itself was late: the stack had < half a period
             "late_ticks": 0,  # ticks that started more than half a period after their time
             "overrun_periods": 0,  # control periods the vehicle advanced in a catch-up tick
+            "rotor_failures": [],  # injected (MAV_CMD_INJECT_FAILURE): when, what
             "clock_resyncs": 0,  # stalls longer than the catch-up limit: vehicle time skipped
             "clock_skipped_s": 0.0,
             "rejected_commands": 0,  # HIL_ACTUATOR_CONTROLS refused (non-finite, range, time)
@@ -708,6 +716,9 @@ class SimulatedVehicle:
             self._send(rx.ack(msg, m2.MAV_RESULT_DENIED))
             return
         p = rx.command_params(msg)
+        if cmd == m2.MAV_CMD_INJECT_FAILURE:
+            self._inject_failure(msg, p)
+            return
         if cmd in COMMANDER_COMMANDS:
             was_offboard = self.offboard
             self.commander.offboard_signal = self._offboard_signal(time.monotonic())
@@ -735,12 +746,52 @@ class SimulatedVehicle:
             return
         self._answer(rx.information_command(msg, self._reply_to.streams))
 
+    def _inject_failure(self, msg: Any, p: list[float]) -> None:
+        """MAV_CMD_INJECT_FAILURE (:mod:`.px4.esc`): the plant's rotor stops, sticks or works
+        again; the ESC telemetry follows."""
+        enabled = int(self.params["SYS_FAILURE_EN"]) == 1
+        inj = self.injector.command(enabled, int(p[0] + 0.5), int(p[1] + 0.5), int(p[2] + 0.5))
+        t = self.sim.t_s
+        for i in inj.stop:
+            self.sim.inject(RotorFailure(i, t, "off"))
+        for i in inj.stick:
+            self.sim.inject(RotorFailure(i, t, "stuck"))
+        for i in inj.clear:
+            self.sim.clear_failures(i)
+        if inj.result == m2.MAV_RESULT_ACCEPTED:
+            self.stats["rotor_failures"].append({"t_s": round(t, 4), "what": inj.text})
+            self.event("rotor_failure", t_s=round(t, 4), what=inj.text)
+        else:
+            self.stats["rejected_command_long"] += 1
+            self.event("injection_refused", reason=inj.text)
+        self._send(rx.ack(msg, inj.result))
+
     # --- telemetry ------------------------------------------------------------------------
+
+    def _esc_reports(self) -> esc.EscReports:
+        """The ESCs' reports now, as the failure injector leaves them."""
+        reports = esc.esc_reports(
+            self.sim.rotor_speed_hz(), self._c_tau, self.battery.voltage_v, self.battery.efficiency
+        )
+        return self.injector.manipulate(reports)
 
     def _send_telemetry(self, link: _Link, msg_id: int) -> None:
         if msg_id == tm.ODOMETRY:
             t_us = int(round(self.sim.t_s * 1e6))
             link.ep.send(self._odometry_message(t_us))
+            return
+        if msg_id in (tm.ESC_INFO, tm.ESC_STATUS):
+            if not self.cfg.esc_telemetry:
+                return  # no esc_status topic: PX4's stream has nothing to send
+            t_us = int(round(self.sim.t_s * 1e6))
+            r = self._esc_reports()
+            if msg_id == tm.ESC_STATUS:
+                msgs = esc.esc_status_messages(r, t_us)
+            else:
+                self._esc_counter += 1
+                msgs = esc.esc_info_messages(r, t_us, self._esc_counter)
+            for m in msgs:
+                link.ep.send(m)
             return
         msg = self.encoder.message(msg_id, self._snapshot())
         if msg is not None:
@@ -854,7 +905,8 @@ class SimulatedVehicle:
         # mc_pos_control once per period, as it runs on each estimate
         chain.update(c, osp, self.nav_state(), on_ground)
         held = chain.held(c, osp, on_ground)
-        if held or (self.sim.kernel_args and chain.one_kernel(c, osp, on_ground)):
+        one_kernel = self.sim.kernel_args and not self.sim.failures.any
+        if held or (one_kernel and chain.one_kernel(c, osp, on_ground)):
             # one kernel call for the whole period
             before = self.sim.touchdown_t_s
             if held:

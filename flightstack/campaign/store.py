@@ -90,7 +90,12 @@ def _file_sha256(path: Path) -> str:
 
 # configuration fields added after stores were first written: left out at their default, so
 # that a stored run keeps its key
-LATER_FIELDS = {"derivative_filter_hz": 0.0, "step_shift_s": 0.0, "nudge": 0}
+LATER_FIELDS: dict[str, Any] = {
+    "derivative_filter_hz": 0.0,
+    "step_shift_s": 0.0,
+    "nudge": 0,
+    "rotor_failures": (),
+}
 
 
 def canonical_config(config: Any, **extra: Any) -> dict[str, Any]:

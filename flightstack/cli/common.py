@@ -200,6 +200,9 @@ def result_json(result: Any, extra: dict[str, Any] | None = None) -> str:
         "actuator_protection": result.config.protected,
         "saturated_share": result.saturated_share,
     }
+    failures = getattr(result.config, "rotor_failures", ())
+    if failures:
+        out["rotor_failures"] = [f.text() for f in result.config.failures()]
     out.update(extra or {})
     return json.dumps(out)
 

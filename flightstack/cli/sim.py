@@ -73,6 +73,15 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help="controller -> rotors transport delay, whole control periods",
     )
     p.add_argument(
+        "--rotor-failure",
+        action="append",
+        default=[],
+        metavar="N@T[:KIND]",
+        help="rotor N (from 1) fails at T s: KIND off (default), stuck (at its speed) or the "
+        "efficiency left in [0, 1), e.g. 2@5, 2@5:stuck, 2@5:0.5; repeat for more rotors. The "
+        "controller is not told (`inspect --rotor-loss` says what the others can do)",
+    )
+    p.add_argument(
         "--derivative-filter-hz",
         type=NON_NEGATIVE,
         default=0.0,
@@ -134,6 +143,7 @@ def run(args: argparse.Namespace) -> int:
             command_delay_ms=args.command_delay_ms,
             derivative_filter_hz=args.derivative_filter_hz,
             step_shift_s=args.step_shift_s,
+            rotor_failures=tuple(args.rotor_failure),
         )
     if args.setup is not None:
         import dataclasses

@@ -157,6 +157,11 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "--mocap-stop-s", type=POSITIVE, default=None,
         help="the motion capture goes blind at this vehicle time (a test of PX4's position loss)",
     )  # fmt: skip
+    p.add_argument(
+        "--esc-telemetry", choices=("on", "off"), default="on",
+        help="the ESCs report (DShot telemetry): ESC_INFO and ESC_STATUS stream, 10 Hz on the "
+        "companion's link; MAV_CMD_INJECT_FAILURE (with SYS_FAILURE_EN 1) stops a motor",
+    )  # fmt: skip
     p.add_argument("--seed", type=SEED, default=0)
     p.add_argument(
         "--command-timeout-s",
@@ -240,6 +245,7 @@ def run(args: argparse.Namespace) -> int:
             mocap_rate_hz=args.mocap_rate_hz,
             mocap_latency_ms=args.mocap_latency_ms,
             mocap_stop_s=args.mocap_stop_s,
+            esc_telemetry=args.esc_telemetry == "on",
         )
     with options_checked():  # a bad port on stdin (--link-port-from-stdin): exit 2
         vehicle = SimulatedVehicle(cfg, load_vehicle(args.urdf, args.rotor_params))

@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 
 from dynamics.allocation import Allocation
 from dynamics.disturbances import ConstantWrench, PlantMismatch
+from dynamics.failures import RotorFailure, parse_rotor_failure
 from dynamics.motors import MotorConfig
 from dynamics.sensors import MeasurementNoise, NoiseConfig
 from dynamics.simulator import Simulator, SimulatorConfig
@@ -99,6 +100,9 @@ class RunConfig:
     # a member of a last-bits ensemble: 0 flies the task's initial state, k > 0 moves its
     # position by NUDGE_M along a horizontal direction drawn from k (see nudged_state)
     nudge: int = 0
+    # rotors that fail in flight, each "N@T[:KIND]" (dynamics.failures); the controller is not
+    # told. With any, the loop flies in Python one physics step at a time
+    rotor_failures: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
@@ -139,6 +143,8 @@ class RunConfig:
             raise RunError(f"nudge must be an integer >= 0, got {self.nudge!r}")
         if self.engine not in ("pinocchio", "compiled"):
             raise RunError(f"engine must be pinocchio or compiled, got {self.engine!r}")
+        object.__setattr__(self, "rotor_failures", tuple(self.rotor_failures))
+        self.failures()
         if self.setpoint not in ("motors", "attitude"):
             raise RunError(f"setpoint must be motors or attitude, got {self.setpoint!r}")
         if self.setpoint == "attitude":
@@ -147,6 +153,13 @@ class RunConfig:
                 raise RunError(
                     f"inner_hz ({self.inner_hz:g}) must divide physics_hz ({self.physics_hz:g})"
                 )
+
+    def failures(self, n_rotors: int | None = None) -> tuple[RotorFailure, ...]:
+        """:attr:`rotor_failures` parsed (checked against ``n_rotors`` when given)."""
+        try:
+            return tuple(parse_rotor_failure(t, n_rotors) for t in self.rotor_failures)
+        except ValueError as exc:
+            raise RunError(str(exc)) from exc
 
     @property
     def protected(self) -> bool:
@@ -241,6 +254,7 @@ def build_plant(
         aero=cfg.aero,
         wind=WindConfig(cfg.wind_m_s, cfg.turbulence, altitude_m=2.0),
         engine=cfg.engine,
+        rotor_failures=cfg.failures(vehicle.n_rotors),
     )
     # the turbulence draws from its own stream, apart from the measurement noise's
     rng = np.random.default_rng([cfg.seed, 2])
@@ -289,6 +303,7 @@ def fused(cfg: RunConfig) -> bool:
         cfg.engine == "compiled"
         and cfg.setpoint == "motors"
         and not (cfg.controller.startswith("hc") and cfg.w_d_dot == "analytic")
+        and not cfg.rotor_failures
     )
 
 
@@ -655,7 +670,7 @@ class _Px4Path:
 
         if not isinstance(sp, np.ndarray):  # the start-up command of a delay line is a u
             self.loop.set_attitude(sp.q_ned_frd, sp.thrust_body)
-        if self.sim.kernel_args:  # compiled engine: the period in one kernel call
+        if self.sim.kernel_args and not self.sim.failures.any:  # the period in one kernel call
             self.loop.fly(self.sim, sub, self._i, self.every, self.dt)
             self._i += sub
             return

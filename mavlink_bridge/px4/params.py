@@ -202,6 +202,14 @@ def vehicle_params(
         ),
         Param("HRV_PHYS_HZ", physics_hz, REAL32, doc="physics rate [Hz], --physics-hz"),
         Param("HRV_SIGNING", 1 if signing else 0, INT32, doc="MAVLink 2 signing, --signing-key"),
+        Param(
+            "SYS_FAILURE_EN",
+            0,
+            INT32,
+            True,
+            allowed=(0, 1),
+            doc="1: MAV_CMD_INJECT_FAILURE is obeyed (a simulation's tool; PX4's default 0)",
+        ),
     ]
     params += position_params(hover_thrust)
     params += inner_loop_params(*(inner or (None, None)))

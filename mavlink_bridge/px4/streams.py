@@ -9,7 +9,9 @@ here only the messages this vehicle encodes):
   HOME_POSITION and BATTERY_STATUS 0.5 Hz; no ODOMETRY;
 * Onboard (a companion computer's, TELEM2's MAV_1_MODE): ATTITUDE 100 Hz, ATTITUDE_QUATERNION and
   GLOBAL_POSITION_INT 50 Hz, LOCAL_POSITION_NED and **ODOMETRY 30 Hz**, SYS_STATUS and
-  EXTENDED_SYS_STATE 5 Hz, HOME_POSITION and BATTERY_STATUS 0.5 Hz.
+  EXTENDED_SYS_STATE 5 Hz, HOME_POSITION and BATTERY_STATUS 0.5 Hz;
+* ESC_INFO and ESC_STATUS 1 Hz on Normal, 10 Hz on Onboard (sent only by a vehicle whose ESCs
+  report; two messages each for six ESCs, four to a message).
 
 MAV_CMD_SET_MESSAGE_INTERVAL changes one stream of one link (-1 off, 0 the mode's default).
 
@@ -35,8 +37,11 @@ import math
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from mavlink_bridge import dialect  # noqa: F401 - ESC_INFO and ESC_STATUS in pymavlink's map
+
 m2 = mavlink2
 ODOMETRY = m2.MAVLINK_MSG_ID_ODOMETRY
+ESC_INFO, ESC_STATUS = 290, 291  # mavlink_bridge.dialect's (pymavlink's common lacks them)
 
 MODE_NORMAL = 0
 MODE_ONBOARD = 2
@@ -52,6 +57,8 @@ RATES_HZ: dict[int, dict[int, float]] = {
         m2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 5.0,
         m2.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
         m2.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,
+        ESC_INFO: 1.0,
+        ESC_STATUS: 1.0,
     },
     MODE_ONBOARD: {
         m2.MAVLINK_MSG_ID_SYS_STATUS: 5.0,
@@ -63,6 +70,8 @@ RATES_HZ: dict[int, dict[int, float]] = {
         m2.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
         m2.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,
         ODOMETRY: 30.0,
+        ESC_INFO: 10.0,
+        ESC_STATUS: 10.0,
     },
 }
 # every stream a client may turn on or ask for (the union of the modes' streams)

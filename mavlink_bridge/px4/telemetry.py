@@ -30,6 +30,8 @@ m2 = mavlink2
 DEFAULT_HOME = (47.397742, 8.545594, 488.0)  # PX4 SITL's default home (Zurich)
 
 ODOMETRY = m2.MAVLINK_MSG_ID_ODOMETRY
+ESC_INFO = 290  # mavlink_bridge.dialect adds both to pymavlink's common (.esc encodes them)
+ESC_STATUS = 291
 # what MAV_CMD_REQUEST_MESSAGE can ask for (besides the streams)
 ON_REQUEST = frozenset({m2.MAVLINK_MSG_ID_AUTOPILOT_VERSION, *STREAMABLE})
 

@@ -1,6 +1,7 @@
 """A MAVSDK session against the simulated vehicle, run inside its own network namespace.
 
-Started by ``test_ground_stations.py`` as ``unshare -n python mavsdk_session.py DIR``: brings
+Started by ``test_ground_stations.py`` as ``unshare -n python mavsdk_session.py DIR [failure]``
+(``failure``: the Failure plugin's session, test_failure_injection.py): brings
 the namespace's loopback up, starts ``flightstack vehicle`` sending to 127.0.0.1:14540 and the
 gRPC ``mavsdk_server`` bundled with MAVSDK-Python (listening on all interfaces of this
 namespace only), drives it through MAVSDK-Python (telemetry, info, param, action, offboard),
@@ -230,6 +231,46 @@ async def lift_session(drone, out: dict) -> None:
     res["disarmed_after_landing"] = await _on_ground_disarmed(drone)
 
 
+async def failure_session(out: dict) -> None:
+    """MAVSDK's Failure plugin: refused while SYS_FAILURE_EN is 0, a motor stopped in the air,
+    made well again, one stuck, one that does not exist; then land."""
+    from mavsdk_grpc import System
+    from mavsdk_grpc.failure import FailureError, FailureType, FailureUnit
+
+    drone = System(mavsdk_server_address="127.0.0.1", port=GRPC_PORT)
+    await drone.connect()
+    await first(_connected(drone), 30)
+
+    async def inject(kind, instance: int) -> str:
+        try:
+            await asyncio.wait_for(
+                drone.failure.inject(FailureUnit.SYSTEM_MOTOR, kind, instance), 10
+            )
+            return "ok"
+        except FailureError as exc:
+            return exc._result.result.name  # noqa: SLF001 - MAVSDK keeps the result there
+
+    # the vehicle starts with SYS_FAILURE_EN 1 (main): the plugin reads it once, when it finds
+    # the system (MAVSDK's FailureImpl::enable), and refuses on its own (DISABLED) while it is 0
+    async for health in drone.telemetry.health():
+        if health.is_armable:
+            break
+    await asyncio.wait_for(drone.action.arm(), 10)
+    await asyncio.wait_for(drone.action.takeoff(), 10)
+    await asyncio.sleep(4.0)
+    out["off"] = await inject(FailureType.OFF, 2)
+    await asyncio.sleep(0.3)
+    out["well_again"] = await inject(FailureType.OK, 0)
+    out["stuck"] = await inject(FailureType.STUCK, 3)
+    out["no_such_motor"] = await inject(FailureType.OFF, 9)
+    out["garbage"] = await inject(FailureType.GARBAGE, 1)
+    out["cleared"] = await inject(FailureType.OK, 0)
+    # SYS_FAILURE_EN 0 again: the plugin still sends (it read 1), the vehicle refuses
+    await asyncio.wait_for(drone.param.set_param_int("SYS_FAILURE_EN", 0), 10)
+    out["after_disable"] = await inject(FailureType.OFF, 2)
+    await asyncio.wait_for(drone.action.land(), 10)
+
+
 async def _connected(drone):
     async for state in drone.core.connection_state():
         if state.is_connected:
@@ -239,6 +280,10 @@ async def _connected(drone):
 def main() -> int:
     work = Path(sys.argv[1])
     loopback_up()
+    extra = []
+    if sys.argv[2:] == ["failure"]:
+        (work / "failure.params").write_text("param set-default SYS_FAILURE_EN 1\n")
+        extra = ["--params", str(work / "failure.params")]
     veh = subprocess.Popen(
         [
             sys.executable,
@@ -249,6 +294,7 @@ def main() -> int:
             "udpout:127.0.0.1:14540",
             "--mocap",
             "internal",
+            *extra,
         ],  # fmt: skip
         stdout=(work / "mavsdk_vehicle.log").open("w"),
         stderr=subprocess.STDOUT,
@@ -256,7 +302,8 @@ def main() -> int:
     server = start_mavsdk_server(work)
     out: dict = {}
     try:
-        asyncio.run(asyncio.wait_for(session(out), 200))
+        run = failure_session if sys.argv[2:] == ["failure"] else session
+        asyncio.run(asyncio.wait_for(run(out), 200))
     except Exception as exc:  # noqa: BLE001 - the JSON says where it stopped
         out["error"] = repr(exc)
     finally:

@@ -1,0 +1,174 @@
+"""MAV_CMD_INJECT_FAILURE and ESC telemetry on the simulated PX4, from a ground station over a
+real socket: refused while SYS_FAILURE_EN is 0 (as PX4's MAVLink receiver refuses it), then a
+motor stopped in the air, seen in ESC_STATUS and ESC_INFO as v1.14's injector shows it, made
+to lie (FAILURE_TYPE_WRONG), and working again (FAILURE_TYPE_OK)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+
+import pytest
+from pymavlink.dialects.v20 import common as m2
+
+from mavlink_bridge.px4 import esc
+from mavlink_bridge.px4.params import INT32, decode_value, encode_value
+from tests.integration.test_ground_stations import MAVSDK_SESSION, _Client, _is_root
+
+INJECT = m2.MAV_CMD_INJECT_FAILURE
+MOTOR = m2.FAILURE_UNIT_SYSTEM_MOTOR
+
+
+def _enable_injection(gcs: _Client) -> None:
+    """SYS_FAILURE_EN = 1, an INT32 parameter sent bytewise as PX4 expects."""
+    gcs.ep.send(
+        m2.MAVLink_param_set_message(1, 1, b"SYS_FAILURE_EN", encode_value(1, INT32), INT32)
+    )
+    answer = gcs.wait("PARAM_VALUE", 2.0)
+    assert answer is not None and decode_value(answer.param_value, INT32) == 1
+
+
+def _esc(gcs: _Client, timeout_s: float = 2.0) -> tuple[list[int], int]:
+    """The next complete ESC_STATUS batch (rpm of all six) and ESC_INFO's online bits."""
+    gcs.drain()
+    rpm: dict[int, list[int]] = {}
+    info: dict[int, int] = {}
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and (len(rpm) < 2 or len(info) < 2):
+        for m in gcs.ep.poll(0.05):
+            if m.get_type() == "ESC_STATUS":
+                rpm[m.index] = list(m.rpm)
+            elif m.get_type() == "ESC_INFO":
+                assert m.count == 6 and m.connection_type == esc.dialect.ESC_CONNECTION_TYPE_DSHOT
+                info[m.index] = m.info
+    assert set(rpm) == {0, 4} and set(info) == {0, 4}, (rpm, info)
+    return rpm[0] + rpm[4][:2], info[0] | (info[4] << 4)
+
+
+def test_a_motor_stopped_in_the_air_shows_in_esc_telemetry_and_comes_back(tmp_path):
+    gcs = _Client()
+    veh = gcs.vehicle("--rate-hz", "100")
+    try:
+        # ESC_STATUS and ESC_INFO at 20 Hz on this (Normal) link, where the default is 1 Hz
+        for msg_id in (290, 291):
+            ack = gcs.command(m2.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 50_000)
+            assert ack is not None and ack.result == m2.MAV_RESULT_ACCEPTED
+        rpm, online = _esc(gcs)
+        assert rpm == [0] * 6 and online == 0b111111  # on the ground, disarmed
+        # refused with PX4's default SYS_FAILURE_EN 0
+        assert gcs.command(INJECT, MOTOR, m2.FAILURE_TYPE_OFF, 2).result == m2.MAV_RESULT_DENIED
+        assert gcs.command(m2.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == m2.MAV_RESULT_ACCEPTED
+        ack = gcs.command(m2.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, float("nan"), float("nan"),
+                          float("nan"), float("nan"))  # fmt: skip
+        assert ack.result == m2.MAV_RESULT_ACCEPTED
+        time.sleep(4.0)  # climbing to MIS_TAKEOFF_ALT
+        hover, online = _esc(gcs)
+        assert all(r > 1000 for r in hover) and online == 0b111111, hover
+        _enable_injection(gcs)
+        # bad requests are named, not obeyed
+        assert gcs.command(INJECT, MOTOR, m2.FAILURE_TYPE_OFF, 7).result == (
+            m2.MAV_RESULT_UNSUPPORTED
+        )
+        assert gcs.command(INJECT, m2.FAILURE_UNIT_SENSOR_GYRO, m2.FAILURE_TYPE_OFF, 1).result == (
+            m2.MAV_RESULT_UNSUPPORTED
+        )
+        # motor 2 off: its ESC goes silent (zeros, offline), the others spin on
+        assert gcs.command(INJECT, MOTOR, m2.FAILURE_TYPE_OFF, 2).result == m2.MAV_RESULT_ACCEPTED
+        event = veh.wait_event("rotor_failure", 3)
+        assert "motor 2 off" in event["what"]
+        rpm, online = _esc(gcs)
+        assert (
+            rpm[1] == 0 and online == 0b111101 and all(r > 500 for i, r in enumerate(rpm) if i != 1)
+        )
+        # motor 3's telemetry lies: rpm x 10 (v1.14's manipulateEscStatus), the motor unchanged
+        assert gcs.command(INJECT, MOTOR, m2.FAILURE_TYPE_WRONG, 3).result == (
+            m2.MAV_RESULT_ACCEPTED
+        )
+        lying, _ = _esc(gcs)
+        assert lying[2] > 5 * max(lying[0], lying[3]), lying
+        # every motor well again (instance 0): motor 2 spins, the telemetry is true
+        assert gcs.command(INJECT, MOTOR, m2.FAILURE_TYPE_OK, 0).result == m2.MAV_RESULT_ACCEPTED
+        time.sleep(0.3)
+        rpm, online = _esc(gcs)
+        assert online == 0b111111 and rpm[1] > 1000 and rpm[2] < 3 * max(rpm[0], rpm[3]), rpm
+    finally:
+        veh.popen.terminate()
+        exit_event = veh.wait_event("exit", 10)
+        veh.kill()
+        gcs.ep.close()
+    whats = [f["what"] for f in exit_event["stats"]["rotor_failures"]]
+    assert whats == [
+        "CMD_INJECT_FAILURE, motor 2 off",
+        "CMD_INJECT_FAILURE, motor 3 esc telemetry wrong",
+        "CMD_INJECT_FAILURE, motor 1, 2, 3, 4, 5, 6 ok",
+    ]
+
+
+def test_without_esc_telemetry_nothing_streams(tmp_path):
+    gcs = _Client()
+    veh = gcs.vehicle("--esc-telemetry", "off")
+    try:
+        gcs.command(m2.MAV_CMD_SET_MESSAGE_INTERVAL, 291, 50_000)
+        gcs.drain()
+        got = [m.get_type() for m in gcs.ep.poll(1.0) for _ in [0]]
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 1.0:
+            got += [m.get_type() for m in gcs.ep.poll(0.05)]
+        assert "HEARTBEAT" in got and "ESC_STATUS" not in got and "ESC_INFO" not in got
+    finally:
+        veh.popen.terminate()
+        veh.wait_event("exit", 10)
+        veh.kill()
+        gcs.ep.close()
+
+
+@pytest.mark.parametrize("kind", [m2.FAILURE_TYPE_STUCK])
+def test_a_stuck_motor_keeps_reporting_its_speed(tmp_path, kind):
+    """A stuck rotor (SPEC §16; v1.14 answers UNSUPPORTED for a motor) holds its speed: its
+    ESC keeps reporting it while the others change."""
+    gcs = _Client()
+    veh = gcs.vehicle("--rate-hz", "100")
+    try:
+        gcs.command(m2.MAV_CMD_SET_MESSAGE_INTERVAL, 291, 50_000)
+        gcs.command(m2.MAV_CMD_SET_MESSAGE_INTERVAL, 290, 50_000)
+        _enable_injection(gcs)
+        assert gcs.command(m2.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == m2.MAV_RESULT_ACCEPTED
+        gcs.command(m2.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, float("nan"), float("nan"), float("nan"),
+                    float("nan"))  # fmt: skip
+        time.sleep(1.0)  # climbing: the rotors above hover
+        assert gcs.command(INJECT, MOTOR, kind, 4).result == m2.MAV_RESULT_ACCEPTED
+        first, _ = _esc(gcs)
+        samples = [_esc(gcs)[0] for _ in range(5)]
+        assert all(s[3] == first[3] for s in samples) and first[3] > 0
+        assert any(s[0] != first[0] for s in samples)  # the others are still being steered
+    finally:
+        veh.popen.terminate()
+        veh.wait_event("exit", 10)
+        veh.kill()
+        gcs.ep.close()
+
+
+def test_mavsdk_s_failure_plugin_stops_a_motor_only_when_allowed(tmp_path):
+    """MAVSDK-Python's Failure plugin against the vehicle (in a network namespace of its own,
+    as test_ground_stations' MAVSDK session: its gRPC server listens on all interfaces)."""
+    cmd = ["unshare", "-n", sys.executable, str(MAVSDK_SESSION), str(tmp_path), "failure"]
+    if not _is_root():
+        cmd.insert(1, "-r")
+    proc = subprocess.run(
+        cmd, capture_output=True, text=True, timeout=300, stdin=subprocess.DEVNULL
+    )
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert out["after_disable"] == "DENIED", out  # the vehicle's answer, through MAVSDK
+    assert out["off"] == out["well_again"] == out["stuck"] == out["cleared"] == "ok", out
+    assert out["no_such_motor"] == "UNSUPPORTED" and out["garbage"] == "UNSUPPORTED", out
+    events = [json.loads(line) for line in (tmp_path / "mavsdk_vehicle.log").read_text().splitlines()
+              if line.startswith("{")]  # fmt: skip
+    whats = [e["what"] for e in events if e.get("event") == "rotor_failure"]
+    assert whats[:2] == [
+        "CMD_INJECT_FAILURE, motor 2 off",
+        "CMD_INJECT_FAILURE, motor 1, 2, 3, 4, 5, 6 ok",
+    ]
+    assert "CMD_INJECT_FAILURE, motor 3 stuck" in whats
