@@ -1,0 +1,223 @@
+"""Detecting a lost rotor: from the motion (the wrench residual) and from ESC telemetry.
+
+**From the motion.**  The vehicle's momentum obeys ``m v' = R F u + m g + f_ext`` (world) and
+``J w' = M u - w x J w + tau_ext`` (body).  With ``u`` the command the rotors should be
+giving (the controller's, through the same motor lag and limits as the plant's: the detector
+models the actuators it is told of), the residual ``r = [R^T (m v' - m g) - F u; J w' + w x J w
+- M u]`` is the wrench nobody commanded.  ``v'`` and ``w'`` come from consecutive samples,
+low-passed with the time constant ``tau_s`` (the discrete form of a momentum observer: no
+second derivative of a noisy position, and the filter sets the detection delay).  Because
+``A = [F; M]`` of a fully actuated vehicle is invertible, the residual maps to one thrust
+deficit per rotor, ``d = -A^-1 r``, and ``d_i / u_i`` is the share of rotor i's thrust that is
+missing.  A rotor counts as lost when its share passes ``loss_share`` and stands out from the
+others' (the median) by ``margin`` for ``hold_s``: a lost rotor misses its own thrust, while a
+heavier vehicle, wind or an unmodelled drag spread their residual over every rotor.  A rotor
+commanded below ``min_share`` of the hover command tells nothing and is not judged.
+
+**From ESC telemetry** (:class:`EscDetector`): as PX4 v1.14's ``FailureDetector::
+updateMotorStatus`` (``commander/failure_detector/FailureDetector.cpp``), a motor whose ESC
+telemetry stops (300 ms) is failed; here also one whose rpm stays below ``rpm_share`` of the
+rpm its command asks for over ``hold_s`` (PX4 compares the ESC's current with the throttle,
+``FD_ACT_MOT_C2T``; the simulated ESC reports both, the rpm being the cleaner signal).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dynamics.frames import quat_to_rot
+from dynamics.vehicle import VehicleModel
+
+Vec = NDArray[Any]
+
+
+@dataclass(frozen=True)
+class Detection:
+    """A rotor judged lost: which (0-based), when [s], and the thrust share missing then."""
+
+    rotor: int
+    t_s: float
+    share: float
+    source: str  # "residual" or "esc"
+
+
+@dataclass(frozen=True)
+class ResidualConfig:
+    tau_s: float = 0.02  # low-pass time constant of the momentum derivative
+    loss_share: float = 0.6  # a rotor missing this share of its thrust ...
+    margin: float = 0.45  # ... more than the median of the others by this much ...
+    hold_s: float = 0.03  # ... for this long
+    min_share: float = 0.2  # rotors commanded below this share of hover are not judged
+
+
+class ResidualDetector:
+    """Streams state samples and the commands the rotors should be giving; says when one is
+    lost (:class:`Detection`, once)."""
+
+    def __init__(
+        self,
+        vehicle: VehicleModel,
+        g_m_s2: float = 9.80665,
+        config: ResidualConfig | None = None,
+        lag: bool = False,
+        u_max: Vec | None = None,
+    ) -> None:
+        from dynamics.allocation import force_matrix, moment_matrix
+
+        self.cfg = config or ResidualConfig()
+        self.F, self.M = force_matrix(vehicle), moment_matrix(vehicle)
+        self.A_inv = np.linalg.inv(np.vstack([self.F, self.M]))
+        self.m = float(vehicle.mass_kg)
+        self.J = np.array(vehicle.inertia_kg_m2, dtype=float)
+        self.g_W = np.array([0.0, 0.0, -g_m_s2])
+        self.u_hover = float(self.m * g_m_s2 / max(float(np.sum(self.F[2])), 1e-12))
+        self.u_max = None if u_max is None else np.asarray(u_max, dtype=float)
+        self.lag = lag
+        tau_up = np.array([r.time_constant_up_s for r in vehicle.rotors])
+        tau_down = np.array([r.time_constant_down_s for r in vehicle.rotors])
+        self._tau = (tau_up, tau_down)
+        self.r = np.zeros(6)
+        self.share = np.zeros(vehicle.n_rotors)
+        self._prev: tuple[float, Vec, Vec] | None = None
+        self._speed: Vec | None = None  # the modelled rotor speeds [rev/s]
+        self._since: dict[int, float] = {}
+        self.detection: Detection | None = None
+        # the largest (share - median of the others) seen: how near a fault-free flight came
+        self.peak_isolation = 0.0
+
+    def applied(self, u_cmd: Vec, dt_s: float) -> Vec:
+        """The command the rotors give after the modelled lag and limits (advances the lag)."""
+        u = np.asarray(u_cmd, dtype=float)
+        if self.u_max is not None:
+            u = np.clip(u, 0.0, self.u_max)
+        if not self.lag:
+            return u
+        w_cmd = np.sign(u) * np.sqrt(np.abs(u))
+        if self._speed is None:
+            self._speed = w_cmd.copy()
+        tau = np.where(w_cmd > self._speed, self._tau[0], self._tau[1])
+        self._speed = w_cmd + (self._speed - w_cmd) * np.exp(-dt_s / tau)
+        return np.abs(self._speed) * self._speed
+
+    def update(self, t_s: float, v_W: Vec, q_WB: Vec, w_B: Vec, u_applied: Vec) -> Detection | None:
+        """One sample (its time, velocity, attitude, rate) and the command the rotors were
+        giving since the previous one."""
+        v_W, w_B = np.asarray(v_W, dtype=float), np.asarray(w_B, dtype=float)
+        prev, self._prev = self._prev, (t_s, v_W, w_B)
+        if prev is None or t_s <= prev[0]:
+            return self.detection
+        dt = t_s - prev[0]
+        R = quat_to_rot(np.asarray(q_WB, dtype=float))
+        w_mid = 0.5 * (w_B + prev[2])
+        force = R.T @ (self.m * (v_W - prev[1]) / dt - self.m * self.g_W) - self.F @ u_applied
+        Jw = self.J @ w_mid
+        moment = self.J @ (w_B - prev[2]) / dt + np.cross(w_mid, Jw) - self.M @ u_applied
+        a = 1.0 - math.exp(-dt / self.cfg.tau_s)
+        self.r += a * (np.concatenate([force, moment]) - self.r)
+        deficit = -self.A_inv @ self.r
+        judged = u_applied > self.cfg.min_share * self.u_hover
+        self.share = np.where(judged, deficit / np.maximum(u_applied, 1e-9), 0.0)
+        if self.detection is not None:
+            return self.detection
+        for i in range(len(self.share)):
+            isolation = self.share[i] - float(np.median(np.delete(self.share, i)))
+            if judged[i]:
+                self.peak_isolation = max(self.peak_isolation, float(isolation))
+            lost = (
+                judged[i]
+                and self.share[i] >= self.cfg.loss_share
+                and isolation >= self.cfg.margin
+            )
+            if not lost:
+                self._since.pop(i, None)
+                continue
+            since = self._since.setdefault(i, t_s)
+            if t_s - since >= self.cfg.hold_s - 1e-9:
+                self.detection = Detection(i, t_s, float(self.share[i]), "residual")
+        return self.detection
+
+
+def detect_in_log(
+    vehicle: VehicleModel,
+    t_s: Vec,
+    v_W: Vec,
+    q_WB: Vec,
+    w_B: Vec,
+    u_cmd: Vec,
+    lag: bool = False,
+    saturate: bool = False,
+    delay_periods: int = 0,
+    config: ResidualConfig | None = None,
+) -> ResidualDetector:
+    """Run the residual detector over a logged flight (the states the controller saw and its
+    commands, ``delay_periods`` of measurement delay between them); returns it, with its
+    detection (or None) and its last shares."""
+    u_max = np.array([r.max_u_hz2 for r in vehicle.rotors]) if saturate else None
+    det = ResidualDetector(vehicle, config=config, lag=lag, u_max=u_max)
+    dt = float(t_s[1] - t_s[0]) if len(t_s) > 1 else 1.0
+    applied = np.array([det.applied(u, dt) for u in u_cmd])
+    for k in range(len(t_s)):
+        j = k - delay_periods - 1  # the command that acted over the step that ended at k
+        if j < 0:
+            det.update(float(t_s[k]), v_W[k], q_WB[k], w_B[k], applied[0])
+            continue
+        det.update(float(t_s[k]), v_W[k], q_WB[k], w_B[k], applied[j])
+    return det
+
+
+@dataclass(frozen=True)
+class EscConfig:
+    timeout_s: float = 0.3  # PX4's telemetry timeout (FailureDetector::updateMotorStatus)
+    rpm_share: float = 0.5  # a motor below this share of the rpm it is asked for ...
+    hold_s: float = 0.05  # ... for this long
+    min_share: float = 0.2  # rotors commanded below this share of hover are not judged
+
+
+class EscDetector:
+    """Motor failure from ESC reports (rpm, online bits) against the commands sent."""
+
+    def __init__(self, n_rotors: int, u_hover: float, config: EscConfig | None = None) -> None:
+        self.cfg = config or EscConfig()
+        self.n = n_rotors
+        self.u_hover = u_hover
+        self.last_report = np.full(n_rotors, -math.inf)  # [s] of the last report of each ESC
+        self._low_since: dict[int, float] = {}
+        self.detection: Detection | None = None
+        self._armed_at: float | None = None
+
+    def report(self, t_s: float, rpm: Vec, online: int, u_cmd: Vec) -> Detection | None:
+        """ESC reports at ``t_s`` (ESC_STATUS rpm, ESC_INFO online bits) and the command then."""
+        if self._armed_at is None:
+            self._armed_at = t_s
+        u = np.asarray(u_cmd, dtype=float)
+        for i in range(self.n):
+            if online & (1 << i):
+                self.last_report[i] = t_s
+            asked = 60.0 * math.sqrt(max(float(u[i]), 0.0))
+            low = (
+                online & (1 << i)
+                and u[i] > self.cfg.min_share * self.u_hover
+                and float(rpm[i]) < self.cfg.rpm_share * asked
+            )
+            if not low:
+                self._low_since.pop(i, None)
+                continue
+            since = self._low_since.setdefault(i, t_s)
+            if self.detection is None and t_s - since >= self.cfg.hold_s - 1e-9:
+                self.detection = Detection(i, t_s, 1.0 - float(rpm[i]) / asked, "esc")
+        return self.check(t_s)
+
+    def check(self, t_s: float) -> Detection | None:
+        """The telemetry timeout: an ESC that has reported and then went silent (PX4's rule)."""
+        if self.detection is None:
+            for i in range(self.n):
+                seen = math.isfinite(self.last_report[i])
+                if seen and t_s - self.last_report[i] > self.cfg.timeout_s:
+                    self.detection = Detection(i, t_s, 1.0, "esc")
+                    break
+        return self.detection
