@@ -53,6 +53,7 @@ class ResidualConfig:
     margin: float = 0.45  # ... more than the median of the others by this much ...
     hold_s: float = 0.03  # ... for this long
     min_share: float = 0.2  # rotors commanded below this share of hover are not judged
+    min_height_m: float = 0.15  # nearer the ground its reaction force is in the residual
 
 
 class ResidualDetector:
@@ -104,9 +105,12 @@ class ResidualDetector:
         self._speed = w_cmd + (self._speed - w_cmd) * np.exp(-dt_s / tau)
         return np.abs(self._speed) * self._speed
 
-    def update(self, t_s: float, v_W: Vec, q_WB: Vec, w_B: Vec, u_applied: Vec) -> Detection | None:
-        """One sample (its time, velocity, attitude, rate) and the command the rotors were
-        giving since the previous one."""
+    def update(
+        self, t_s: float, p_W: Vec, v_W: Vec, q_WB: Vec, w_B: Vec, u_applied: Vec
+    ) -> Detection | None:
+        """One sample (its time, position, velocity, attitude, rate) and the command the rotors
+        were giving since the previous one.  Within ``min_height_m`` of the ground (z = 0)
+        nothing is judged: standing, taking off and touching down, the ground pushes too."""
         v_W, w_B = np.asarray(v_W, dtype=float), np.asarray(w_B, dtype=float)
         prev, self._prev = self._prev, (t_s, v_W, w_B)
         if prev is None or t_s <= prev[0]:
@@ -121,6 +125,8 @@ class ResidualDetector:
         self.r += a * (np.concatenate([force, moment]) - self.r)
         deficit = -self.A_inv @ self.r
         judged = u_applied > self.cfg.min_share * self.u_hover
+        if float(p_W[2]) < self.cfg.min_height_m:
+            judged = np.zeros_like(judged)
         self.share = np.where(judged, deficit / np.maximum(u_applied, 1e-9), 0.0)
         if self.detection is not None:
             return self.detection
@@ -129,9 +135,7 @@ class ResidualDetector:
             if judged[i]:
                 self.peak_isolation = max(self.peak_isolation, float(isolation))
             lost = (
-                judged[i]
-                and self.share[i] >= self.cfg.loss_share
-                and isolation >= self.cfg.margin
+                judged[i] and self.share[i] >= self.cfg.loss_share and isolation >= self.cfg.margin
             )
             if not lost:
                 self._since.pop(i, None)
@@ -145,6 +149,7 @@ class ResidualDetector:
 def detect_in_log(
     vehicle: VehicleModel,
     t_s: Vec,
+    p_W: Vec,
     v_W: Vec,
     q_WB: Vec,
     w_B: Vec,
@@ -164,9 +169,9 @@ def detect_in_log(
     for k in range(len(t_s)):
         j = k - delay_periods - 1  # the command that acted over the step that ended at k
         if j < 0:
-            det.update(float(t_s[k]), v_W[k], q_WB[k], w_B[k], applied[0])
+            det.update(float(t_s[k]), p_W[k], v_W[k], q_WB[k], w_B[k], applied[0])
             continue
-        det.update(float(t_s[k]), v_W[k], q_WB[k], w_B[k], applied[j])
+        det.update(float(t_s[k]), p_W[k], v_W[k], q_WB[k], w_B[k], applied[j])
     return det
 
 

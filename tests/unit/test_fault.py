@@ -1,0 +1,112 @@
+"""Rotor-loss detection (flightstack/fault.py): every rotor's loss found, and only it, within a
+stated delay; no alarm on any fault-free condition of the campaign's Gazebo-effect and
+actuator studies; the ESC detector on synthetic reports."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from dynamics.sensors import MeasurementNoise, NoiseConfig
+from dynamics.state import State
+from dynamics.vehicle import default_urdf_path, load_vehicle
+from flightstack.campaign.plan import GAZEBO_EFFECTS
+from flightstack.fault import EscDetector, detect_in_log
+from flightstack.runtime.runner import RunConfig, physics_nt03, run_closed_loop
+
+
+@pytest.fixture(scope="module")
+def hr01():
+    return load_vehicle(default_urdf_path())
+
+
+def _detect(vehicle, cfg: RunConfig, seed: int = 5):
+    """Fly ``cfg``, then run the detector over what a motion capture would have seen of it
+    (Table 4.12 noise on the logged states, drawn here) and the controller's commands."""
+    res = run_closed_loop(cfg, vehicle)
+    mn = MeasurementNoise(NoiseConfig(), np.random.default_rng(seed))
+    seen = [
+        mn.apply(State(res.p_W[k], res.v_W[k], res.q_WB[k], res.w_B[k]))
+        for k in range(len(res.t_s))
+    ]
+    det = detect_in_log(
+        vehicle, res.t_s, res.p_W, np.array([s.v_W for s in seen]),
+        np.array([s.q_WB for s in seen]), np.array([s.w_B for s in seen]), res.u_hz2,
+        lag=cfg.motor_lag, saturate=cfg.saturate,
+        delay_periods=cfg.delay_periods("command_delay_ms"),
+    )  # fmt: skip
+    return det, res
+
+
+@pytest.mark.parametrize("rotor", range(6))
+@pytest.mark.parametrize("controller", ["hc", "gc"])
+def test_a_stopped_rotor_is_found_within_80_ms(hr01, controller, rotor):
+    """Mid-circle of physics NT03 (100 Hz, saturation and motor lag on): the rotor that stops
+    is the one found, within 80 ms (the 20 ms low-pass, the 30 ms hold and the sampling)."""
+    cfg = dataclasses.replace(
+        physics_nt03(controller, aero=False), saturate=True, motor_lag=True,
+        rotor_failures=(f"{rotor + 1}@20",), duration_s=21.0,
+    )  # fmt: skip
+    det, _ = _detect(hr01, cfg)
+    d = det.detection
+    assert d is not None and d.rotor == rotor, d
+    assert 0.0 < d.t_s - 20.0 <= 0.08, d
+    assert 0.7 < d.share < 1.3  # the whole of its thrust is missing
+
+
+@pytest.mark.parametrize(("kind", "within_s"), [("stuck", 0.3), ("0.3", 0.3)])
+def test_a_stuck_or_damaged_rotor_is_found(hr01, kind, within_s):
+    """Subtler losses take longer: a rotor stuck at its speed, or left with 30 % of its
+    thrust (NT03 at 1 kHz, GC)."""
+    cfg = RunConfig(controller="gc", task="nt03", duration_s=7.0, rotor_failures=(f"2@5:{kind}",))
+    det, _ = _detect(hr01, cfg)
+    d = det.detection
+    assert d is not None and d.rotor == 1 and 0.0 < d.t_s - 5.0 <= within_s, d
+
+
+FAULT_FREE = [(e.name, dict(e.changes)) for e in GAZEBO_EFFECTS] + [
+    ("saturation+lag", {"saturate": True, "motor_lag": True}),
+    ("mass and inertia +20 %", {"mass_scale": 1.2, "inertia_scale": 1.2}),
+]
+
+
+@pytest.mark.parametrize(("name", "changes"), FAULT_FREE, ids=[n for n, _ in FAULT_FREE])
+@pytest.mark.parametrize("controller", ["hc", "fc", "gc"])
+def test_no_alarm_on_any_fault_free_condition_of_the_campaign(hr01, controller, name, changes):
+    """Physics NT03 under each effect of the Gazebo study (aero, wind with turbulence, delay up
+    to 50 ms, noise, all at once), real actuators and a heavier plant: no rotor is judged lost,
+    even in the runs whose delay makes the controller fail (they crash or wander)."""
+    cfg = dataclasses.replace(physics_nt03(controller, aero=False), **changes)
+    det, res = _detect(hr01, cfg)
+    assert det.detection is None, (det.detection, det.peak_isolation, res.kpi)
+    assert res.t_s[-1] > 59.0  # the whole flight was judged
+
+
+def test_the_esc_detector_on_reports():
+    n, u_hover = 6, 4000.0
+    u = np.full(n, u_hover)
+    rpm = np.full(n, 60.0 * np.sqrt(u_hover))
+    esc = EscDetector(n, u_hover)
+    for k in range(100):  # 1 s of true reports at 100 Hz: nothing
+        assert esc.report(0.01 * k, rpm, 0b111111, u) is None
+    slow = rpm.copy()
+    slow[2] = 0.3 * rpm[2]  # motor 3 far below what it is asked for
+    t = 1.0
+    while esc.detection is None and t < 2.0:
+        esc.report(t, slow, 0b111111, u)
+        t += 0.01
+    assert esc.detection.rotor == 2 and esc.detection.source == "esc"
+    assert esc.detection.t_s == pytest.approx(1.05, abs=0.011)  # hold_s 50 ms
+    # a motor commanded near zero is not judged; an ESC that goes silent is (PX4's 300 ms)
+    quiet = EscDetector(n, u_hover)
+    low = u.copy()
+    low[0] = 0.1 * u_hover
+    for k in range(50):
+        quiet.report(0.01 * k, np.where(np.arange(n) == 0, 0.0, rpm), 0b111111, low)
+    assert quiet.detection is None
+    for k in range(50, 79):
+        quiet.report(0.01 * k, rpm, 0b111011, u)  # ESC 3 silent after its report at 0.49 s
+    assert quiet.detection is None  # 0.29 s of silence
+    assert quiet.check(0.80) is not None and quiet.detection.rotor == 2
