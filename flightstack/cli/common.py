@@ -203,6 +203,8 @@ def result_json(result: Any, extra: dict[str, Any] | None = None) -> str:
     failures = getattr(result.config, "rotor_failures", ())
     if failures:
         out["rotor_failures"] = [f.text() for f in result.config.failures()]
+    if getattr(result, "rotor_loss", None) is not None:
+        out["rotor_loss"] = result.rotor_loss
     out.update(extra or {})
     return json.dumps(out)
 

@@ -82,6 +82,13 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "controller is not told (`inspect --rotor-loss` says what the others can do)",
     )
     p.add_argument(
+        "--rotor-loss",
+        choices=("none", "detect"),
+        default="none",
+        help="detect: the residual detector (flightstack/fault.py) watches what the controller "
+        "sees and says which rotor was lost and when (the Python loop flies)",
+    )
+    p.add_argument(
         "--derivative-filter-hz",
         type=NON_NEGATIVE,
         default=0.0,
@@ -144,6 +151,7 @@ def run(args: argparse.Namespace) -> int:
             derivative_filter_hz=args.derivative_filter_hz,
             step_shift_s=args.step_shift_s,
             rotor_failures=tuple(args.rotor_failure),
+            rotor_loss=args.rotor_loss,
         )
     if args.setup is not None:
         import dataclasses
@@ -188,6 +196,16 @@ def run(args: argparse.Namespace) -> int:
             f"{'on' if cfg.protected else 'off'}, rotors on their bounds "
             f"{100 * result.saturated_share:.2g} % of the time"
         )
+    if result.rotor_loss is not None:
+        d = result.rotor_loss["detected"]
+        said = (
+            f"rotor {d['rotor']} lost at {d['t_s']:.3f} s ({100 * d['share']:.0f} % of its thrust "
+            f"missing), known {result.rotor_loss['delay_s']} s after it failed"
+            if d is not None and result.rotor_loss["delay_s"] is not None
+            else f"rotor {d['rotor']} judged lost at {d['t_s']:.3f} s" if d is not None
+            else "no rotor judged lost"
+        )  # fmt: skip
+        print(f"flightstack sim: {said}", file=sys.stderr)
     if result.diverged:
         print(f"flightstack sim: diverged: {result.diverged}", file=sys.stderr)
         return 1

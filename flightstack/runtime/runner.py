@@ -103,6 +103,9 @@ class RunConfig:
     # rotors that fail in flight, each "N@T[:KIND]" (dynamics.failures); the controller is not
     # told. With any, the loop flies in Python one physics step at a time
     rotor_failures: tuple[str, ...] = ()
+    # what the stack does about a lost rotor: "none", or "detect": flightstack.fault's residual
+    # detector runs on what the controller sees and says which rotor, and when
+    rotor_loss: str = "none"
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
@@ -145,6 +148,13 @@ class RunConfig:
             raise RunError(f"engine must be pinocchio or compiled, got {self.engine!r}")
         object.__setattr__(self, "rotor_failures", tuple(self.rotor_failures))
         self.failures()
+        if self.rotor_loss not in ROTOR_LOSS:
+            raise RunError(f"rotor_loss must be one of {ROTOR_LOSS}, got {self.rotor_loss!r}")
+        if self.rotor_loss != "none" and self.setpoint != "motors":
+            raise RunError(
+                "rotor_loss detect needs the rotor commands: setpoint motors (on the attitude "
+                "path PX4's allocator owns the rotors)"
+            )
         if self.setpoint not in ("motors", "attitude"):
             raise RunError(f"setpoint must be motors or attitude, got {self.setpoint!r}")
         if self.setpoint == "attitude":
@@ -202,6 +212,8 @@ class RunResult:
     kpi: Kpis | None
     diverged: str | None
     wall_s: float
+    # with rotor_loss detect: the detection (which rotor, when, the delay)
+    rotor_loss: dict[str, Any] | None = None
 
     @property
     def saturated_share(self) -> float:
@@ -349,7 +361,11 @@ def run_closed_loop(
     state = sim.state
     controller.reset(0.0, noise.apply(state) if noise else state, reference_row(table, 0))
     fly = _fly_compiled if loop == "auto" and fused(cfg) else _fly_python
-    m, diverged = fly(cfg, sim, controller, table, noise, log, progress)
+    watch = _LossWatch(cfg, vehicle, sim) if cfg.rotor_loss != "none" else None
+    if watch is not None:
+        m, diverged = _fly_python(cfg, sim, controller, table, noise, log, progress, watch)
+    else:
+        m, diverged = fly(cfg, sim, controller, table, noise, log, progress)
     wall = time.perf_counter() - wall0
     u_max = np.array([r.max_u_hz2 for r in vehicle.rotors])
     kpi = None
@@ -378,6 +394,7 @@ def run_closed_loop(
         kpi,
         diverged,
         wall,
+        None if watch is None else watch.summary(sim, log, t_grid[:m]),
     )
 
 
@@ -467,6 +484,7 @@ def _fly_python(
     noise: MeasurementNoise | None,
     log: dict[str, Vec],
     progress: Callable[[float], None] | None,
+    watch: _LossWatch | None = None,
 ) -> Flight:
     """The loop in Python: the reference (the Pinocchio engine), and every option."""
     n, dt, sub, d_meas, d_cmd = _loop_shape(cfg, log)
@@ -486,6 +504,8 @@ def _fly_python(
         )
         samples.append(noise.apply(state) if noise else state)
         ref_k = reference_row(table, k)
+        if watch is not None:
+            ref_k = watch.step(k, t, samples[0], controller, ref_k)
         u = controller.update(t, samples[0], ref_k)
         log["u"][k] = u
         commands.append(px4.setpoint(controller, u, ref_k) if px4 is not None else u)
@@ -499,11 +519,61 @@ def _fly_python(
             px4.fly(commands[0], sub)
         else:
             u_rotors = commands[0]
+            if watch is not None:
+                watch.acted(k, u_rotors, dt)
             for _ in range(sub):
                 sim.step(u_rotors)
         if progress is not None and k % 1000 == 0:
             progress(t)
     return k + 1, diverged
+
+
+ROTOR_LOSS = ("none", "detect")
+
+
+class _LossWatch:
+    """The stack's side of a rotor loss in the Python loop: the residual detector
+    (:class:`~flightstack.fault.ResidualDetector`) on what the controller sees, with its
+    measurement delay, and the commands the rotors were getting."""
+
+    def __init__(self, cfg: RunConfig, vehicle: VehicleModel, sim: Simulator) -> None:
+        from flightstack.fault import ResidualDetector
+
+        u_max = np.array([r.max_u_hz2 for r in vehicle.rotors]) if cfg.saturate else None
+        self.cfg = cfg
+        self.det = ResidualDetector(vehicle, sim.config.g_m_s2, lag=cfg.motor_lag, u_max=u_max)
+        self.d_meas = cfg.delay_periods()
+        self.acted_u: deque[tuple[int, Vec]] = deque(maxlen=self.d_meas + 3)
+        self.failed_at = min((f.t_s for f in cfg.failures()), default=None)
+        self.known_at: float | None = None  # when the stack knew (the sample's delay later)
+
+    def acted(self, k: int, u_cmd: Vec, dt: float) -> None:
+        """The command the rotors get over period ``k`` (through the modelled lag)."""
+        self.acted_u.append((k, self.det.applied(u_cmd, dt)))
+
+    def step(self, k: int, t: float, seen: State, controller: Any, ref: Any) -> Any:
+        """Judge the sample seen at ``k`` (taken at ``k - d_meas``) against the command that
+        acted over the period before it was taken; the reference flies on unchanged."""
+        taken = k - self.d_meas
+        u_prev = next((u for j, u in self.acted_u if j == taken - 1), None)
+        if u_prev is not None and self.det.detection is None:
+            t_taken = t - self.d_meas / self.cfg.control_hz
+            if self.det.update(t_taken, seen.p_W, seen.v_W, seen.q_WB, seen.w_B, u_prev):
+                self.known_at = t
+        return ref
+
+    def summary(self, sim: Simulator, log: dict[str, Vec], t: Vec) -> dict[str, Any]:
+        d = self.det.detection
+        return {
+            "mode": self.cfg.rotor_loss,
+            "failed_at_s": self.failed_at,
+            "detected": None if d is None else {"rotor": d.rotor + 1, "t_s": round(d.t_s, 4),
+                                                 "share": round(d.share, 3)},
+            # from the failure to when the stack knew it (with the measurement delay)
+            "delay_s": None if self.known_at is None or self.failed_at is None
+            else round(self.known_at - self.failed_at, 4),
+            "peak_isolation": round(self.det.peak_isolation, 3),
+        }  # fmt: skip
 
 
 CHUNK = 1000  # control periods per call of the compiled loop (progress, Ctrl-C between)

@@ -110,3 +110,26 @@ def test_the_esc_detector_on_reports():
         quiet.report(0.01 * k, rpm, 0b111011, u)  # ESC 3 silent after its report at 0.49 s
     assert quiet.detection is None  # 0.29 s of silence
     assert quiet.check(0.80) is not None and quiet.detection.rotor == 2
+
+
+@pytest.mark.parametrize("failure", [("3@5",), ()])
+def test_in_the_loop_with_noise_and_delay(hr01, failure):
+    """``rotor_loss="detect"`` in the loop (the samples the HC flies on: Table 4.12 noise,
+    10 ms old): the rotor that stops is named within 0.1 s of its failure, the 10 ms included;
+    the same flight without a failure raises nothing."""
+    cfg = RunConfig(controller="hc", task="nt03", duration_s=8.0, noise=True, delay_ms=10.0,
+                    rotor_failures=failure, rotor_loss="detect")  # fmt: skip
+    out = run_closed_loop(cfg, hr01).rotor_loss
+    if failure:
+        assert out["detected"]["rotor"] == 3 and 0.01 < out["delay_s"] <= 0.1, out
+    else:
+        assert out["detected"] is None and out["delay_s"] is None, out
+
+
+def test_bad_detection_options_are_named():
+    from flightstack.runtime.runner import RunError
+
+    with pytest.raises(RunError, match="rotor_loss must be one of"):
+        RunConfig(rotor_loss="fix-it")
+    with pytest.raises(RunError, match="setpoint motors"):
+        RunConfig(rotor_loss="detect", setpoint="attitude")
