@@ -195,18 +195,24 @@ class EscDetector:
         self.detection: Detection | None = None
         self._armed_at: float | None = None
 
-    def report(self, t_s: float, rpm: Vec, online: int, u_cmd: Vec) -> Detection | None:
-        """ESC reports at ``t_s`` (ESC_STATUS rpm, ESC_INFO online bits) and the command then."""
+    def report(self, t_s: float, rpm: Vec, online: int, u_cmd: Vec | None) -> Detection | None:
+        """ESC reports at ``t_s`` (ESC_STATUS rpm, ESC_INFO online bits) and the command then:
+        each rotor's rpm against the rpm its command asks for.  Without the command (``None``:
+        PX4's allocator chose it, on the attitude path) only the telemetry timeout judges: once
+        a rotor is lost there the allocator drives the others to their bounds within 0.1 s
+        (measured), and no rpm tells which one failed."""
         if self._armed_at is None:
             self._armed_at = t_s
-        u = np.asarray(u_cmd, dtype=float)
         for i in range(self.n):
             if online & (1 << i):
                 self.last_report[i] = t_s
-            asked = 60.0 * math.sqrt(max(float(u[i]), 0.0))
+            if u_cmd is None:
+                continue
+            u_i = float(u_cmd[i])
+            asked = 60.0 * math.sqrt(max(u_i, 0.0))
             low = (
                 online & (1 << i)
-                and u[i] > self.cfg.min_share * self.u_hover
+                and u_i > self.cfg.min_share * self.u_hover
                 and float(rpm[i]) < self.cfg.rpm_share * asked
             )
             if not low:
@@ -226,3 +232,67 @@ class EscDetector:
                     self.detection = Detection(i, t_s, 1.0, "esc")
                     break
         return self.detection
+
+
+class LossMonitor:
+    """The offboard stack's watch for a lost rotor: the residual detector on each ODOMETRY
+    sample against the rotor command sent for the one before (the motors path only: on the
+    attitude path PX4's allocator chooses the commands), and the ESC detector on ESC_STATUS and
+    ESC_INFO.  ``first`` is the earlier of the two; both are kept."""
+
+    def __init__(self, vehicle: VehicleModel, motors_path: bool, g_m_s2: float = 9.80665) -> None:
+        u_max = np.array([r.max_u_hz2 for r in vehicle.rotors], dtype=float)
+        # a real vehicle's motors lag and saturate (the simulated vehicle's do too)
+        self.residual = (
+            ResidualDetector(vehicle, g_m_s2, lag=True, u_max=u_max) if motors_path else None
+        )
+        n = vehicle.n_rotors
+        self.esc = EscDetector(n, self._u_hover(vehicle, g_m_s2))
+        self._u_sent: Vec | None = None
+        self._t_sent: float | None = None
+        self._rpm = np.zeros(n)
+        self._online = 0
+        self._u_last = np.zeros(n)
+
+    @staticmethod
+    def _u_hover(vehicle: VehicleModel, g: float) -> float:
+        from dynamics.allocation import force_matrix
+
+        return float(vehicle.mass_kg * g / max(float(np.sum(force_matrix(vehicle)[2])), 1e-12))
+
+    def sample(self, t_s: float, state: Any) -> None:
+        """A new sample (vehicle time ``t_s``): judged against the command that acted since the
+        previous one."""
+        if self.residual is None or self._u_sent is None or self._t_sent is None:
+            return
+        self.residual.update(t_s, state.p_W, state.v_W, state.q_WB, state.w_B, self._u_sent)
+
+    def sent(self, t_s: float, u: Vec) -> None:
+        """The rotor command just sent for the sample of ``t_s`` (it acts until the next)."""
+        self._u_last = np.asarray(u, dtype=float)
+        if self.residual is not None:
+            dt = t_s - self._t_sent if self._t_sent is not None else 0.0
+            self._u_sent = self.residual.applied(u, max(dt, 1e-3))
+        self._t_sent = t_s
+
+    def esc_message(self, msg: Any) -> None:
+        """ESC_STATUS (rpm of four ESCs from ``index``) or ESC_INFO (their online bits)."""
+        i0 = int(msg.index)
+        n = len(self._rpm)
+        if msg.get_type() == "ESC_INFO":
+            k = min(4, n - i0)
+            mask = ((1 << k) - 1) << i0
+            self._online = (self._online & ~mask) | ((int(msg.info) << i0) & mask)
+            return
+        k = min(4, n - i0)
+        if k <= 0:
+            return
+        self._rpm[i0 : i0 + k] = msg.rpm[:k]
+        if i0 + k >= n:  # the last batch: a whole report
+            u = self._u_last if self.residual is not None else None  # PX4's own on attitude
+            self.esc.report(msg.time_usec * 1e-6, self._rpm, self._online, u)
+
+    @property
+    def first(self) -> Detection | None:
+        found = [d for d in (self.residual and self.residual.detection, self.esc.detection) if d]
+        return min(found, key=lambda d: d.t_s) if found else None

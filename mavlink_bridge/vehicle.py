@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from dynamics.failures import RotorFailure
+from dynamics.failures import RotorFailure, parse_rotor_failure
 from dynamics.frames import (
     enu_to_ned,
     frd_to_flu,
@@ -140,6 +140,9 @@ class VehicleConfig:
     mocap_stop_s: float | None = None  # the motion-capture system goes blind at this time
     # the ESCs report (DShot telemetry): ESC_INFO and ESC_STATUS stream (.px4.esc)
     esc_telemetry: bool = True
+    # rotors that fail at a vehicle time, each "N@T[:KIND]" (dynamics.failures; the same as
+    # MAV_CMD_INJECT_FAILURE but planned, so that a lockstep run repeats)
+    rotor_failures: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if not (1.0 <= self.rate_hz <= 1000.0):
@@ -224,7 +227,14 @@ class SimulatedVehicle:
             warm_up()  # before any link opens: a flight never waits for the compiler
         self.cfg = config
         self.vehicle = vehicle or load_vehicle(config.urdf or default_urdf_path())
+        try:
+            failures = tuple(
+                parse_rotor_failure(t, self.vehicle.n_rotors) for t in config.rotor_failures
+            )
+        except ValueError as exc:
+            raise ValueError(f"--rotor-failure: {exc}") from None
         sim_cfg = SimulatorConfig(
+            rotor_failures=failures,
             dt_s=1.0 / config.physics_hz,
             motors=MotorConfig(lag=True, saturate=True),
             ground=True,

@@ -85,6 +85,14 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "stamp is then its capture time plus this (the simulated system's default 10 ms)",
     )
     p.add_argument(
+        "--rotor-loss",
+        choices=("none", "detect"),
+        default="none",
+        help="detect: watch for a lost rotor (the wrench residual on the motors path, ESC "
+        'telemetry on both: ESC_STATUS/ESC_INFO are then read), say so (event "rotor lost") '
+        "and record it; the flight goes on",
+    )
+    p.add_argument(
         "--state",
         choices=("px4", "mocap"),
         default="px4",
@@ -156,6 +164,7 @@ def run(args: argparse.Namespace) -> int:
             actuator_protection=args.actuator_protection == "on",
             mocap=mocap,
             state=args.state,
+            rotor_loss=args.rotor_loss,
             mocap_latency_ms=args.mocap_latency_ms,
         )
         session = OffboardSession(
@@ -191,6 +200,7 @@ def run(args: argparse.Namespace) -> int:
         "odometry_rate": session.odometry_rate,
         "state": cfg.state,
         "mocap": session.mocap_stats if session.mocap_ep is not None else None,
+        "rotor_loss": session.rotor_loss_summary(),
     }
     if args.json:
         print(result_json(result, extra))

@@ -162,6 +162,11 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help="the ESCs report (DShot telemetry): ESC_INFO and ESC_STATUS stream, 10 Hz on the "
         "companion's link; MAV_CMD_INJECT_FAILURE (with SYS_FAILURE_EN 1) stops a motor",
     )  # fmt: skip
+    p.add_argument(
+        "--rotor-failure", action="append", default=[], metavar="N@T[:KIND]",
+        help="rotor N (from 1) fails at vehicle time T s (as `sim --rotor-failure`: off, stuck or "
+        "the efficiency left); MAV_CMD_INJECT_FAILURE does the same at run time",
+    )  # fmt: skip
     p.add_argument("--seed", type=SEED, default=0)
     p.add_argument(
         "--command-timeout-s",
@@ -246,6 +251,7 @@ def run(args: argparse.Namespace) -> int:
             mocap_latency_ms=args.mocap_latency_ms,
             mocap_stop_s=args.mocap_stop_s,
             esc_telemetry=args.esc_telemetry == "on",
+            rotor_failures=tuple(args.rotor_failure),
         )
     with options_checked():  # a bad port on stdin (--link-port-from-stdin): exit 2
         vehicle = SimulatedVehicle(cfg, load_vehicle(args.urdf, args.rotor_params))

@@ -129,6 +129,9 @@ class OffboardConfig:
     # clock that paces the loop)
     mocap: str | None = None
     state: str = "px4"
+    # "detect": watch for a lost rotor (flightstack.fault.LossMonitor: the wrench residual on
+    # the motors path, ESC telemetry on both), say so and record it; "none": no watch
+    rotor_loss: str = "none"
     # the motion capture's lag from capture to the stack [ms]: a lockstep vehicle offers no
     # clock, and a forwarded pose is then stamped with its capture time plus this
     mocap_latency_ms: float = 10.0
@@ -141,6 +144,8 @@ class OffboardConfig:
             raise ValueError(f"setpoint must be motors or attitude, got {self.setpoint!r}")
         if self.state not in ("px4", "mocap"):
             raise ValueError(f"state must be px4 or mocap, got {self.state!r}")
+        if self.rotor_loss not in ("none", "detect"):
+            raise ValueError(f"rotor_loss must be none or detect, got {self.rotor_loss!r}")
         if self.state == "mocap" and not self.mocap:
             raise ValueError("state mocap flies on the motion capture: give its link (mocap)")
         if not 0.0 <= self.spin_wait_s <= 0.01:
@@ -223,6 +228,12 @@ class OffboardSession:
         )
         self.mocap_last: codec.Odometry | None = None
         self.mocap_stats = {"received": 0, "forwarded": 0, "rejected": 0}
+        self.loss: Any = None
+        if cfg.rotor_loss == "detect":
+            from flightstack.fault import LossMonitor
+
+            self.loss = LossMonitor(self.vehicle, motors_path=self.attitude_path is None)
+        self._loss_said = False
         self._mocap_lost_said = False
         self.px4_eph_m: float | None = None  # PX4's horizontal uncertainty, last ODOMETRY
         self._vision_out: list[codec.Odometry] = []  # poses to forward with the next sample
@@ -280,6 +291,8 @@ class OffboardSession:
                 self.clock.add(msg.ts1, msg.tc1, time.monotonic_ns())
             elif kind == "STATUSTEXT" and msg.get_srcComponent() == codec.VEHICLE_COMPONENT:
                 self._statustext(msg)
+            elif kind in ("ESC_STATUS", "ESC_INFO") and self.loss is not None and self._flying:
+                self.loss.esc_message(msg)
         if not self._flying:
             for msg in msgs:
                 if msg.get_type() == "ODOMETRY":
@@ -551,6 +564,8 @@ class OffboardSession:
         # the streams it does not read, off: their ACKs (DENIED for one a vehicle lacks) come
         # after the one awaited above and are not waited for
         for msg_id in codec.STREAMS_NOT_READ:
+            if self.loss is not None and msg_id in (codec.ESC_INFO_ID, codec.ESC_STATUS_ID):
+                continue  # read: the rotor-loss watch's ESC telemetry (Onboard: 10 Hz)
             self.ep.send(codec.message_interval_command(msg_id, -1))
 
     def check_odometry_rate(self) -> None:
@@ -723,6 +738,9 @@ class OffboardSession:
                 if self._vision_out:
                     self._forward_pending()
                 state = self._flight_state(msg, odo)
+                if self.loss is not None:
+                    self.loss.sample(odo.time_usec * 1e-6, state)
+                    self._say_loss(odo.time_usec)
                 last_valid = time.monotonic()
                 last_us = odo.time_usec
                 if t0_us is None:
@@ -753,6 +771,8 @@ class OffboardSession:
                     last_answer = codec.encode_actuators(
                         u, self.vehicle.max_speed_hz, odo.time_usec, armed=True
                     )
+                if self.loss is not None:
+                    self.loss.sent(odo.time_usec * 1e-6, u)
                 self.ep.send(last_answer)
                 if self._vision_late:  # on a UART a pose ahead would delay the setpoint 2.6 ms
                     for pose, stamp in self._vision_late:
@@ -778,6 +798,34 @@ class OffboardSession:
                 c4 = cpu()
                 budget.record(woke, c0, c1, c2, c3, c4)
                 c0 = c4
+
+    def _say_loss(self, now_us: int) -> None:
+        """Announce the first rotor judged lost (once); the flight goes on."""
+        d = None if self.loss is None else self.loss.first
+        if d is None or self._loss_said:
+            return
+        self._loss_said = True
+        t0 = self._flight_t0_us or now_us
+        self.announce(json.dumps({
+            "event": "rotor lost", "rotor": d.rotor + 1, "source": d.source,
+            "t_s": round(d.t_s - t0 * 1e-6, 4), "share": round(d.share, 3),
+        }))  # fmt: skip
+
+    def rotor_loss_summary(self) -> dict[str, Any] | None:
+        """Both detectors' findings (times from the flight's start, vehicle clock)."""
+        if self.loss is None:
+            return None
+        t0 = (self._flight_t0_us or 0) * 1e-6
+
+        def said(d: Any) -> Any:
+            return None if d is None else {"rotor": d.rotor + 1, "t_s": round(d.t_s - t0, 4),
+                                           "share": round(d.share, 3)}  # fmt: skip
+
+        res = self.loss.residual
+        return {
+            "residual": said(res.detection) if res is not None else "n/a (attitude path)",
+            "esc": said(self.loss.esc.detection),
+        }
 
     def _flight_state(self, msg: Any, odo: codec.Odometry) -> Any:
         """The state this cycle flies on: PX4's estimate (while its uncertainty allows) or the
@@ -932,6 +980,7 @@ class OffboardSession:
             "odometry_rate": self.odometry_rate,
             "state": self.cfg.state,
             "mocap": self.mocap_stats if self.mocap_ep is not None else None,
+            "rotor_loss": self.rotor_loss_summary(),
             "kpi": None if result.kpi is None else result.kpi.as_dict(),
         }
         (self.log_dir / "summary.json").write_text(json.dumps(summary, indent=2))

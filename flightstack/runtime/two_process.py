@@ -255,6 +255,7 @@ def mavlink_flight(
     state: str = "px4",
     vehicle_args: Sequence[str] = (),
     lockstep: bool = True,
+    stack_args: Sequence[str] = (),
 ) -> tuple[dict, list[dict], float]:
     """Fly ``task`` with the offboard stack and the lockstep vehicle as two processes.
 
@@ -271,7 +272,8 @@ def mavlink_flight(
     on the IMU and the forwarded motion capture; the motion-capture system then sends to the
     stack, which forwards it) or ``truth`` (ground truth, no motion capture: the thesis'
     Gazebo setting); ``state``: what the controller flies on (``px4`` or ``mocap``);
-    ``vehicle_args``: more options of ``flightstack vehicle``; ``lockstep`` False: the
+    ``vehicle_args``, ``stack_args``: more options of ``flightstack vehicle`` and ``offboard``;
+    ``lockstep`` False: the
     vehicle runs on the wall clock (the stack with its real-time defaults).
 
     Returns the offboard's JSON result, the vehicle's events and the wall time.  The offboard
@@ -318,6 +320,7 @@ def mavlink_flight(
             "--state",
             state,
             *extra,
+            *stack_args,
         ],
         how=start,
         python=stack_python,

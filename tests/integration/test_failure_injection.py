@@ -172,3 +172,32 @@ def test_mavsdk_s_failure_plugin_stops_a_motor_only_when_allowed(tmp_path):
         "CMD_INJECT_FAILURE, motor 1, 2, 3, 4, 5, 6 ok",
     ]
     assert "CMD_INJECT_FAILURE, motor 3 stuck" in whats
+
+
+def _failure_flight(tmp_path, setpoint: str, failure: list[str]):
+    from flightstack.runtime.two_process import mavlink_flight
+
+    res, events, _ = mavlink_flight(
+        tmp_path, setpoint=setpoint, duration_s=16.0, stack_args=["--rotor-loss", "detect"],
+        vehicle_args=[f for x in failure for f in ("--rotor-failure", x)],
+    )  # fmt: skip
+    start = next(e["t_s"] for e in events if e.get("event") == "offboard")
+    return res["rotor_loss"], start
+
+
+def test_the_stack_finds_a_rotor_stopped_in_flight_by_residual_and_by_esc(tmp_path):
+    """Lockstep NT03 on the motors path, rotor 3 stopped at vehicle time 14 s: the residual
+    names it within 0.12 s, the ESC telemetry (10 Hz, PX4's Onboard default) within 0.3 s."""
+    found, start = _failure_flight(tmp_path, "motors", ["3@14"])
+    failed = 14.0 - start  # flight time
+    assert found["residual"]["rotor"] == 3 and 0 < found["residual"]["t_s"] - failed <= 0.12, found
+    assert found["esc"]["rotor"] == 3 and 0 < found["esc"]["t_s"] - failed <= 0.3, found
+
+
+@pytest.mark.parametrize("setpoint", ["motors", "attitude"])
+def test_the_stack_raises_nothing_on_a_fault_free_flight(tmp_path, setpoint):
+    found, _ = _failure_flight(tmp_path, setpoint, [])
+    assert found["esc"] is None, found
+    assert (
+        found["residual"] is None if setpoint == "motors" else found["residual"].startswith("n/a")
+    )
