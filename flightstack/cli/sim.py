@@ -83,10 +83,12 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--rotor-loss",
-        choices=("none", "detect"),
+        choices=("none", "detect", "fly-on"),
         default="none",
         help="detect: the residual detector (flightstack/fault.py) watches what the controller "
-        "sees and says which rotor was lost and when (the Python loop flies)",
+        "sees and says which rotor was lost and when (the Python loop flies); fly-on: then the "
+        "rotor-loss cascade (flightstack/control/rotor_loss.py) holds there on the rotors left "
+        "and lands",
     )
     p.add_argument(
         "--derivative-filter-hz",
@@ -206,6 +208,18 @@ def run(args: argparse.Namespace) -> int:
             else "no rotor judged lost"
         )  # fmt: skip
         print(f"flightstack sim: {said}", file=sys.stderr)
+        r = result.rotor_loss
+        if r.get("hold_error_max_m") is not None:
+            td = r["touchdown_speed_m_s"]
+            print(
+                f"flightstack sim: flew on at {r['hover_tilt_deg']}° tilt, within "
+                f"{r['hold_error_max_m']} m of the hold point; "
+                + (f"touched down at {td} m/s at {r['touchdown_t_s']} s" if td is not None
+                   else "not landed by the end"),
+                file=sys.stderr,
+            )  # fmt: skip
+        if r.get("refused"):
+            print(f"flightstack sim: did not fly on: {r['refused']}", file=sys.stderr)
     if result.diverged:
         print(f"flightstack sim: diverged: {result.diverged}", file=sys.stderr)
         return 1

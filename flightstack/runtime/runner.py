@@ -32,6 +32,7 @@ from dynamics.wind import WindConfig
 from flightstack.control import CONTROLLERS, make_controller
 from flightstack.control.gains import fit_for_lag, lag_time_constant_s, load_gains
 from flightstack.kpi import Kpis, compute_kpis
+from flightstack.reference import Reference
 from flightstack.tasks import (
     ReferenceSampler,
     Task,
@@ -103,8 +104,10 @@ class RunConfig:
     # rotors that fail in flight, each "N@T[:KIND]" (dynamics.failures); the controller is not
     # told. With any, the loop flies in Python one physics step at a time
     rotor_failures: tuple[str, ...] = ()
-    # what the stack does about a lost rotor: "none", or "detect": flightstack.fault's residual
-    # detector runs on what the controller sees and says which rotor, and when
+    # what the stack does about a lost rotor: "none"; "detect": flightstack.fault's residual
+    # detector runs on what the controller sees and says which rotor, and when; "fly-on": then
+    # flightstack.control.rotor_loss's cascade takes over on the rotors left, holds where the
+    # loss was found for LOSS_HOLD_S and lands at LOSS_DESCENT_M_S
     rotor_loss: str = "none"
 
     def __post_init__(self) -> None:
@@ -152,8 +155,8 @@ class RunConfig:
             raise RunError(f"rotor_loss must be one of {ROTOR_LOSS}, got {self.rotor_loss!r}")
         if self.rotor_loss != "none" and self.setpoint != "motors":
             raise RunError(
-                "rotor_loss detect needs the rotor commands: setpoint motors (on the attitude "
-                "path PX4's allocator owns the rotors)"
+                f"rotor_loss {self.rotor_loss} needs the rotor commands: setpoint motors (on the "
+                "attitude path PX4's allocator owns the rotors)"
             )
         if self.setpoint not in ("motors", "attitude"):
             raise RunError(f"setpoint must be motors or attitude, got {self.setpoint!r}")
@@ -212,7 +215,8 @@ class RunResult:
     kpi: Kpis | None
     diverged: str | None
     wall_s: float
-    # with rotor_loss detect: the detection (which rotor, when, the delay)
+    # with rotor_loss detect/fly-on: the detection (which rotor, when, the delay), and for
+    # fly-on what the flight did after it (the hold's error, the touchdown)
     rotor_loss: dict[str, Any] | None = None
 
     @property
@@ -504,15 +508,16 @@ def _fly_python(
         )
         samples.append(noise.apply(state) if noise else state)
         ref_k = reference_row(table, k)
+        flying = controller
         if watch is not None:
-            ref_k = watch.step(k, t, samples[0], controller, ref_k)
-        u = controller.update(t, samples[0], ref_k)
+            ref_k, flying = watch.step(k, t, samples[0], controller, ref_k)
+        u = flying.update(t, samples[0], ref_k)
         log["u"][k] = u
         commands.append(px4.setpoint(controller, u, ref_k) if px4 is not None else u)
         # NaN in the state reaches u through every controller, so u is checked every cycle and
         # the full state and the error bound every tenth.
         if not math.isfinite(float(u.sum())) or k % 10 == 0:
-            diverged = _divergence(state, u, table["p"][k], cfg.divergence_bound_m, t)
+            diverged = _divergence(state, u, ref_k.p_W, cfg.divergence_bound_m, t)
             if diverged:
                 break
         if px4 is not None:
@@ -528,43 +533,100 @@ def _fly_python(
     return k + 1, diverged
 
 
-ROTOR_LOSS = ("none", "detect")
+ROTOR_LOSS = ("none", "detect", "fly-on")
+LOSS_BRAKE_M_S2 = 1.5  # fly-on: brake from the speed at detection at this deceleration ...
+LOSS_HOLD_S = 3.0  # ... hold where it stops this long [s] ...
+LOSS_DESCENT_M_S = 0.5  # ... then descend at this speed to the ground
 
 
 class _LossWatch:
     """The stack's side of a rotor loss in the Python loop: the residual detector
     (:class:`~flightstack.fault.ResidualDetector`) on what the controller sees, with its
-    measurement delay, and the commands the rotors were getting."""
+    measurement delay, and the commands the rotors were getting; with ``fly-on``, after the
+    detection, :class:`~flightstack.control.rotor_loss.RotorLossController` on the rotors left
+    and the reference that holds, then lands."""
 
     def __init__(self, cfg: RunConfig, vehicle: VehicleModel, sim: Simulator) -> None:
         from flightstack.fault import ResidualDetector
 
         u_max = np.array([r.max_u_hz2 for r in vehicle.rotors]) if cfg.saturate else None
-        self.cfg = cfg
-        self.det = ResidualDetector(vehicle, sim.config.g_m_s2, lag=cfg.motor_lag, u_max=u_max)
+        self.cfg, self.vehicle, self.sim = cfg, vehicle, sim
+        self.g = sim.config.g_m_s2
+        self.touch: tuple[float, float] | None = None  # the first touchdown after detection
+        self.det = ResidualDetector(vehicle, self.g, lag=cfg.motor_lag, u_max=u_max)
         self.d_meas = cfg.delay_periods()
         self.acted_u: deque[tuple[int, Vec]] = deque(maxlen=self.d_meas + 3)
         self.failed_at = min((f.t_s for f in cfg.failures()), default=None)
         self.known_at: float | None = None  # when the stack knew (the sample's delay later)
+        self.flyer: Any = None
+        self.hold_p: Vec | None = None  # where the braking ends
+        self._brake: tuple[Vec, Vec, float] | None = None  # start, velocity, braking time
+        self.refused: str | None = None
 
     def acted(self, k: int, u_cmd: Vec, dt: float) -> None:
         """The command the rotors get over period ``k`` (through the modelled lag)."""
         self.acted_u.append((k, self.det.applied(u_cmd, dt)))
 
-    def step(self, k: int, t: float, seen: State, controller: Any, ref: Any) -> Any:
+    def step(self, k: int, t: float, seen: State, controller: Any, ref: Any) -> tuple[Any, Any]:
         """Judge the sample seen at ``k`` (taken at ``k - d_meas``) against the command that
-        acted over the period before it was taken; the reference flies on unchanged."""
+        acted over the period before it was taken; the reference and the controller to fly."""
         taken = k - self.d_meas
         u_prev = next((u for j, u in self.acted_u if j == taken - 1), None)
         if u_prev is not None and self.det.detection is None:
             t_taken = t - self.d_meas / self.cfg.control_hz
-            if self.det.update(t_taken, seen.p_W, seen.v_W, seen.q_WB, seen.w_B, u_prev):
+            d = self.det.update(t_taken, seen.p_W, seen.v_W, seen.q_WB, seen.w_B, u_prev)
+            if d is not None:
                 self.known_at = t
-        return ref
+                if self.cfg.rotor_loss == "fly-on":
+                    self._take_over(d.rotor, t, seen)
+        if self.flyer is None:
+            return ref, controller
+        td = self.sim.touchdown_t_s
+        if (
+            self.touch is None
+            and td is not None
+            and self.known_at is not None
+            and td > self.known_at
+        ):
+            self.touch = (float(td), float(self.sim.touchdown_speed_m_s or 0.0))
+        return self.landing(t), self.flyer
+
+    def _take_over(self, rotor: int, t: float, seen: State) -> None:
+        from flightstack.control.rotor_loss import RotorLossController
+
+        try:
+            self.flyer = RotorLossController(self.vehicle, (rotor,), 1.0 / self.cfg.control_hz,
+                                             self.g)  # fmt: skip
+        except ValueError as exc:  # the others cannot hover: the controller flies on as it was
+            self.refused = str(exc)
+            return
+        p0, v0 = np.array(seen.p_W, dtype=float), np.array(seen.v_W, dtype=float)
+        t_b = float(np.linalg.norm(v0)) / LOSS_BRAKE_M_S2
+        self._brake = (p0, v0, t_b)
+        self.hold_p = p0 + 0.5 * v0 * t_b
+        self.flyer.reset(t, seen, self.landing(t))
+
+    def landing(self, t: float) -> Reference:
+        """Brake at a constant deceleration from the velocity at detection, hold where that
+        ends, then descend to (a little below) the ground."""
+        assert self.hold_p is not None and self.known_at is not None and self._brake is not None
+        p0, v0, t_b = self._brake
+        zero = np.zeros(3)
+        tau = t - self.known_at
+        if tau < t_b:  # braking: p0 + v0 tau - v0 tau^2 / (2 t_b)
+            s = 1.0 - tau / t_b
+            return Reference(p0 + v0 * tau * (1.0 - 0.5 * tau / t_b), v0 * s, -v0 / t_b, zero,
+                             np.array([1.0, 0, 0, 0]), zero, zero, zero)  # fmt: skip
+        down = max(0.0, tau - t_b - LOSS_HOLD_S)
+        z = max(float(self.hold_p[2]) - LOSS_DESCENT_M_S * down, -0.3)
+        vz = -LOSS_DESCENT_M_S if 0.0 < down and z > -0.3 else 0.0
+        p = np.array([self.hold_p[0], self.hold_p[1], z])
+        return Reference(p, np.array([0.0, 0.0, vz]), zero, zero, np.array([1.0, 0, 0, 0]),
+                         zero, zero, zero)  # fmt: skip
 
     def summary(self, sim: Simulator, log: dict[str, Vec], t: Vec) -> dict[str, Any]:
         d = self.det.detection
-        return {
+        out: dict[str, Any] = {
             "mode": self.cfg.rotor_loss,
             "failed_at_s": self.failed_at,
             "detected": None if d is None else {"rotor": d.rotor + 1, "t_s": round(d.t_s, 4),
@@ -574,6 +636,27 @@ class _LossWatch:
             else round(self.known_at - self.failed_at, 4),
             "peak_isolation": round(self.det.peak_isolation, 3),
         }  # fmt: skip
+        if self.flyer is not None and self.known_at is not None and self._brake is not None:
+            t0 = self.known_at
+            # the error from the reference flown, braking and holding
+            hold = (t >= t0) & (t < t0 + self._brake[2] + LOSS_HOLD_S)
+            refs = np.array([self.landing(float(x)).p_W for x in t[hold]]).reshape(-1, 3)
+            dev = np.linalg.norm(log["p"][: len(t)][hold] - refs, axis=1)
+            td = self.touch
+            descent_at = t0 + self._brake[2] + LOSS_HOLD_S
+            out.update({
+                "speed_at_detection_m_s": round(float(np.linalg.norm(self._brake[1])), 3),
+                "hold_error_max_m": round(float(dev.max()), 4) if dev.size else None,
+                "hold_error_end_m": round(float(dev[-1]), 4) if dev.size else None,
+                "hover_tilt_deg": round(self.flyer.tilt_deg, 2),
+                # the first touchdown after the detection: the landing, or a fall before it
+                "touchdown_t_s": round(td[0], 3) if td else None,
+                "touchdown_speed_m_s": round(td[1], 3) if td else None,
+                "fell": bool(td and td[0] < descent_at),
+            })  # fmt: skip
+        if self.refused:
+            out["refused"] = self.refused
+        return out
 
 
 CHUNK = 1000  # control periods per call of the compiled loop (progress, Ctrl-C between)
