@@ -141,6 +141,11 @@ def test_mavproxy_follows_a_flight_and_flies_the_vehicle(tmp_path):
             # capture goes to the estimator as a bridge beside the stack would forward it
             "--mocap",
             "internal",
+            # ESC_INFO/ESC_STATUS (1 Hz on this Normal link) are unknown to MAVProxy's pymavlink
+            # 2.4.50, which drops them and counts their sequence numbers as lost: a PX4 without
+            # ESC telemetry here, so that "lost" means lost
+            "--esc-telemetry",
+            "off",
         ],
         "stack",
     )
