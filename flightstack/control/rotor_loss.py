@@ -210,3 +210,36 @@ class RotorLossController:
         self.int_e_p += self.dt_s * e_p
         self.int_e_a += self.dt_s * e_a
         return u
+
+
+LOSS_BRAKE_M_S2 = 1.5  # after the loss: brake from the speed it had at this deceleration ...
+LOSS_HOLD_S = 3.0  # ... hold where it stops this long [s] ...
+LOSS_DESCENT_M_S = 0.5  # ... then descend at this speed to the ground
+
+
+class LandingPlan:
+    """The reference after a loss found at ``t0_s`` with the vehicle at ``p0`` moving at ``v0``:
+    brake at a constant deceleration, hold where that ends, descend to a little below the
+    ground (so that it touches down)."""
+
+    def __init__(self, t0_s: float, p0: Vec, v0: Vec) -> None:
+        self.t0_s = float(t0_s)
+        self.p0 = np.array(p0, dtype=float)
+        self.v0 = np.array(v0, dtype=float)
+        self.brake_s = float(np.linalg.norm(self.v0)) / LOSS_BRAKE_M_S2
+        self.hold_p = self.p0 + 0.5 * self.v0 * self.brake_s
+        self.descent_at_s = self.t0_s + self.brake_s + LOSS_HOLD_S
+
+    def reference(self, t_s: float) -> Reference:
+        zero = np.zeros(3)
+        level = np.array([1.0, 0.0, 0.0, 0.0])  # not flown: the cascade chooses the attitude
+        tau = t_s - self.t0_s
+        if tau < self.brake_s:  # p0 + v0 tau - v0 tau^2 / (2 t_b)
+            p = self.p0 + self.v0 * tau * (1.0 - 0.5 * tau / self.brake_s)
+            v = self.v0 * (1.0 - tau / self.brake_s)
+            return Reference(p, v, -self.v0 / self.brake_s, zero, level, zero, zero, zero)
+        down = max(0.0, t_s - self.descent_at_s)
+        z = max(float(self.hold_p[2]) - LOSS_DESCENT_M_S * down, -0.3)
+        vz = -LOSS_DESCENT_M_S if 0.0 < down and z > -0.3 else 0.0
+        p = np.array([self.hold_p[0], self.hold_p[1], z])
+        return Reference(p, np.array([0.0, 0.0, vz]), zero, zero, level, zero, zero, zero)

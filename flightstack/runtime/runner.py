@@ -32,7 +32,6 @@ from dynamics.wind import WindConfig
 from flightstack.control import CONTROLLERS, make_controller
 from flightstack.control.gains import fit_for_lag, lag_time_constant_s, load_gains
 from flightstack.kpi import Kpis, compute_kpis
-from flightstack.reference import Reference
 from flightstack.tasks import (
     ReferenceSampler,
     Task,
@@ -107,7 +106,7 @@ class RunConfig:
     # what the stack does about a lost rotor: "none"; "detect": flightstack.fault's residual
     # detector runs on what the controller sees and says which rotor, and when; "fly-on": then
     # flightstack.control.rotor_loss's cascade takes over on the rotors left, holds where the
-    # loss was found for LOSS_HOLD_S and lands at LOSS_DESCENT_M_S
+    # loss was found (control.rotor_loss.LandingPlan: brake, hold 3 s, land at 0.5 m/s)
     rotor_loss: str = "none"
 
     def __post_init__(self) -> None:
@@ -534,9 +533,6 @@ def _fly_python(
 
 
 ROTOR_LOSS = ("none", "detect", "fly-on")
-LOSS_BRAKE_M_S2 = 1.5  # fly-on: brake from the speed at detection at this deceleration ...
-LOSS_HOLD_S = 3.0  # ... hold where it stops this long [s] ...
-LOSS_DESCENT_M_S = 0.5  # ... then descend at this speed to the ground
 
 
 class _LossWatch:
@@ -559,8 +555,7 @@ class _LossWatch:
         self.failed_at = min((f.t_s for f in cfg.failures()), default=None)
         self.known_at: float | None = None  # when the stack knew (the sample's delay later)
         self.flyer: Any = None
-        self.hold_p: Vec | None = None  # where the braking ends
-        self._brake: tuple[Vec, Vec, float] | None = None  # start, velocity, braking time
+        self.plan: Any = None  # flightstack.control.rotor_loss.LandingPlan
         self.refused: str | None = None
 
     def acted(self, k: int, u_cmd: Vec, dt: float) -> None:
@@ -589,10 +584,10 @@ class _LossWatch:
             and td > self.known_at
         ):
             self.touch = (float(td), float(self.sim.touchdown_speed_m_s or 0.0))
-        return self.landing(t), self.flyer
+        return self.plan.reference(t), self.flyer
 
     def _take_over(self, rotor: int, t: float, seen: State) -> None:
-        from flightstack.control.rotor_loss import RotorLossController
+        from flightstack.control.rotor_loss import LandingPlan, RotorLossController
 
         try:
             self.flyer = RotorLossController(self.vehicle, (rotor,), 1.0 / self.cfg.control_hz,
@@ -600,29 +595,8 @@ class _LossWatch:
         except ValueError as exc:  # the others cannot hover: the controller flies on as it was
             self.refused = str(exc)
             return
-        p0, v0 = np.array(seen.p_W, dtype=float), np.array(seen.v_W, dtype=float)
-        t_b = float(np.linalg.norm(v0)) / LOSS_BRAKE_M_S2
-        self._brake = (p0, v0, t_b)
-        self.hold_p = p0 + 0.5 * v0 * t_b
-        self.flyer.reset(t, seen, self.landing(t))
-
-    def landing(self, t: float) -> Reference:
-        """Brake at a constant deceleration from the velocity at detection, hold where that
-        ends, then descend to (a little below) the ground."""
-        assert self.hold_p is not None and self.known_at is not None and self._brake is not None
-        p0, v0, t_b = self._brake
-        zero = np.zeros(3)
-        tau = t - self.known_at
-        if tau < t_b:  # braking: p0 + v0 tau - v0 tau^2 / (2 t_b)
-            s = 1.0 - tau / t_b
-            return Reference(p0 + v0 * tau * (1.0 - 0.5 * tau / t_b), v0 * s, -v0 / t_b, zero,
-                             np.array([1.0, 0, 0, 0]), zero, zero, zero)  # fmt: skip
-        down = max(0.0, tau - t_b - LOSS_HOLD_S)
-        z = max(float(self.hold_p[2]) - LOSS_DESCENT_M_S * down, -0.3)
-        vz = -LOSS_DESCENT_M_S if 0.0 < down and z > -0.3 else 0.0
-        p = np.array([self.hold_p[0], self.hold_p[1], z])
-        return Reference(p, np.array([0.0, 0.0, vz]), zero, zero, np.array([1.0, 0, 0, 0]),
-                         zero, zero, zero)  # fmt: skip
+        self.plan = LandingPlan(t, seen.p_W, seen.v_W)
+        self.flyer.reset(t, seen, self.plan.reference(t))
 
     def summary(self, sim: Simulator, log: dict[str, Vec], t: Vec) -> dict[str, Any]:
         d = self.det.detection
@@ -636,23 +610,22 @@ class _LossWatch:
             else round(self.known_at - self.failed_at, 4),
             "peak_isolation": round(self.det.peak_isolation, 3),
         }  # fmt: skip
-        if self.flyer is not None and self.known_at is not None and self._brake is not None:
-            t0 = self.known_at
+        if self.flyer is not None and self.plan is not None:
+            plan = self.plan
             # the error from the reference flown, braking and holding
-            hold = (t >= t0) & (t < t0 + self._brake[2] + LOSS_HOLD_S)
-            refs = np.array([self.landing(float(x)).p_W for x in t[hold]]).reshape(-1, 3)
+            hold = (t >= plan.t0_s) & (t < plan.descent_at_s)
+            refs = np.array([plan.reference(float(x)).p_W for x in t[hold]]).reshape(-1, 3)
             dev = np.linalg.norm(log["p"][: len(t)][hold] - refs, axis=1)
             td = self.touch
-            descent_at = t0 + self._brake[2] + LOSS_HOLD_S
             out.update({
-                "speed_at_detection_m_s": round(float(np.linalg.norm(self._brake[1])), 3),
+                "speed_at_detection_m_s": round(float(np.linalg.norm(plan.v0)), 3),
                 "hold_error_max_m": round(float(dev.max()), 4) if dev.size else None,
                 "hold_error_end_m": round(float(dev[-1]), 4) if dev.size else None,
                 "hover_tilt_deg": round(self.flyer.tilt_deg, 2),
                 # the first touchdown after the detection: the landing, or a fall before it
                 "touchdown_t_s": round(td[0], 3) if td else None,
                 "touchdown_speed_m_s": round(td[1], 3) if td else None,
-                "fell": bool(td and td[0] < descent_at),
+                "fell": bool(td and td[0] < plan.descent_at_s),
             })  # fmt: skip
         if self.refused:
             out["refused"] = self.refused
