@@ -86,11 +86,12 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--rotor-loss",
-        choices=("none", "detect"),
+        choices=("none", "detect", "fly-on"),
         default="none",
         help="detect: watch for a lost rotor (the wrench residual on the motors path, ESC "
         'telemetry on both: ESC_STATUS/ESC_INFO are then read), say so (event "rotor lost") '
-        "and record it; the flight goes on",
+        "and record it, the flight going on; fly-on (motors path): then fly the rotor-loss "
+        "cascade on the rotors left, brake, hold 3 s and land",
     )
     p.add_argument(
         "--state",

@@ -43,6 +43,7 @@ from mavlink_bridge.px4.preflight import MAX_EPH_M
 from mavlink_bridge.px4.streams import measured_rate_hz
 
 MAX_ODOMETRY_STEP_US = 1_000_000  # a later sample more than 1 s ahead is refused
+FLY_ON_MAX_S = 30.0  # flying on after a rotor loss: landed by then, or an error
 UART_921600_BYTES_S = 921_600 / 10.0  # 8N1: ten bits a byte
 
 EXIT_STALE = 3
@@ -130,7 +131,9 @@ class OffboardConfig:
     mocap: str | None = None
     state: str = "px4"
     # "detect": watch for a lost rotor (flightstack.fault.LossMonitor: the wrench residual on
-    # the motors path, ESC telemetry on both), say so and record it; "none": no watch
+    # the motors path, ESC telemetry on both), say so and record it; "fly-on" (motors path):
+    # then fly flightstack.control.rotor_loss's cascade on the rotors left, brake, hold, land;
+    # "none": no watch
     rotor_loss: str = "none"
     # the motion capture's lag from capture to the stack [ms]: a lockstep vehicle offers no
     # clock, and a forwarded pose is then stamped with its capture time plus this
@@ -144,8 +147,13 @@ class OffboardConfig:
             raise ValueError(f"setpoint must be motors or attitude, got {self.setpoint!r}")
         if self.state not in ("px4", "mocap"):
             raise ValueError(f"state must be px4 or mocap, got {self.state!r}")
-        if self.rotor_loss not in ("none", "detect"):
-            raise ValueError(f"rotor_loss must be none or detect, got {self.rotor_loss!r}")
+        if self.rotor_loss not in ("none", "detect", "fly-on"):
+            raise ValueError(f"rotor_loss must be none, detect or fly-on, got {self.rotor_loss!r}")
+        if self.rotor_loss == "fly-on" and self.setpoint != "motors":
+            raise ValueError(
+                "rotor_loss fly-on needs the rotor commands (setpoint motors): on the attitude "
+                "path PX4's allocator owns the rotors (PX4's CA_FAILURE_MODE is its answer)"
+            )
         if self.state == "mocap" and not self.mocap:
             raise ValueError("state mocap flies on the motion capture: give its link (mocap)")
         if not 0.0 <= self.spin_wait_s <= 0.01:
@@ -229,11 +237,14 @@ class OffboardSession:
         self.mocap_last: codec.Odometry | None = None
         self.mocap_stats = {"received": 0, "forwarded": 0, "rejected": 0}
         self.loss: Any = None
-        if cfg.rotor_loss == "detect":
+        if cfg.rotor_loss != "none":
             from flightstack.fault import LossMonitor
 
             self.loss = LossMonitor(self.vehicle, motors_path=self.attitude_path is None)
         self._loss_said = False
+        self._flyer: Any = None  # fly-on: the cascade, and its LandingPlan
+        self._plan: Any = None
+        self.fly_on: dict[str, Any] | None = None
         self._mocap_lost_said = False
         self.px4_eph_m: float | None = None  # PX4's horizontal uncertainty, last ODOMETRY
         self._vision_out: list[codec.Odometry] = []  # poses to forward with the next sample
@@ -746,14 +757,28 @@ class OffboardSession:
                 if t0_us is None:
                     t0_us = odo.time_usec
                 k = int(round((odo.time_usec - t0_us) * 1e-6 * cfg.rate_hz))
-                if k >= self.n:
+                if k >= self.n and self._flyer is None:
+                    return
+                if self._flyer is not None and self._fly_on_over(odo, state):
                     return
                 c1 = cpu()
-                ref = reference_row(self.table, k)
+                ref = reference_row(self.table, min(k, self.n - 1))
                 if state_ref is None:
                     self.controller.reset(self.t_grid[k], state, ref)
                     state_ref = True
-                u = self.controller.update(self.t_grid[k], state, ref)
+                t_k = (odo.time_usec - t0_us) * 1e-6
+                if (
+                    self._flyer is None
+                    and self.fly_on is None  # not refused before
+                    and cfg.rotor_loss == "fly-on"
+                    and self.loss.first
+                ):
+                    self._take_over(t_k, state)
+                if self._flyer is not None:
+                    ref = self._plan.reference(t_k)
+                    u = self._flyer.update(t_k, state, ref)
+                else:
+                    u = self.controller.update(self.t_grid[k], state, ref)
                 if not np.all(np.isfinite(u)):
                     raise OffboardError(
                         f"controller produced a non-finite command at t = {self.t_grid[k]:.3f} s; "
@@ -780,6 +805,10 @@ class OffboardSession:
                     self._vision_late.clear()
                 c3 = cpu()
                 s = state
+                if k >= self.n:  # flying on past the task's end: commanded, not logged
+                    self.cycles += 1
+                    c0 = cpu()
+                    continue
                 self.log["p"][k], self.log["v"][k], self.log["q"][k], self.log["w"][k] = (
                     s.p_W,
                     s.v_W,
@@ -798,6 +827,42 @@ class OffboardSession:
                 c4 = cpu()
                 budget.record(woke, c0, c1, c2, c3, c4)
                 c0 = c4
+
+    def _take_over(self, t_s: float, state: Any) -> None:
+        """Fly on without the rotor found lost: the cascade and its landing (or, when the
+        others cannot hover, say so and fly on as before)."""
+        from flightstack.control.rotor_loss import LandingPlan, RotorLossController
+
+        d = self.loss.first
+        try:
+            self._flyer = RotorLossController(self.vehicle, (d.rotor,), 1.0 / self.cfg.rate_hz)
+        except ValueError as exc:
+            self.fly_on = {"refused": str(exc)}
+            self.announce(json.dumps({"event": "no flying on", "reason": str(exc)}))
+            return
+        self._plan = LandingPlan(t_s, state.p_W, state.v_W)
+        self._flyer.reset(t_s, state, self._plan.reference(t_s))
+        self.fly_on = {"from_s": round(t_s, 4), "rotor": d.rotor + 1,
+                       "tilt_deg": round(self._flyer.tilt_deg, 2), "hold_error_max_m": 0.0}  # fmt: skip
+        self.announce(json.dumps({"event": "flying on", "rotor": d.rotor + 1,
+                                  "t_s": round(t_s, 4), "tilt_deg": self.fly_on["tilt_deg"]}))  # fmt: skip
+
+    def _fly_on_over(self, odo: Any, state: Any) -> bool:
+        """While flying on: the hold's worst error, and the end (on the ground after the
+        descent, or FLY_ON_MAX_S after the loss: then an error)."""
+        assert self._plan is not None and self.fly_on is not None and self._flight_t0_us is not None
+        t = (odo.time_usec - self._flight_t0_us) * 1e-6
+        if t < self._plan.descent_at_s:
+            err = float(np.linalg.norm(state.p_W - self._plan.reference(t).p_W))
+            self.fly_on["hold_error_max_m"] = round(max(self.fly_on["hold_error_max_m"], err), 4)
+        if t > self._plan.descent_at_s and state.p_W[2] < 0.05 and abs(state.v_W[2]) < 0.05:
+            self.fly_on["landed_s"] = round(t, 3)
+            return True
+        if t - self._plan.t0_s > FLY_ON_MAX_S:
+            raise OffboardError(
+                f"flew on for {FLY_ON_MAX_S:g} s without landing; stopped commanding", 1
+            )
+        return False
 
     def _say_loss(self, now_us: int) -> None:
         """Announce the first rotor judged lost (once); the flight goes on."""
@@ -825,6 +890,7 @@ class OffboardSession:
         return {
             "residual": said(res.detection) if res is not None else "n/a (attitude path)",
             "esc": said(self.loss.esc.detection),
+            "fly_on": self.fly_on,
         }
 
     def _flight_state(self, msg: Any, odo: codec.Odometry) -> Any:

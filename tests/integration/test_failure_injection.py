@@ -201,3 +201,29 @@ def test_the_stack_raises_nothing_on_a_fault_free_flight(tmp_path, setpoint):
     assert (
         found["residual"] is None if setpoint == "motors" else found["residual"].startswith("n/a")
     )
+
+
+def test_the_stack_flies_on_after_a_rotor_stops_and_lands(tmp_path):
+    """``offboard --rotor-loss fly-on``: rotor 3 stopped mid-flight (lockstep NT03, per motor),
+    the stack finds it, flies the cascade on the other five within 0.3 m of its braking-and-
+    holding reference (measured 0.13 m), lands at <= 1 m/s (measured 0.50 m/s) and PX4's land
+    detector disarms it."""
+    from flightstack.runtime.two_process import mavlink_flight
+
+    res, events, _ = mavlink_flight(
+        tmp_path, duration_s=16.0, vehicle_args=["--rotor-failure", "3@14"],
+        stack_args=["--rotor-loss", "fly-on"],
+    )  # fmt: skip
+    fly_on = res["rotor_loss"]["fly_on"]
+    assert fly_on["rotor"] == 3 and fly_on["hold_error_max_m"] < 0.3, fly_on
+    assert fly_on["landed_s"] > 16.0  # it flew on past the task's end, to the ground
+    touch = next(e for e in events if e.get("event") == "touchdown")
+    assert touch["speed_m_s"] <= 1.0, touch
+    assert any(e.get("event") == "disarmed" and e.get("reason") == "landed" for e in events)
+
+
+def test_fly_on_is_refused_on_the_attitude_path():
+    from flightstack.runtime.offboard import OffboardConfig
+
+    with pytest.raises(ValueError, match="PX4's CA_FAILURE_MODE"):
+        OffboardConfig(rotor_loss="fly-on", setpoint="attitude")
