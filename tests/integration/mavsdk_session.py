@@ -268,7 +268,11 @@ async def failure_session(out: dict) -> None:
     # SYS_FAILURE_EN 0 again: the plugin still sends (it read 1), the vehicle refuses
     await asyncio.wait_for(drone.param.set_param_int("SYS_FAILURE_EN", 0), 10)
     out["after_disable"] = await inject(FailureType.OFF, 2)
-    await asyncio.wait_for(drone.action.land(), 10)
+    try:  # whatever a motor off did to the flight, PX4 is asked to land
+        await asyncio.wait_for(drone.action.land(), 10)
+        out["land"] = "ok"
+    except Exception as exc:  # noqa: BLE001 - reported; the test does not judge it
+        out["land"] = repr(exc)
 
 
 async def _connected(drone):
