@@ -43,7 +43,7 @@ def _detect(vehicle, cfg: RunConfig, seed: int = 5):
 @pytest.mark.parametrize("rotor", range(6))
 @pytest.mark.parametrize("controller", ["hc", "gc"])
 def test_a_stopped_rotor_is_found_within_80_ms(hr01, controller, rotor):
-    """Mid-circle of physics NT03 (100 Hz, saturation and motor lag on): the rotor that stops
+    """On the circle of physics NT03 (100 Hz, saturation and motor lag on): the rotor that stops
     is the one found, within 80 ms (the 20 ms low-pass, the 30 ms hold and the sampling)."""
     cfg = dataclasses.replace(
         physics_nt03(controller, aero=False), saturate=True, motor_lag=True,

@@ -93,9 +93,9 @@ def _flight(controller: str, rotor: int, where: str) -> dict:
 @pytest.mark.parametrize("rotor", range(1, 7))
 @pytest.mark.parametrize("where", ["hover", "mid-circle"])
 def test_the_fc_flies_on_after_any_loss_and_lands(rotor, where):
-    """The FC flying (at hover at 1 m, or mid-circle of physics NT03 at 0.64 m/s), rotor
+    """The FC flying (at hover at 1 m, or on the circle of physics NT03 at 0.64 m/s), rotor
     ``rotor`` stops: found in 70 ms (the right one), then the cascade brakes, holds for 3 s
-    within 0.5 m of its reference (measured: 0.13 m at hover, 0.36 m at most mid-circle) and
+    within 0.5 m of its reference (measured: 0.13 m at hover, 0.36 m at most on the circle) and
     lands at <= 1 m/s (measured 0.51-0.94 m/s) with no fall before."""
     r = _flight("fc", rotor, where)
     assert r["detected"]["rotor"] == rotor and r["delay_s"] <= 0.08, r
@@ -106,7 +106,7 @@ def test_the_fc_flies_on_after_any_loss_and_lands(rotor, where):
 
 @pytest.mark.parametrize("controller", ["hc", "gc"])
 def test_the_hc_and_gc_fly_on_and_land_where_they_do(controller):
-    """Rotor 3 mid-circle, the hardest case: the HC and GC hand over a vehicle already turning
+    """Rotor 3 on the circle, the hardest case: the HC and GC hand over a vehicle already turning
     (0.73 m and 1.0 m from the reference at worst, measured), but neither falls, and both land
     at <= 1 m/s."""
     r = _flight(controller, 3, "mid-circle")
