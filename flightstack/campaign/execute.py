@@ -56,6 +56,19 @@ def _series(
     return out
 
 
+def loss_columns(r: dict[str, Any]) -> dict[str, Any]:
+    """A run's rotor-loss outcome as flat KPI columns (``loss_*``, kept with its KPIs)."""
+    det = r.get("detected") or {}
+    return {
+        "loss_found": det.get("rotor"),
+        "loss_delay_s": r.get("delay_s"),
+        "loss_hold_error_max_m": r.get("hold_error_max_m"),
+        "loss_touchdown_speed_m_s": r.get("touchdown_speed_m_s"),
+        "loss_fell": r.get("fell"),
+        "loss_tilt_deg": r.get("hover_tilt_deg"),
+    }
+
+
 def run_one(run: CampaignRun) -> dict[str, Any]:
     """Fly one campaign run; never raises (errors are part of the result)."""
     t0 = time.perf_counter()
@@ -70,6 +83,8 @@ def run_one(run: CampaignRun) -> dict[str, Any]:
             out["kpi"] = None if r.kpi is None else r.kpi.as_dict()
             if out["kpi"] is not None:
                 out["kpi"]["saturated_share"] = r.saturated_share
+                if r.rotor_loss is not None:
+                    out["kpi"].update(loss_columns(r.rotor_loss))
             if r.diverged:
                 out["error"] = f"diverged: {r.diverged}"
             if run.keep_series:

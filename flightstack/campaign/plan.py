@@ -169,6 +169,30 @@ def actuator_rows() -> tuple[Row, ...]:
     return tuple(rows)
 
 
+ROTOR_LOSS_GROUP = "Rotor loss"
+# when the rotor stops on physics NT03 (60 s): hovering at 2 m rolled -7° (from 5 s), just after
+# the attitude step of 33.3 s on the circle, and mid-circle (0.64 m/s)
+LOSS_MOMENTS = (("hover", 8.0), ("attitude step", 33.4), ("mid-circle", 40.0))
+LOSS_CONTROLLERS = ("hc", "fc", "gc")
+
+
+def rotor_loss_rows() -> tuple[Row, ...]:
+    """Each rotor stopped at each moment of physics NT03 (saturation and motor lag on) under
+    each controller, the stack detecting and flying on (key ``fc/3/mid-circle``)."""
+    rows = []
+    for c in LOSS_CONTROLLERS:
+        for moment, t_s in LOSS_MOMENTS:
+            for rotor in range(1, 7):
+                cfg = dataclasses.replace(
+                    physics_nt03(c, aero=False), saturate=True, motor_lag=True,
+                    rotor_failures=(f"{rotor}@{t_s:g}",), rotor_loss="fly-on",
+                )  # fmt: skip
+                rows.append(
+                    Row(f"{c}/{rotor}/{moment}", f"{c.upper()}, rotor {rotor}, {moment}", cfg)
+                )
+    return tuple(rows)
+
+
 def thesis_groups() -> tuple[Group, ...]:
     """The thesis' tables 4.3-4.19 as groups of rows (numerical gains unless noted)."""
     hc = _nt01()
@@ -241,6 +265,7 @@ def thesis_groups() -> tuple[Group, ...]:
         Group("Physics-based NT03 over MAVLink (lockstep)", "4.18", "4.19", physics),
         Group(GAZEBO_GROUP, None, None, gazebo_rows()),
         Group(ACTUATOR_GROUP, None, None, actuator_rows(), ACTUATOR_POLICIES),
+        Group(ROTOR_LOSS_GROUP, None, None, rotor_loss_rows(), ("exact",)),
     )
 
 
@@ -296,6 +321,8 @@ def plan(
         for row in group.rows:
             if quick and group.name == ACTUATOR_GROUP and not _in_quick(row):
                 continue
+            if quick and group.name == ROTOR_LOSS_GROUP:
+                continue  # the losses happen at 8-40 s; --quick flies 8 s
             for policy in mine:
                 for seed in range(1, seeds + 1) if row.noisy else (0,):
                     cfg = configure(row, policy, seed, quick, protection)

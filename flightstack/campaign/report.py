@@ -26,10 +26,12 @@ from flightstack.campaign.plan import (
     QUICK_DURATION_S,
     RMSE_COLS,
     RMSE_HEAD,
+    ROTOR_LOSS_GROUP,
     Group,
     thesis_groups,
     thesis_values,
 )
+from flightstack.campaign.rotor_loss import section as rotor_loss_section
 from flightstack.campaign.sensitivity import Spread, spread_section
 from flightstack.tasks import REFERENCE_POLICIES
 
@@ -535,6 +537,17 @@ def write_report(
                 out,
                 quick,
                 functools.partial(look.sensitive, group.name),
+            )
+            continue
+        if group.name == ROTOR_LOSS_GROUP:
+            name = group.name
+
+            def value(row: str, col: str, name: str = name) -> Any:
+                v = look.values(name, row, "exact", col)
+                return v[0] if v else None
+
+            lines += rotor_loss_section(
+                value, functools.partial(look.errors, name, policy="exact"), out, quick
             )
             continue
         if group.name == GAZEBO_GROUP:

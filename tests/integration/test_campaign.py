@@ -177,3 +177,27 @@ def test_a_failed_run_is_reported_and_the_campaign_goes_on(tmp_path):
     assert "## Failed runs" in report.read_text() and "missing.toml" in report.read_text()
     rows = list(csv.DictReader((tmp_path / "r" / "kpis.csv").open()))
     assert rows[0]["error"] and not rows[1]["error"]
+
+
+def test_the_rotor_loss_section_reports_its_runs(tmp_path):
+    """Two runs of the report's "Rotor loss" group, flown by the campaign's executor and
+    written by its report: their rows (found, worst error, outcome) and the figure; --quick
+    leaves the group out and says so."""
+    from flightstack.campaign.plan import ROTOR_LOSS_GROUP
+
+    runs, index = plan(policies=("exact",))
+    wanted = {"fc/1/hover", "gc/6/attitude step"}
+    keys = {k for (g, r, _, _), k in index.items() if g == ROTOR_LOSS_GROUP and r in wanted}
+    mine = [r for r in runs if r.key in keys]
+    assert (
+        len(mine) == 2 and len([k for (g, *_), k in index.items() if g == ROTOR_LOSS_GROUP]) == 54
+    )
+    results = execute(mine, workers=2, progress=False)
+    assert all(r["error"] is None and r["kpi"]["loss_found"] for r in results.values()), results
+    report = write_report(tmp_path / "r", results, mine, index, quick=False, seeds=1,
+                          policies=("exact",)).read_text()  # fmt: skip
+    section = report.split(f"## {ROTOR_LOSS_GROUP}")[1].split("\n## ")[0]
+    assert "| FC | 1 | hover | 0.07 |" in section and "held, landed at" in section
+    assert "| GC | 6 | attitude step | 0.07 |" in section
+    assert (tmp_path / "r" / "fig_rotor_loss.png").stat().st_size > 10_000
+    assert not any(g == ROTOR_LOSS_GROUP for (g, *_) in plan(quick=True)[1])
