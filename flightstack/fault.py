@@ -46,6 +46,14 @@ class Detection:
     source: str  # "residual" or "esc"
 
 
+def hover_share_u(vehicle: VehicleModel, g_m_s2: float = 9.80665) -> float:
+    """The command [Hz^2] each rotor gives when all share the weight equally (the scale the
+    detectors judge "commanded enough to tell" against)."""
+    from dynamics.allocation import force_matrix
+
+    return float(vehicle.mass_kg * g_m_s2 / max(float(np.sum(force_matrix(vehicle)[2])), 1e-12))
+
+
 @dataclass(frozen=True)
 class ResidualConfig:
     tau_s: float = 0.02  # low-pass time constant of the momentum derivative
@@ -76,7 +84,7 @@ class ResidualDetector:
         self.m = float(vehicle.mass_kg)
         self.J = np.array(vehicle.inertia_kg_m2, dtype=float)
         self.g_W = np.array([0.0, 0.0, -g_m_s2])
-        self.u_hover = float(self.m * g_m_s2 / max(float(np.sum(self.F[2])), 1e-12))
+        self.u_hover = hover_share_u(vehicle, g_m_s2)
         self.u_max = None if u_max is None else np.asarray(u_max, dtype=float)
         self.lag = lag
         tau_up = np.array([r.time_constant_up_s for r in vehicle.rotors])
@@ -193,7 +201,6 @@ class EscDetector:
         self.last_report = np.full(n_rotors, -math.inf)  # [s] of the last report of each ESC
         self._low_since: dict[int, float] = {}
         self.detection: Detection | None = None
-        self._armed_at: float | None = None
 
     def report(self, t_s: float, rpm: Vec, online: int, u_cmd: Vec | None) -> Detection | None:
         """ESC reports at ``t_s`` (ESC_STATUS rpm, ESC_INFO online bits) and the command then:
@@ -201,8 +208,6 @@ class EscDetector:
         PX4's allocator chose it, on the attitude path) only the telemetry timeout judges: once
         a rotor is lost there the allocator drives the others to their bounds within 0.1 s
         (measured), and no rpm tells which one failed."""
-        if self._armed_at is None:
-            self._armed_at = t_s
         for i in range(self.n):
             if online & (1 << i):
                 self.last_report[i] = t_s
@@ -247,18 +252,12 @@ class LossMonitor:
             ResidualDetector(vehicle, g_m_s2, lag=True, u_max=u_max) if motors_path else None
         )
         n = vehicle.n_rotors
-        self.esc = EscDetector(n, self._u_hover(vehicle, g_m_s2))
+        self.esc = EscDetector(n, hover_share_u(vehicle, g_m_s2))
         self._u_sent: Vec | None = None
         self._t_sent: float | None = None
         self._rpm = np.zeros(n)
         self._online = 0
         self._u_last = np.zeros(n)
-
-    @staticmethod
-    def _u_hover(vehicle: VehicleModel, g: float) -> float:
-        from dynamics.allocation import force_matrix
-
-        return float(vehicle.mass_kg * g / max(float(np.sum(force_matrix(vehicle)[2])), 1e-12))
 
     def sample(self, t_s: float, state: Any) -> None:
         """A new sample (vehicle time ``t_s``): judged against the command that acted since the

@@ -397,7 +397,7 @@ def run_closed_loop(
         kpi,
         diverged,
         wall,
-        None if watch is None else watch.summary(sim, log, t_grid[:m]),
+        None if watch is None else watch.summary(log, t_grid[:m]),
     )
 
 
@@ -598,7 +598,7 @@ class _LossWatch:
         self.plan = LandingPlan(t, seen.p_W, seen.v_W)
         self.flyer.reset(t, seen, self.plan.reference(t))
 
-    def summary(self, sim: Simulator, log: dict[str, Vec], t: Vec) -> dict[str, Any]:
+    def summary(self, log: dict[str, Vec], t: Vec) -> dict[str, Any]:
         d = self.det.detection
         out: dict[str, Any] = {
             "mode": self.cfg.rotor_loss,

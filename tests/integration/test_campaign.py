@@ -197,7 +197,10 @@ def test_the_rotor_loss_section_reports_its_runs(tmp_path):
     report = write_report(tmp_path / "r", results, mine, index, quick=False, seeds=1,
                           policies=("exact",)).read_text()  # fmt: skip
     section = report.split(f"## {ROTOR_LOSS_GROUP}")[1].split("\n## ")[0]
-    assert "| FC | 1 | hover | 0.07 |" in section and "held, landed at" in section
-    assert "| GC | 6 | attitude step | 0.07 |" in section
+    # found in 70 ms here: a control period either way on another CPU's rounding is allowed
+    for row in (r"\| FC \| 1 \| hover \| ", r"\| GC \| 6 \| attitude step \| "):
+        m = re.search(row + r"([\d.]+) \| ([\d.]+) \| ([^|]+) \|", section)
+        assert m and 0.0 < float(m.group(1)) <= 0.09, section
+    assert "held, landed at" in section
     assert (tmp_path / "r" / "fig_rotor_loss.png").stat().st_size > 10_000
     assert not any(g == ROTOR_LOSS_GROUP for (g, *_) in plan(quick=True)[1])

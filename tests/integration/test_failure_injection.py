@@ -113,7 +113,7 @@ def test_without_esc_telemetry_nothing_streams(tmp_path):
     try:
         gcs.command(m2.MAV_CMD_SET_MESSAGE_INTERVAL, 291, 50_000)
         gcs.drain()
-        got = [m.get_type() for m in gcs.ep.poll(1.0) for _ in [0]]
+        got: list[str] = []
         t0 = time.monotonic()
         while time.monotonic() - t0 < 1.0:
             got += [m.get_type() for m in gcs.ep.poll(0.05)]
