@@ -230,5 +230,9 @@ def test_a_lockstep_step_is_the_next_odometry_sample_at_the_requested_rate(tmp_p
         results.append(off.stdout_json())
     a, b = results
     assert a["cycles"] == b["cycles"] == 600
-    assert b["odometry_rate"]["measured_hz"] == pytest.approx(100.0, rel=1e-3)
+    # the prestream runs on the wall clock (lockstep starts at OFFBOARD): a loaded host's late
+    # wake-up of a few periods is caught up with one sample, an interval under the stall filter
+    # (2.5x the median) that lowers the mean (98.3 Hz in one CI-like run); 3 % still tells the
+    # requested 100 Hz from the estimator's 200 Hz and Onboard's 30 Hz
+    assert b["odometry_rate"]["measured_hz"] == pytest.approx(100.0, rel=0.03)
     assert a["kpi"] == b["kpi"]
