@@ -86,8 +86,8 @@ def parse_rotor_failure(text: str, n_rotors: int | None = None) -> RotorFailure:
 
 class RotorFailures:
     """The failures of one plant as they happen: which have begun, the speeds the stuck ones hold
-    and the thrust share each rotor has left (pure bookkeeping; :class:`~dynamics.simulator.
-    Simulator` applies it)."""
+    and the thrust share each rotor has left (pure bookkeeping;
+    :class:`~dynamics.simulator.Simulator` applies it)."""
 
     def __init__(self, n_rotors: int, planned: tuple[RotorFailure, ...] = ()) -> None:
         for f in planned:

@@ -130,7 +130,7 @@ def quat_from_axis_angle(axis: Vec, angle_rad: float) -> Vec:
 
 
 def quat_angle_rad(q: Vec, q_ref: Vec) -> float:
-    """Riemannian distance ``2 arccos(|q . q_ref|)`` in rad (handles the double cover)."""
+    """Riemannian distance ``2 arccos(|q·q_ref|)`` in rad (handles the double cover)."""
     c = abs(float(np.dot(q, q_ref)))
     return 2.0 * math.acos(min(1.0, c))
 

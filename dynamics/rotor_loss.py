@@ -104,7 +104,7 @@ def interior_command(F: Vec, M: Vec, u_max: Vec) -> tuple[float, Vec]:
 
 
 def max_force_along(F: Vec, M: Vec, u_max: Vec, d: Vec) -> float:
-    """The largest ``d . F u`` with ``M u = 0``, ``0 <= u <= u_max`` (SciPy's HiGHS): the
+    """The largest ``d·F u`` with ``M u = 0``, ``0 <= u <= u_max`` (SciPy's HiGHS): the
     polytope's support function, an independent check of :func:`max_static_force`."""
     res = scipy.optimize.linprog(
         -(d @ F), A_eq=M, b_eq=np.zeros(M.shape[0]), bounds=list(zip(np.zeros_like(u_max), u_max)),

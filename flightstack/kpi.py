@@ -4,7 +4,7 @@
   HR01's level hover);
 * ``omega_norm_rad_s``: time mean of the rotor-speed vector norm in rad/s (Gazebo table unit);
 * ``ep_norm_m``: time mean of ||e_p||;
-* ``ea_deg``: time mean of 2 arccos(min(1, |q . q_r|)) in degrees;
+* ``ea_deg``: time mean of ``2 arccos(min(1, |q·q_r|))`` in degrees;
 * ``msi``: mean over time and rotors of (u_i / u_max^2)^2 (0.134 at level hover; the printed
   formula squares the sum and is a misprint);
 * ``rmse``: per x, y, z [m] and ZYX roll, pitch, yaw [deg], angle differences wrapped.

@@ -85,6 +85,33 @@ MOCAP_INTERNAL = "internal"  # --mocap: the motion capture fed to the estimator 
 LOSS_ACTIONS = {v: k for k, v in OBL_ACTIONS.items()}
 
 
+# Every message the vehicle reads, and what it does with it: `handle` ignores any other, and
+# the guide's MAVLink reference is built from this table.
+RECEIVED_MESSAGES: dict[str, str] = {
+    "HIL_ACTUATOR_CONTROLS": "per-rotor command of the offboard computer (system 1 only): "
+    "``controls[i] = w_i / w_max``; in lockstep it answers the last ODOMETRY and advances time",
+    "HEARTBEAT": "a ground station's (MAV_TYPE_GCS) keeps NAV_DLL_ACT's link-loss check satisfied",
+    "SET_ATTITUDE_TARGET": "OFFBOARD on PX4's attitude interface: quaternion and 3-D "
+    "``thrust_body`` (type_mask bit 32), a scalar thrust, or body rates",
+    "SET_POSITION_TARGET_LOCAL_NED": "OFFBOARD position and/or velocity setpoints, flown by the "
+    "emulated mc_pos_control",
+    "ODOMETRY": "external vision from the companion (frame MAV_FRAME_LOCAL_FRD), fused by the "
+    "estimator as EKF2_EV_CTRL says",
+    "VISION_POSITION_ESTIMATE": "external vision, the older message; fused as ODOMETRY is",
+    "COMMAND_LONG": "commands: the table below",
+    "COMMAND_INT": "commands: the table below",
+    "PARAM_REQUEST_LIST": "every parameter as PARAM_VALUE, index and count, int32 bytewise",
+    "PARAM_REQUEST_READ": "one parameter by name or index",
+    "PARAM_SET": "a writable parameter changed and echoed; a read-only one echoed unchanged",
+    "MISSION_REQUEST_LIST": "MISSION_COUNT 0 (no missions)",
+    "MISSION_COUNT": "MISSION_ACK, unsupported (no missions)",
+    "MISSION_CLEAR_ALL": "MISSION_ACK accepted",
+    "PING": "answered with the sender's sequence",
+    "FILE_TRANSFER_PROTOCOL": "NAK: no FTP (QGroundControl falls back to the parameter protocol)",
+    "TIMESYNC": "answered from the clock ODOMETRY is stamped with; unanswered in lockstep",
+}
+
+
 @dataclass(frozen=True)
 class VehicleConfig:
     """Options of the simulated vehicle (units in names)."""
@@ -469,6 +496,8 @@ class SimulatedVehicle:
         """Process one message; True when it was an actuator command (a lockstep tick)."""
         self._reply_to = link or self.links[0]
         kind = msg.get_type()
+        if kind not in RECEIVED_MESSAGES:
+            return False
         if kind == "HIL_ACTUATOR_CONTROLS":
             return self._actuators(msg, now)
         if kind == "HEARTBEAT":

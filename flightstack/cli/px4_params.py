@@ -51,21 +51,10 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     from dynamics.vehicle import load_vehicle
-    from mavlink_bridge.px4.airframe import airframe_values
-    from mavlink_bridge.px4.inner_loop import hover_thrust, tuned_gains
-    from mavlink_bridge.px4.param_files import airframe_file, qgc_file
-    from mavlink_bridge.px4.params import vehicle_params
+    from mavlink_bridge.px4.param_files import airframe_file, px4_param_table, qgc_file
 
     vehicle = load_vehicle(args.urdf, args.rotor_params)  # refuses an under-actuated URDF
-    values = airframe_values(vehicle)
-    table = vehicle_params(
-        values,
-        rate_hz=args.rate_hz,
-        physics_hz=1000.0,
-        inner=tuned_gains(values, vehicle.inertia_kg_m2),  # the gains the simulation flies
-        hover_thrust=hover_thrust(values, vehicle.mass_kg),
-        mocap_latency_ms=args.mocap_latency_ms,
-    )
+    table = px4_param_table(vehicle, args.rate_hz, args.mocap_latency_ms)
     write = qgc_file if args.format == "qgc" else airframe_file
     text = write(table, vehicle.name, Path(args.urdf).name)
     if args.out is None:

@@ -57,7 +57,7 @@ def fly_chunk(
     status: Vec,
     counts: Vec,
 ) -> int:
-    """Fly control periods ``k0 .. k1-1``; returns the next period (``k1``, or the period after
+    """Fly control periods ``k0`` to ``k1 - 1``; returns the next period (``k1``, or the period after
     the one that diverged, with ``status`` set).
 
     ``x`` = plant configuration (7) and velocity (6), in place; ``speed``: rotor speeds;

@@ -33,12 +33,18 @@ class Flight:
 
     Attributes
     ----------
-    t_s : (N,)  flight time [s]
-    p_W : (N, 3)  position [m], world ENU
-    q_WB : (N, 4)  attitude ``[w, x, y, z]``
-    p_ref : (N, 3) or None  reference position
-    u_hz2 : (N, n) or None  rotor commands [Hz^2]
-    source : str  what it was read from
+    t_s : (N,) array
+        flight time [s]
+    p_W : (N, 3) array
+        position [m], world ENU
+    q_WB : (N, 4) array
+        attitude ``[w, x, y, z]``
+    p_ref : (N, 3) array or None
+        reference position
+    u_hz2 : (N, n) array or None
+        rotor commands [Hz^2]
+    source : str
+        what it was read from
     """
 
     t_s: Vec

@@ -3,14 +3,14 @@
 PX4's ActuatorEffectivenessRotors (``src/modules/control_allocator/ActuatorEffectiveness/
 ActuatorEffectivenessRotors.cpp``) builds, per rotor i with position ``p`` (CA_ROTORi_PX/PY/PZ,
 m), unit thrust axis ``a`` (CA_ROTORi_AX/AY/AZ), thrust coefficient CT and moment ratio KM,
-all in the FRD body frame, the columns
+all in the FRD body frame, the columns::
 
     force  = CT * a
     moment = CT * (p x a) - CT * KM * a
 
 per unit of normalised rotor thrust in [0, 1].  Our model (:mod:`dynamics.allocation`) has,
 in the FLU body frame, force ``c_f a u`` and moment ``c_f (p x a) u + c_tau a u`` per command
-``u = w^2`` [Hz^2] with ``u <= u_max``.  With ``x = u / u_max`` the two agree when
+``u = w^2`` [Hz^2] with ``u <= u_max``.  With ``x = u / u_max`` the two agree when::
 
     CT = c_f u_max          (N at full output; thrust = CT x, with THR_MDL_FAC = 1 the motor
                              output is sqrt(x) = w / w_max, what HIL_ACTUATOR_CONTROLS carries)

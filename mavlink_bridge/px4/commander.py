@@ -8,6 +8,7 @@ offboard setpoint arrived.  What it decides is readable as ``armed``, ``mode``, 
 ``system_status``; what happened is queued in ``events`` for the vehicle to print.
 
 Rules (PX4's where PX4 has one):
+
 * arm in any mode once the arming checks pass (:meth:`Commander.arming_checks`, PX4 v1.14's
   health and arming checks that decide a lab flight: manual control unless COM_RC_IN_MODE is
   4 "stick input disabled" (``rcAndDataLinkChecks.cpp``), a ground station's heartbeat when

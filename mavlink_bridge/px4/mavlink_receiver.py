@@ -32,6 +32,8 @@ INFO_COMMANDS = frozenset(
         m2.MAV_CMD_GET_MESSAGE_INTERVAL,
     }
 )
+# Every command information_command answers (the rest is the commander's, or UNSUPPORTED).
+RECEIVER_COMMANDS = INFO_COMMANDS | {m2.MAV_CMD_SET_MESSAGE_INTERVAL}
 FTP_NAK, FTP_ERR_UNKNOWN_COMMAND = 129, 7
 
 

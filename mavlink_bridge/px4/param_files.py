@@ -18,6 +18,7 @@ a user uploads is the file the simulation flew.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 from mavlink_bridge.px4.params import INT32, REAL32, ParamTable
 
@@ -30,6 +31,25 @@ def _fmt(value: float, kind: int) -> str:
     if kind == INT32:
         return str(int(value))
     return f"{value:.9g}"
+
+
+def px4_param_table(vehicle: Any, rate_hz: float, mocap_latency_ms: float) -> ParamTable:
+    """The table ``flightstack px4-params`` writes for ``vehicle`` (a fully-actuated
+    :class:`~dynamics.model.VehicleModel`): its airframe, the inner-loop gains the simulation
+    flies, and the lab flight's values; the guide's parameter reference is built from it."""
+    from mavlink_bridge.px4.airframe import airframe_values
+    from mavlink_bridge.px4.inner_loop import hover_thrust, tuned_gains
+    from mavlink_bridge.px4.params import vehicle_params
+
+    values = airframe_values(vehicle)
+    return vehicle_params(
+        values,
+        rate_hz=rate_hz,
+        physics_hz=1000.0,
+        inner=tuned_gains(values, vehicle.inertia_kg_m2),
+        hover_thrust=hover_thrust(values, vehicle.mass_kg),
+        mocap_latency_ms=mocap_latency_ms,
+    )
 
 
 def px4_names(table: ParamTable) -> list[str]:
