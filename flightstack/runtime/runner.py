@@ -327,12 +327,15 @@ def run_closed_loop(
     vehicle: VehicleModel | None = None,
     progress: Callable[[float], None] | None = None,
     loop: str = "auto",
+    controller: Any = None,
 ) -> RunResult:
     """Fly ``cfg``; a diverging run stops early and is returned with ``diverged`` set.
 
     ``loop``: ``"auto"`` flies the compiled loop when :func:`fused` allows it, ``"python"``
     the Python loop always (on the compiled plant with the compiled engine), which is what
-    tests hold the compiled loop to."""
+    tests hold the compiled loop to.  ``controller``: a law of one's own (anything with the
+    :class:`~flightstack.control.base.Controller` protocol's ``reset`` and ``update``) flown
+    instead of ``cfg.controller``, always in the Python loop."""
     if loop not in ("auto", "python"):
         raise RunError(f"loop must be auto or python, got {loop!r}")
     vehicle = vehicle or load_vehicle(cfg.urdf or default_urdf_path())
@@ -348,7 +351,9 @@ def run_closed_loop(
     n = int(round(task.duration_s * cfg.control_hz))
     t_grid = np.arange(n) * dt
     sim = build_plant(cfg, vehicle, task)
-    controller = build_controller(cfg, vehicle, sim.allocation)  # one allocation per run
+    own = controller is not None
+    if controller is None:
+        controller = build_controller(cfg, vehicle, sim.allocation)  # one allocation per run
     noise = MeasurementNoise(NoiseConfig(), np.random.default_rng(cfg.seed)) if cfg.noise else None
     sim.reset(
         nudged_state(task.initial_state, cfg.nudge),
@@ -363,7 +368,7 @@ def run_closed_loop(
     wall0 = time.perf_counter()
     state = sim.state
     controller.reset(0.0, noise.apply(state) if noise else state, reference_row(table, 0))
-    fly = _fly_compiled if loop == "auto" and fused(cfg) else _fly_python
+    fly = _fly_compiled if loop == "auto" and fused(cfg) and not own else _fly_python
     watch = _LossWatch(cfg, vehicle, sim) if cfg.rotor_loss != "none" else None
     if watch is not None:
         m, diverged = _fly_python(cfg, sim, controller, table, noise, log, progress, watch)
