@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench pi-check clean clean-cache
+.PHONY: demo test docs lint bench pi-check clean clean-cache
 
 # Numba compiles the kernels once per machine into their caches (a few seconds), here, so that
 # no process compiles them in flight.
@@ -32,9 +32,16 @@ $(CHROMIUM_STAMP): $(STAMP)
 	  || { tail -n 20 $(VENV)/apt.log; echo "make: installing chromium failed (needs apt-get and root); full log: $(VENV)/apt.log"; exit 1; }; }
 	@touch $(CHROMIUM_STAMP)
 
+# The guide (Sphinx, MyST, furo), read afresh every time (-E) with warnings as errors: a broken
+# cross-reference, a missing page or a docstring that does not parse fails the build.
+docs: $(STAMP)
+	@rm -rf docs/reference/_api
+	@$(BIN)/sphinx-build -q -E -W --keep-going -b html docs docs/_build/html \
+	  && echo "make docs: the guide is docs/_build/html/index.html"
+
 # Two passes: everything else on two workers, then the wall-clock flights alone (they must
 # not share the two cores with other work).  pytest's exit 5 ("no tests collected") fails.
-test: $(STAMP) $(CHROMIUM_STAMP)
+test: $(STAMP) $(CHROMIUM_STAMP) docs
 	@$(BIN)/python -m pytest -q -n 2 -m "not realtime"; rc=$$?; \
 	  if [ $$rc -eq 5 ]; then echo "make test: no tests were collected"; exit 1; fi; [ $$rc -eq 0 ] || exit $$rc
 	@$(BIN)/python -m pytest -q -m realtime; rc=$$?; \
@@ -61,5 +68,5 @@ clean-cache:
 	find dynamics flightstack mavlink_bridge \( -name '*.nbi' -o -name '*.nbc' \) -delete
 
 clean: clean-cache
-	rm -rf $(VENV) demo_out .pytest_cache
+	rm -rf $(VENV) demo_out .pytest_cache docs/_build docs/reference/_api
 	rm -rf --one-file-system .pi-check  # never into a mount a killed pi-check left (its /dev, /proc)
