@@ -221,7 +221,7 @@ class _Serial:
         if not os.path.exists(spec.device):
             raise LinkError(
                 f"{spec}: no serial device {spec.device} (on a Raspberry Pi the UART to the "
-                "Pixhawk is /dev/serial0 once enabled; see the README)"
+                'Pixhawk is /dev/serial0 once enabled; the guide, "Fly the real HR01")'
             )
         try:
             self.port = serial.Serial(spec.device, spec.baud, timeout=0, exclusive=True)

@@ -92,7 +92,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(
             f"flightstack {args._name}: error: this needs the optional dependencies "
             f"'{extra}' ({exc.name} is not installed): pip install 'hr01-flightstack[{extra}]' "
-            '(the flight computer\'s install leaves them out; README, "Installing")',
+            '(the flight computer\'s install leaves them out; the guide, "Installing")',
             file=sys.stderr,
         )
         return EXIT_USAGE

@@ -134,6 +134,38 @@ class ParamTable:
         return {n: self._by_name[n].value for n in self.names}
 
 
+_AIRFRAME_DOCS = {
+    "MAV_TYPE": "MAVLink vehicle type from the URDF's rotor count",
+    "CA_AIRFRAME": "0 multirotor: the allocator's effectiveness from the CA_ROTORn_* geometry",
+    "CA_METHOD": "0 pseudo-inverse without desaturation, whose normalisation the stack's "
+    "thrust conversion repeats",
+    "CA_ROTOR_COUNT": "rotors in the URDF",
+    "THR_MDL_FAC": "1: output = sqrt(thrust share), so the output is the rotor speed over its "
+    "maximum (thrust grows with the speed squared)",
+}
+_ROTOR_DOCS = {
+    "PX": "x of the rotor's centre, FRD [m], from its joint origin",
+    "PY": "y of the rotor's centre, FRD [m] (FLU's y negated)",
+    "PZ": "z of the rotor's centre, FRD [m] (FLU's z negated)",
+    "AX": "x of the unit thrust axis, FRD, from the joint's rpy",
+    "AY": "y of the unit thrust axis, FRD",
+    "AZ": "z of the unit thrust axis, FRD (negative: thrust points up)",
+    "CT": "thrust at full output [N] = motorConstant * maxRotVelocity^2",
+    "KM": "moment ratio = momentConstant, signed: positive for a rotor turning "
+    "counter-clockwise about its axis",
+}
+
+
+def airframe_doc(name: str) -> str:
+    """Why an airframe parameter has its value (the comment ``px4-params`` writes)."""
+    if name in _AIRFRAME_DOCS:
+        return _AIRFRAME_DOCS[name]
+    if name.startswith("CA_ROTOR") and name[-3] == "_" and name[-2:] in _ROTOR_DOCS:
+        n = int(name[len("CA_ROTOR") : -3])
+        return f"rotor_{n + 1} of the URDF: {_ROTOR_DOCS[name[-2:]]}"
+    return "from the URDF"
+
+
 def vehicle_params(
     airframe: dict[str, float | int],
     *,
@@ -155,7 +187,7 @@ def vehicle_params(
     """
     int_names = {"MAV_TYPE", "CA_AIRFRAME", "CA_METHOD", "CA_ROTOR_COUNT"}
     params = [
-        Param(n, float(v), INT32 if n in int_names else REAL32, doc="from the URDF")
+        Param(n, float(v), INT32 if n in int_names else REAL32, doc=airframe_doc(n))
         for n, v in airframe.items()
     ]
     params += [
@@ -416,10 +448,42 @@ def inner_loop_params(att: Any = None, rate: Any = None) -> list[Param]:
     ]
     for axis, name, lim_name in ((0, "ROLL", "RR"), (1, "PITCH", "PR"), (2, "YAW", "YR")):
         out += [
-            Param(f"MC_{name}RATE_P", rate.p[axis], REAL32, True, 0.0, 5.0, doc="rate P"),
-            Param(f"MC_{name}RATE_I", rate.i[axis], REAL32, True, 0.0, 20.0, doc="rate I"),
-            Param(f"MC_{name}RATE_D", rate.d[axis], REAL32, True, 0.0, 1.0, doc="rate D"),
-            Param(f"MC_{name}RATE_FF", rate.ff[axis], REAL32, True, 0.0, 5.0, doc="rate FF"),
+            Param(
+                f"MC_{name}RATE_P",
+                rate.p[axis],
+                REAL32,
+                True,
+                0.0,
+                5.0,
+                doc=f"{name.lower()} rate P: a first-order loop of bandwidth w_r (tuned_gains)",
+            ),
+            Param(
+                f"MC_{name}RATE_I",
+                rate.i[axis],
+                REAL32,
+                True,
+                0.0,
+                20.0,
+                doc=f"{name.lower()} rate I: twice P (tuned_gains)",
+            ),
+            Param(
+                f"MC_{name}RATE_D",
+                rate.d[axis],
+                REAL32,
+                True,
+                0.0,
+                1.0,
+                doc=f"{name.lower()} rate D: P/60 on roll and pitch, none on yaw (tuned_gains)",
+            ),
+            Param(
+                f"MC_{name}RATE_FF",
+                rate.ff[axis],
+                REAL32,
+                True,
+                0.0,
+                5.0,
+                doc=f"{name.lower()} rate feed-forward (PX4's default)",
+            ),
             Param(
                 f"MC_{lim_name}_INT_LIM",
                 rate.int_lim[axis],

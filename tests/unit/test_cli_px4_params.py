@@ -105,3 +105,16 @@ def test_the_vehicle_flies_the_file_and_refuses_one_for_another_airframe(tmp_pat
         read_param_file(bad)
     veh = run("vehicle", "--params", str(tmp_path / "other.params"), "--max-sim-s", "0.1")
     assert veh.returncode == 2 and "in the file but" in veh.stderr and "Traceback" not in veh.stderr
+
+
+def test_every_parameter_written_carries_its_reason():
+    """The guide's parameter reference prints these reasons: none may be empty or generic."""
+    from dynamics.vehicle import default_urdf_path
+    from mavlink_bridge.px4.param_files import px4_names, px4_param_table
+
+    table = px4_param_table(load_vehicle(default_urdf_path()), 250.0, 10.0)
+    docs = {n: table.param(n).doc for n in px4_names(table)}
+    assert len(docs) > 100
+    vague = [n for n, d in docs.items() if len(d) < 8 or d == "from the URDF"]
+    assert not vague, f"parameters written without a reason: {vague}"
+    assert "rotor_3" in docs["CA_ROTOR2_CT"] and "maxRotVelocity" in docs["CA_ROTOR2_CT"]
