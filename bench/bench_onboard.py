@@ -58,7 +58,7 @@ def cold_start(python: Path, cwd: Path, site: Path, cold: bool) -> float:
     t0 = time.perf_counter()
     off = subprocess.Popen(
         [str(python), "-m", "flightstack", "offboard", "--link", f"udpout:127.0.0.1:{port}",
-         "--task", "hover", "--duration-s", "3", "--json", "--prestream-s", "0.3"],
+         "--task", "takeoff", "--duration-s", "3", "--json", "--prestream-s", "0.3"],
         cwd=cwd, stderr=subprocess.DEVNULL, stdout=subprocess.DEVNULL, text=True,
     )  # fmt: skip
     first = None

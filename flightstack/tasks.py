@@ -41,7 +41,7 @@ from flightstack.reference import Reference
 Vec = NDArray[Any]  # float arrays; shapes are given in the docstrings
 DEG = math.pi / 180.0
 REFERENCE_POLICIES = ("exact", "numeric", "smooth")
-TASKS = ("nt01", "nt02", "nt03", "hover")
+TASKS = ("nt01", "nt02", "nt03", "hover", "takeoff")
 
 
 class TaskError(ValueError):
@@ -258,6 +258,25 @@ def hover(duration_s: float = 10.0, position_m: Vec | None = None, yaw_deg: floa
     )
 
 
+def takeoff(duration_s: float = 15.0, altitude_m: float = 1.0) -> Task:
+    """From the ground where NT03 (and the simulated vehicle) starts, (2, 0, 0), climb to
+    ``altitude_m`` in 5 s on NT03's C^3 climb, level, and hold there: a first hover, flown
+    from where a vehicle stands (``hover`` starts in the air)."""
+    zero = np.zeros(3)
+    start = np.array([2.0, 0.0, 0.0])
+    top = np.array([2.0, 0.0, altitude_m])
+    climb = Septic([0.0, 5.0], [[start, zero, zero, zero], [top, zero, zero, zero]])
+    return Task(
+        "takeoff",
+        duration_s,
+        Piecewise([0.0, 5.0], [climb, Constant(top)]),
+        Constant(zero),
+        Steps(),
+        _state(start, zero, zero),
+        ground_start=True,
+    )
+
+
 def waypoints(path: str | Path) -> Task:
     """User task from a CSV (``t_s,x_m,y_m,z_m[,yaw_deg]``) or TOML (``[[waypoint]]``) file.
 
@@ -337,7 +356,7 @@ def _read_waypoints(path: Path) -> tuple[Vec, Vec, Vec]:
 def make_task(
     name_or_path: str, duration_s: float | None = None, nt02_attitude: str = "x0"
 ) -> Task:
-    """``nt01``, ``nt02``, ``nt03``, ``hover`` or a waypoint file path."""
+    """``nt01``, ``nt02``, ``nt03``, ``hover``, ``takeoff`` or a waypoint file path."""
     kw: dict[str, Any] = {} if duration_s is None else {"duration_s": duration_s}
     if name_or_path == "nt01":
         return nt01(**kw)
@@ -347,6 +366,8 @@ def make_task(
         return nt03(**kw)
     if name_or_path == "hover":
         return hover(**kw)
+    if name_or_path == "takeoff":
+        return takeoff(**kw)
     if Path(name_or_path).suffix.lower() in (".csv", ".toml"):
         task = waypoints(name_or_path)
         if duration_s is not None:

@@ -52,6 +52,8 @@ EXIT_REFUSED = 5
 EXIT_MODE_LOST = 6
 EXIT_RATE = 7
 EXIT_POSITION = 8
+EXIT_START = 9
+MAX_START_OFFSET_M = 0.5  # the task's first point may be this far from the vehicle at arming
 # motion capture older than this (vehicle time, against PX4's ODOMETRY) is lost: twice
 # EV_MAX_INTERVAL, the gap after which EKF2 no longer starts vision fusion
 MOCAP_TIMEOUT_US = 400_000
@@ -247,6 +249,7 @@ class OffboardSession:
         self.fly_on: dict[str, Any] | None = None
         self._mocap_lost_said = False
         self.px4_eph_m: float | None = None  # PX4's horizontal uncertainty, last ODOMETRY
+        self._idle_p_W: Any = None  # the vehicle's position in the last idle answer
         self._vision_out: list[codec.Odometry] = []  # poses to forward with the next sample
         # a real-time flight's poses (and their arrival stamps) to forward after the setpoint
         self._vision_late: list[tuple[codec.Odometry, int]] = []
@@ -411,6 +414,26 @@ class OffboardSession:
                 EXIT_POSITION,
             )
 
+    def check_start(self) -> None:
+        """Before arming: the task must begin where the vehicle is. A reference that starts
+        metres away (``--task hover`` is at 1 m over the origin; the vehicle stands where
+        ``vehicle --start-m`` or the lab put it) is a step the controller would fly at full
+        effort the moment it is armed."""
+        p = self._idle_p_W
+        if p is None:
+            return
+        start = self.task.initial_state.p_W
+        off = float(np.linalg.norm(np.asarray(p) - start))
+        if off > MAX_START_OFFSET_M:
+            raise OffboardError(
+                f"the task {self.task.name!r} starts at ({start[0]:.2f}, {start[1]:.2f}, "
+                f"{start[2]:.2f}) m, {off:.2f} m from the vehicle at ({p[0]:.2f}, {p[1]:.2f}, "
+                f"{p[2]:.2f}) m (ENU; limit {MAX_START_OFFSET_M:g} m): fly a task that begins "
+                "where the vehicle is (a waypoint file whose first point is its position), "
+                "or move the vehicle (the simulated one: `vehicle --start-m X,Y,Z`)",
+                EXIT_START,
+            )
+
     def _statustext(self, msg: Any) -> None:
         """Keep the vehicle's texts, a chunked one joined."""
         text = self._texts.add(msg)
@@ -429,6 +452,7 @@ class OffboardSession:
             self._forward_pending()
         self.ep.send(self._idle_setpoint(odo))
         self._idle_sent += 1
+        self._idle_p_W = odo.state.p_W
         if len(self._sample_usec) < 10_000:
             self._sample_usec.append(odo.time_usec)
 
@@ -616,6 +640,7 @@ class OffboardSession:
             self._prestream(self.cfg.prestream_s)
             self.check_odometry_rate()
             self.check_position()
+            self.check_start()
             # keep the start-up heap out of collections during the control loop; collected
             # before arming, so that the first samples of the flight do not wait out its pause
             gc.collect()

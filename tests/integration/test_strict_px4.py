@@ -125,13 +125,15 @@ def test_one_wrong_value_fails_the_line_that_names_it(
     assert param in failed[line]["fix"] or param in failed[line]["text"], failed[line]
 
 
-def _stack_against(vehicle_args: list[str], tmp_path: Path, rate_hz: int = 100, lockstep=True):
+def _stack_against(
+    vehicle_args: list[str], tmp_path: Path, rate_hz: int = 100, lockstep=True, task="takeoff"
+):
     """The stack's exit code and stderr against a vehicle; a refused flight never lands, so the
     vehicle is stopped once the stack has exited."""
     lock = ["--lockstep"] if lockstep else []
     off, veh = fly(
         tmp_path,
-        ["--task", "hover", "--duration-s", "2", "--rate-hz", str(rate_hz), "--heartbeat-timeout-s", "4",
+        ["--task", task, "--duration-s", "2", "--rate-hz", str(rate_hz), "--heartbeat-timeout-s", "4",
          "--odometry-timeout-s", "5", "--spin-wait-ms", "2", "--prestream-s", "0.3"],
         [*lock, "--rate-hz", str(rate_hz), "--exit-when-landed", "--max-sim-s", "60", *vehicle_args],
         "stack",
@@ -144,6 +146,14 @@ def _stack_against(vehicle_args: list[str], tmp_path: Path, rate_hz: int = 100, 
         off.kill()
         veh.kill()
     return rc, "".join(off.err)
+
+
+def test_the_stack_refuses_a_task_that_starts_away_from_the_vehicle(params_file, tmp_path):
+    # `hover` is at (0, 0, 1): 2.24 m from the vehicle standing at NT03's start, (2, 0, 0)
+    rc, err = _stack_against(["--params", str(params_file)], tmp_path, task="hover")
+    assert rc == 9, err
+    assert "starts at (0.00, 0.00, 1.00) m, 2.24 m from the vehicle" in err
+    assert "vehicle --start-m" in err
 
 
 def test_the_stack_refuses_with_px4_s_reasons_and_the_fix(params_file, tmp_path):

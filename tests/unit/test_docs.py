@@ -232,6 +232,16 @@ def test_the_refusals_the_docs_show_are_the_refusals_the_program_gives(tmp_path)
         )
 
 
+def test_every_exit_code_is_in_the_table_of_errors():
+    from flightstack.cli import common
+    from flightstack.runtime import offboard
+
+    codes = {v for m in (common, offboard) for k, v in vars(m).items() if k.startswith("EXIT_")}
+    table = (DOCS / "reference" / "errors.md").read_text()
+    listed = {int(c) for c in re.findall(r"^\| (\d+) \|", table, re.M)}
+    assert codes and codes <= listed, f"exit codes missing from errors.md: {codes - listed}"
+
+
 def test_the_readme_is_short_and_its_links_resolve():
     text = (ROOT / "README.md").read_text()
     assert len(text.splitlines()) <= 200
