@@ -242,6 +242,45 @@ def test_every_exit_code_is_in_the_table_of_errors():
     assert codes and codes <= listed, f"exit codes missing from errors.md: {codes - listed}"
 
 
+# options the pages name that belong to the benchmarks and test tools, not to flightstack:
+# each must still be an option of the script named
+OTHER_PROGRAMS = {
+    "--closed-loop": "bench/bench_control.py",
+    "--compare-telemetry": "bench/bench_realtime.py",
+    "--fresh": "bench/pi_check.py",
+    "--rotorpy-python": "bench/bench_loop.py",
+    "--seconds": "bench/bench_mavlink.py",
+    "--start": "bench/bench_lockstep.py",
+    "--write-from": "tests/spread.py",
+}
+
+
+def all_options() -> set[str]:
+    parser = build_parser()
+    subs = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return {s for sub in subs.choices.values() for a in sub._actions for s in a.option_strings}
+
+
+def test_every_option_the_prose_names_exists():
+    """An option named on its own in the text (`--prestream-s`) must still be an option of a
+    sub-command (or of the benchmark or tool it belongs to)."""
+    known = all_options()
+    for opt, script in OTHER_PROGRAMS.items():
+        assert f'"{opt}"' in (ROOT / script).read_text(), f"{script} has no option {opt}"
+    bad = []
+    for path in doc_files():
+        in_fence = False
+        for n, line in enumerate(path.read_text().splitlines(), 1):
+            if FENCE.match(line):
+                in_fence = not in_fence
+                continue
+            for span in [] if in_fence else INLINE.findall(line):
+                m = re.match(r"^(--[a-z][a-z0-9-]*)", span.strip())
+                if m and m.group(1) not in known and m.group(1) not in OTHER_PROGRAMS:
+                    bad.append(f"{path.name}:{n}: {span}")
+    assert not bad, "options named in the docs that no command has:\n" + "\n".join(bad)
+
+
 def test_the_readme_is_short_and_its_links_resolve():
     text = (ROOT / "README.md").read_text()
     assert len(text.splitlines()) <= 200
