@@ -62,6 +62,10 @@ class ResidualConfig:
     hold_s: float = 0.03  # ... for this long
     min_share: float = 0.2  # rotors commanded below this share of hover are not judged
     min_height_m: float = 0.15  # nearer the ground its reaction force is in the residual
+    # ... and the force residual holds this share of the force the lost thrust would leave
+    # missing: a lost rotor takes its force and its moment, a wrong inertia or an outside
+    # torque only a moment (which A^-1 also spreads over the rotors)
+    force_share: float = 0.5
 
 
 class ResidualDetector:
@@ -143,7 +147,10 @@ class ResidualDetector:
             if judged[i]:
                 self.peak_isolation = max(self.peak_isolation, float(isolation))
             lost = (
-                judged[i] and self.share[i] >= self.cfg.loss_share and isolation >= self.cfg.margin
+                judged[i]
+                and self.share[i] >= self.cfg.loss_share
+                and isolation >= self.cfg.margin
+                and self.force_consistency(i, float(deficit[i])) >= self.cfg.force_share
             )
             if not lost:
                 self._since.pop(i, None)
@@ -152,6 +159,16 @@ class ResidualDetector:
             if t_s - since >= self.cfg.hold_s - 1e-9:
                 self.detection = Detection(i, t_s, float(self.share[i]), "residual")
         return self.detection
+
+    def force_consistency(self, rotor: int, deficit: float) -> float:
+        """How much of the force a loss of ``deficit`` on ``rotor`` would leave missing is in
+        the force residual: its projection on that force, over that force's length squared
+        (1 for a rotor that lost it, near 0 when the residual is a moment only)."""
+        expected = -self.F[:, rotor] * deficit
+        norm2 = float(expected @ expected)
+        if norm2 <= 0.0:
+            return 0.0
+        return float(self.r[:3] @ expected) / norm2
 
 
 def detect_in_log(
@@ -183,12 +200,22 @@ def detect_in_log(
     return det
 
 
+# ESC_STATUS as the stack asks PX4 for it on the attitude path (SET_MESSAGE_INTERVAL), where
+# the ESCs are all it has to find a loss by: PX4's Onboard default is 10 Hz
+ESC_STATUS_ATTITUDE_HZ = 50.0
+
+
 @dataclass(frozen=True)
 class EscConfig:
     timeout_s: float = 0.3  # PX4's telemetry timeout (FailureDetector::updateMotorStatus)
     rpm_share: float = 0.5  # a motor below this share of the rpm it is asked for ...
     hold_s: float = 0.05  # ... for this long
     min_share: float = 0.2  # rotors commanded below this share of hover are not judged
+    # without the commands (the attitude path): the motor furthest below the median of the
+    # others, under this share of it (a healthy HR01 flying NT03 stays above 0.55) ...
+    alone_share: float = 0.25
+    alone_reports: int = 2  # ... in this many reports in a row (ESC_STATUS: 10 Hz on Onboard)
+    alone_min_rpm: float = 1500.0  # ... while the others turn (airborne: hover is ~3900 rpm)
 
 
 class EscDetector:
@@ -200,14 +227,17 @@ class EscDetector:
         self.u_hover = u_hover
         self.last_report = np.full(n_rotors, -math.inf)  # [s] of the last report of each ESC
         self._low_since: dict[int, float] = {}
+        self._alone: tuple[int, int] = (-1, 0)  # (rotor, reports in a row) of the rule alone
         self.detection: Detection | None = None
 
     def report(self, t_s: float, rpm: Vec, online: int, u_cmd: Vec | None) -> Detection | None:
         """ESC reports at ``t_s`` (ESC_STATUS rpm, ESC_INFO online bits) and the command then:
         each rotor's rpm against the rpm its command asks for.  Without the command (``None``:
-        PX4's allocator chose it, on the attitude path) only the telemetry timeout judges: once
-        a rotor is lost there the allocator drives the others to their bounds within 0.1 s
-        (measured), and no rpm tells which one failed."""
+        PX4's allocator chose it, on the attitude path) a motor is lost when it turns far below
+        the median of the others in ``alone_reports`` reports in a row (:meth:`_alone_rule`),
+        or its telemetry times out."""
+        if u_cmd is None:
+            self._alone_rule(t_s, np.asarray(rpm, dtype=float), online)
         for i in range(self.n):
             if online & (1 << i):
                 self.last_report[i] = t_s
@@ -227,6 +257,27 @@ class EscDetector:
             if self.detection is None and t_s - since >= self.cfg.hold_s - 1e-9:
                 self.detection = Detection(i, t_s, 1.0 - float(rpm[i]) / asked, "esc")
         return self.check(t_s)
+
+    def _alone_rule(self, t_s: float, rpm: Vec, online: int) -> None:
+        """The commands unknown: the rotor whose rpm is furthest below the median of the
+        others, when under ``alone_share`` of it while they turn.  After a loss on the attitude
+        path PX4's allocation drives the rotor opposite the lost one towards zero too (the five
+        hover on a force with no moment only near one body direction, `inspect --rotor-loss`),
+        but later: in the first report after a loss the stopped one is the lowest."""
+        if self.detection is not None or online != (1 << self.n) - 1:
+            return
+        ratio = np.empty(self.n)
+        for i in range(self.n):
+            others = float(np.median(np.delete(rpm, i)))
+            ratio[i] = rpm[i] / others if others >= self.cfg.alone_min_rpm else np.inf
+        i = int(np.argmin(ratio))
+        if not ratio[i] < self.cfg.alone_share:
+            self._alone = (-1, 0)
+            return
+        n = self._alone[1] + 1 if self._alone[0] == i else 1
+        self._alone = (i, n)
+        if n >= self.cfg.alone_reports:
+            self.detection = Detection(i, t_s, 1.0 - float(ratio[i]), "esc")
 
     def check(self, t_s: float) -> Detection | None:
         """The telemetry timeout: an ESC that has reported and then went silent (PX4's rule)."""

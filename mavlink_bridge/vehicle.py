@@ -362,6 +362,7 @@ class SimulatedVehicle:
             "late_ticks": 0,  # ticks that started more than half a period after their time
             "overrun_periods": 0,  # control periods the vehicle advanced in a catch-up tick
             "rotor_failures": [],  # injected (MAV_CMD_INJECT_FAILURE): when, what
+            "motors_removed": [],  # from the allocation (CA_FAILURE_MODE 1): when, which
             "clock_resyncs": 0,  # stalls longer than the catch-up limit: vehicle time skipped
             "clock_skipped_s": 0.0,
             "rejected_commands": 0,  # HIL_ACTUATOR_CONTROLS refused (non-finite, range, time)
@@ -814,6 +815,18 @@ class SimulatedVehicle:
         )
         return self.injector.manipulate(reports)
 
+    def _motor_failures(self) -> None:
+        """PX4's motor-failure detector on the ESC reports, and CA_FAILURE_MODE's answer
+        (:mod:`.px4.failure_detector`): a motor removed from the allocation is an event."""
+        r = self._esc_reports()
+        c, on_ground = self.commander, self.sim.on_ground
+        new = self.chain.motor_failures(self.sim.t_s, c, self.osp, on_ground, r.online, r.current_a)
+        if new is None:
+            return
+        motors = [i + 1 for i in range(self.vehicle.n_rotors) if new & (1 << i)]
+        self.stats["motors_removed"].append({"t_s": round(self.sim.t_s, 4), "motors": motors})
+        self.event("allocation", t_s=round(self.sim.t_s, 4), removed=motors)
+
     def _send_telemetry(self, link: _Link, msg_id: int) -> None:
         if msg_id == tm.ODOMETRY:
             t_us = int(round(self.sim.t_s * 1e6))
@@ -978,6 +991,8 @@ class SimulatedVehicle:
                 self.event("mocap_stopped", t_s=round(self.sim.t_s, 4))
             self.mocap.capture(self.sim.t_s, self.sim.state)
         self.battery.update(period, self.vehicle, self.u_applied)
+        if self.cfg.esc_telemetry:
+            self._motor_failures()
         self.commander.update(self.sim.t_s, self.nav_state(), self.sim.on_ground, None)
         self._drain_commander_events()
         if self.observer is not None:

@@ -174,22 +174,26 @@ ROTOR_LOSS_GROUP = "Rotor loss"
 # the attitude step of 33.3 s on the circle, and mid-circle (0.64 m/s)
 LOSS_MOMENTS = (("hover", 8.0), ("attitude step", 33.4), ("mid-circle", 40.0))
 LOSS_CONTROLLERS = ("hc", "fc", "gc")
+# the two setpoint paths, and their keys' suffix: per rotor, and PX4's attitude interface (PX4
+# finding the motor and removing it from its allocation, CA_FAILURE_MODE 1)
+LOSS_PATHS = (("motors", ""), ("attitude", "/px4"))
 
 
 def rotor_loss_rows() -> tuple[Row, ...]:
     """Each rotor stopped at each moment of physics NT03 (saturation and motor lag on) under
-    each controller, the stack detecting and flying on (key ``fc/3/mid-circle``)."""
+    each controller on both setpoint paths, the stack detecting and flying on (keys
+    ``fc/3/mid-circle``, ``fc/3/mid-circle/px4``)."""
     rows = []
-    for c in LOSS_CONTROLLERS:
-        for moment, t_s in LOSS_MOMENTS:
-            for rotor in range(1, 7):
-                cfg = dataclasses.replace(
-                    physics_nt03(c, aero=False), saturate=True, motor_lag=True,
-                    rotor_failures=(f"{rotor}@{t_s:g}",), rotor_loss="fly-on",
-                )  # fmt: skip
-                rows.append(
-                    Row(f"{c}/{rotor}/{moment}", f"{c.upper()}, rotor {rotor}, {moment}", cfg)
-                )
+    for path, suffix in LOSS_PATHS:
+        for c in LOSS_CONTROLLERS:
+            for moment, t_s in LOSS_MOMENTS:
+                for rotor in range(1, 7):
+                    cfg = dataclasses.replace(
+                        physics_nt03(c, aero=False), saturate=True, motor_lag=True,
+                        rotor_failures=(f"{rotor}@{t_s:g}",), rotor_loss="fly-on", setpoint=path,
+                    )  # fmt: skip
+                    label = f"{c.upper()}, rotor {rotor}, {moment}" + (", PX4" if suffix else "")
+                    rows.append(Row(f"{c}/{rotor}/{moment}{suffix}", label, cfg))
     return tuple(rows)
 
 

@@ -12,7 +12,9 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from flightstack.campaign.plan import LOSS_CONTROLLERS, LOSS_MOMENTS
+from flightstack.campaign.plan import LOSS_CONTROLLERS, LOSS_MOMENTS, LOSS_PATHS
+
+PATH_NAMES = {"motors": "per rotor", "attitude": "PX4"}
 
 HOLD_M = 0.5  # issue 27's bounds: position kept within this ...
 LANDING_M_S = 1.0  # ... and a landing at most this fast
@@ -36,13 +38,13 @@ def outcome(row: dict[str, Any]) -> str:
 
 def table(rows: list[dict[str, Any]]) -> list[str]:
     out = [
-        "| controller | rotor | moment | found in [s] | worst error [m] | outcome |",
-        "|---|---|---|---|---|---|",
+        "| path | controller | rotor | moment | found in [s] | worst error [m] | outcome |",
+        "|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         out.append(
-            f"| {r['controller'].upper()} | {r['rotor']} | {r['moment']} | "
-            f"{r.get('delay_s')} | {r.get('hold_error_max_m')} | {outcome(r)} |"
+            f"| {PATH_NAMES[r.get('path', 'motors')]} | {r['controller'].upper()} | {r['rotor']} "
+            f"| {r['moment']} | {r.get('delay_s')} | {r.get('hold_error_max_m')} | {outcome(r)} |"
         )
     return out
 
@@ -50,8 +52,8 @@ def table(rows: list[dict[str, Any]]) -> list[str]:
 def summary(rows: list[dict[str, Any]]) -> list[str]:
     """One line per controller: how many cases found, held, landed softly."""
     out = []
-    for c in LOSS_CONTROLLERS:
-        sel = [r for r in rows if r["controller"] == c]
+    for (path, _), c in ((p, c) for p in LOSS_PATHS for c in LOSS_CONTROLLERS):
+        sel = [r for r in rows if r["controller"] == c and r.get("path", "motors") == path]
         if not sel:
             continue
         found = sum(r.get("found") == r["rotor"] for r in sel)
@@ -65,7 +67,8 @@ def summary(rows: list[dict[str, Any]]) -> list[str]:
         delays = [r["delay_s"] for r in sel if r.get("delay_s") is not None]
         after = f" (after {min(delays)}-{max(delays)} s)" if delays else ""
         out.append(
-            f"- flying {c.upper()} before the loss: the right rotor found in {found} of "
+            f"- {PATH_NAMES[path]}, flying {c.upper()} before the loss: the right rotor found in "
+            f"{found} of "
             f"{len(sel)}{after}, held within {HOLD_M} m in {held}, landed at <= {LANDING_M_S} "
             f"m/s with no fall in {soft}"
         )
@@ -79,19 +82,27 @@ def figure(rows: list[dict[str, Any]], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(LOSS_MOMENTS), figsize=(12, 3.6), sharey=True)
-    for ax, (moment, _) in zip(axes, LOSS_MOMENTS):
-        for j, c in enumerate(LOSS_CONTROLLERS):
-            sel = [r for r in rows if r["controller"] == c and r["moment"] == moment]
-            x = [r["rotor"] + 0.25 * (j - 1) for r in sel]
-            ax.bar(x, [r.get("hold_error_max_m") or 0.0 for r in sel], width=0.25,
-                   label=c.upper())  # fmt: skip
-        ax.axhline(HOLD_M, color="k", lw=0.8, ls="--")
-        ax.set_title(f"lost at: {moment}")
-        ax.set_xlabel("rotor lost")
-        ax.set_xticks(range(1, 7))
-    axes[0].set_ylabel("worst error from the reference [m]")
-    axes[0].legend(title="flying before")
+    paths = [p for p, _ in LOSS_PATHS if any(r.get("path", "motors") == p for r in rows)]
+    fig, axes = plt.subplots(
+        len(paths), len(LOSS_MOMENTS), figsize=(12, 3.4 * len(paths)), sharey=True, squeeze=False
+    )
+    for row_axes, path in zip(axes, paths):
+        for ax, (moment, _) in zip(row_axes, LOSS_MOMENTS):
+            for j, c in enumerate(LOSS_CONTROLLERS):
+                sel = [
+                    r for r in rows
+                    if r["controller"] == c and r["moment"] == moment
+                    and r.get("path", "motors") == path
+                ]  # fmt: skip
+                x = [r["rotor"] + 0.25 * (j - 1) for r in sel]
+                worst = [min(r.get("hold_error_max_m") or 0.0, 3.0) for r in sel]
+                ax.bar(x, worst, width=0.25, label=c.upper())
+            ax.axhline(HOLD_M, color="k", lw=0.8, ls="--")
+            ax.set_title(f"{PATH_NAMES[path]}, lost at: {moment}")
+            ax.set_xlabel("rotor lost")
+            ax.set_xticks(range(1, 7))
+        row_axes[0].set_ylabel("worst error [m] (cut at 3)")
+    axes[0][0].legend(title="flying before")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -103,22 +114,24 @@ def cases(
     """The rows of the section from a campaign's results: ``value(row_key, column)`` (None when
     absent), ``error(row_key)`` (a run's errors)."""
     rows = []
-    for c in LOSS_CONTROLLERS:
-        for moment, t_s in LOSS_MOMENTS:
-            for rotor in range(1, 7):
-                key = f"{c}/{rotor}/{moment}"
-                found = value(key, "loss_found")
-                if found is None and not error(key):
-                    continue  # not flown
-                rows.append({
-                    "controller": c, "rotor": rotor, "moment": moment, "t_s": t_s,
-                    "found": None if found is None else int(found),
-                    "delay_s": value(key, "loss_delay_s"),
-                    "hold_error_max_m": value(key, "loss_hold_error_max_m"),
-                    "touchdown_speed_m_s": value(key, "loss_touchdown_speed_m_s"),
-                    "fell": bool(value(key, "loss_fell")),
-                    "diverged": any("diverged" in e for e in error(key)),
-                })  # fmt: skip
+    every = (
+        (p, c, m, n) for p in LOSS_PATHS for c in LOSS_CONTROLLERS for m in LOSS_MOMENTS
+        for n in range(1, 7)
+    )  # fmt: skip
+    for (path, suffix), c, (moment, t_s), rotor in every:
+        key = f"{c}/{rotor}/{moment}{suffix}"
+        found = value(key, "loss_found")
+        if found is None and not error(key):
+            continue  # not flown
+        rows.append({
+            "path": path, "controller": c, "rotor": rotor, "moment": moment, "t_s": t_s,
+            "found": None if found is None else int(found),
+            "delay_s": value(key, "loss_delay_s"),
+            "hold_error_max_m": value(key, "loss_hold_error_max_m"),
+            "touchdown_speed_m_s": value(key, "loss_touchdown_speed_m_s"),
+            "fell": bool(value(key, "loss_fell")),
+            "diverged": any("diverged" in e for e in error(key)),
+        })  # fmt: skip
     return rows
 
 
@@ -129,9 +142,12 @@ def section(
     lines = [
         "Physics NT03 (100 Hz, saturation and motor lag on), each rotor stopped when hovering "
         "(8 s, rolled -7°), just after the attitude step (33.4 s) and mid-circle (40 s), under "
-        "each controller. The residual detector names a rotor; the rotor-loss cascade then "
-        "flies on the other five (the yaw given up), brakes, holds 3 s and lands at 0.5 m/s. "
-        "PX4's own path (CA_FAILURE_MODE) is not flown yet.",
+        "each controller, on both setpoint paths. Per rotor, the residual detector names a "
+        "rotor; through PX4's attitude interface, PX4's failure detector (ESC current) removes "
+        "the motor from its allocation (CA_FAILURE_MODE 1) and the stack names it from the ESC "
+        "telemetry (ESC_STATUS at 50 Hz). The rotor-loss cascade then flies on the other five "
+        "(the yaw given up; on PX4's path its attitude and thrust are the setpoint), brakes, "
+        "holds 3 s and lands at 0.5 m/s.",
         "",
     ]
     if quick:

@@ -159,6 +159,9 @@ class RotorLossController:
         self._max_tilt = math.radians(g_.max_tilt_deg)
         self.int_e_p = np.zeros(3)
         self.int_e_a = np.zeros(3)
+        # the attitude it flies to (ENU/FLU): what PX4's attitude interface is sent, with the
+        # thrust F u along d_B (flightstack.runtime.setpoints.AttitudePath reads both)
+        self.q_d = np.array([1.0, 0.0, 0.0, 0.0])
 
     def reset(self, t_s: float, state: State, ref: Reference) -> None:
         self.int_e_p = np.zeros(3)
@@ -192,6 +195,7 @@ class RotorLossController:
         R = quat_to_rot(s.q_WB)
         f_W = R @ f_B
         q_d = self.attitude_for(f_W, s.q_WB)
+        self.q_d = q_d
         _, tau_B, _, e_a = gc_wrench(
             s.p_W, s.v_W, s.q_WB, s.w_B, ref.p_W, ref.v_W, ref.a_W, q_d, z, z, self._k,
             self.m, self.g, self.J, self.int_e_p, self.int_e_a,

@@ -151,11 +151,6 @@ class OffboardConfig:
             raise ValueError(f"state must be px4 or mocap, got {self.state!r}")
         if self.rotor_loss not in ("none", "detect", "fly-on"):
             raise ValueError(f"rotor_loss must be none, detect or fly-on, got {self.rotor_loss!r}")
-        if self.rotor_loss == "fly-on" and self.setpoint != "motors":
-            raise ValueError(
-                "rotor_loss fly-on needs the rotor commands (setpoint motors): on the attitude "
-                "path PX4's allocator owns the rotors (PX4's CA_FAILURE_MODE is its answer)"
-            )
         if self.state == "mocap" and not self.mocap:
             raise ValueError("state mocap flies on the motion capture: give its link (mocap)")
         if not 0.0 <= self.spin_wait_s <= 0.01:
@@ -602,6 +597,14 @@ class OffboardSession:
             if self.loss is not None and msg_id in (codec.ESC_INFO_ID, codec.ESC_STATUS_ID):
                 continue  # read: the rotor-loss watch's ESC telemetry (Onboard: 10 Hz)
             self.ep.send(codec.message_interval_command(msg_id, -1))
+        if self.loss is not None and self.attitude_path is not None:
+            # the attitude path knows a loss from the ESCs alone: ESC_STATUS at 50 Hz (its
+            # rpm; ~5 kB/s), so that the cascade takes over before PX4's five-rotor allocation
+            # has thrown the vehicle about (10 Hz: 0.3 s, and metres, later)
+            from flightstack.fault import ESC_STATUS_ATTITUDE_HZ
+
+            us = 1e6 / ESC_STATUS_ATTITUDE_HZ
+            self.ep.send(codec.message_interval_command(codec.ESC_STATUS_ID, us))
 
     def check_odometry_rate(self) -> None:
         """The rate the samples of the prestream came at (their own timestamps, host stalls left
@@ -811,7 +814,8 @@ class OffboardSession:
                         1,
                     )
                 if self.attitude_path is not None:
-                    sp = self.attitude_path.setpoint(self.controller, u, ref)
+                    flying = self._flyer if self._flyer is not None else self.controller
+                    sp = self.attitude_path.setpoint(flying, u, ref)
                     c2 = cpu()
                     last_answer = codec.encode_attitude_target(
                         sp.q_ned_frd, sp.thrust_body, odo.time_usec // 1000

@@ -152,11 +152,6 @@ class RunConfig:
         self.failures()
         if self.rotor_loss not in ROTOR_LOSS:
             raise RunError(f"rotor_loss must be one of {ROTOR_LOSS}, got {self.rotor_loss!r}")
-        if self.rotor_loss != "none" and self.setpoint != "motors":
-            raise RunError(
-                f"rotor_loss {self.rotor_loss} needs the rotor commands: setpoint motors (on the "
-                "attitude path PX4's allocator owns the rotors)"
-            )
         if self.setpoint not in ("motors", "attitude"):
             raise RunError(f"setpoint must be motors or attitude, got {self.setpoint!r}")
         if self.setpoint == "attitude":
@@ -499,6 +494,8 @@ def _fly_python(
     samples: deque[State] = deque(maxlen=d_meas + 1)
     commands: deque[Vec] = deque([sim.motors_command0()] * d_cmd, maxlen=d_cmd + 1)
     px4 = _Px4Path(cfg, sim.vehicle, sim) if cfg.setpoint == "attitude" else None
+    if watch is not None:
+        watch.px4 = px4  # on the attitude path the stack judges PX4's ESC telemetry
     diverged: str | None = None
     k = 0
     for k in range(n):
@@ -517,7 +514,7 @@ def _fly_python(
             ref_k, flying = watch.step(k, t, samples[0], controller, ref_k)
         u = flying.update(t, samples[0], ref_k)
         log["u"][k] = u
-        commands.append(px4.setpoint(controller, u, ref_k) if px4 is not None else u)
+        commands.append(px4.setpoint(flying, u, ref_k) if px4 is not None else u)
         # NaN in the state reaches u through every controller, so u is checked every cycle and
         # the full state and the error bound every tenth.
         if not math.isfinite(float(u.sum())) or k % 10 == 0:
@@ -543,18 +540,29 @@ ROTOR_LOSS = ("none", "detect", "fly-on")
 class _LossWatch:
     """The stack's side of a rotor loss in the Python loop: the residual detector
     (:class:`~flightstack.fault.ResidualDetector`) on what the controller sees, with its
-    measurement delay, and the commands the rotors were getting; with ``fly-on``, after the
-    detection, :class:`~flightstack.control.rotor_loss.RotorLossController` on the rotors left
-    and the reference that holds, then lands."""
+    measurement delay, and the commands the rotors were getting; on the attitude path, where
+    PX4's allocator chooses the commands, the ESC detector on the ESC reports PX4 streams to a
+    companion (10 Hz); with ``fly-on``, after the detection,
+    :class:`~flightstack.control.rotor_loss.RotorLossController` on the rotors left and the
+    reference that holds, then lands (on the attitude path through PX4's attitude interface,
+    PX4 having removed the motor itself: CA_FAILURE_MODE 1)."""
 
     def __init__(self, cfg: RunConfig, vehicle: VehicleModel, sim: Simulator) -> None:
-        from flightstack.fault import ResidualDetector
+        from flightstack.fault import (
+            ESC_STATUS_ATTITUDE_HZ,
+            EscDetector,
+            ResidualDetector,
+            hover_share_u,
+        )
 
         u_max = np.array([r.max_u_hz2 for r in vehicle.rotors]) if cfg.saturate else None
         self.cfg, self.vehicle, self.sim = cfg, vehicle, sim
         self.g = sim.config.g_m_s2
         self.touch: tuple[float, float] | None = None  # the first touchdown after detection
         self.det = ResidualDetector(vehicle, self.g, lag=cfg.motor_lag, u_max=u_max)
+        self.esc = EscDetector(vehicle.n_rotors, hover_share_u(vehicle, self.g))
+        self.px4: Any = None  # the attitude path's _Px4Path (set by the loop)
+        self.esc_every = max(1, int(round(cfg.control_hz / ESC_STATUS_ATTITUDE_HZ)))
         self.d_meas = cfg.delay_periods()
         self.acted_u: deque[tuple[int, Vec]] = deque(maxlen=self.d_meas + 3)
         self.failed_at = min((f.t_s for f in cfg.failures()), default=None)
@@ -572,13 +580,18 @@ class _LossWatch:
         acted over the period before it was taken; the reference and the controller to fly."""
         taken = k - self.d_meas
         u_prev = next((u for j, u in self.acted_u if j == taken - 1), None)
-        if u_prev is not None and self.det.detection is None:
+        d = None
+        if self.px4 is not None:
+            if k % self.esc_every == 0 and self.esc.detection is None:
+                r = self.px4.esc_reports()
+                d = self.esc.report(t, r.rpm, r.online, None)
+        elif u_prev is not None and self.det.detection is None:
             t_taken = t - self.d_meas / self.cfg.control_hz
             d = self.det.update(t_taken, seen.p_W, seen.v_W, seen.q_WB, seen.w_B, u_prev)
-            if d is not None:
-                self.known_at = t
-                if self.cfg.rotor_loss == "fly-on":
-                    self._take_over(d.rotor, t, seen)
+        if d is not None and self.known_at is None:
+            self.known_at = t
+            if self.cfg.rotor_loss == "fly-on":
+                self._take_over(d.rotor, t, seen)
         if self.flyer is None:
             return ref, controller
         td = self.sim.touchdown_t_s
@@ -604,7 +617,7 @@ class _LossWatch:
         self.flyer.reset(t, seen, self.plan.reference(t))
 
     def summary(self, log: dict[str, Vec], t: Vec) -> dict[str, Any]:
-        d = self.det.detection
+        d = self.det.detection if self.px4 is None else self.esc.detection
         out: dict[str, Any] = {
             "mode": self.cfg.rotor_loss,
             "failed_at_s": self.failed_at,
@@ -632,6 +645,11 @@ class _LossWatch:
                 "touchdown_speed_m_s": round(td[1], 3) if td else None,
                 "fell": bool(td and td[0] < plan.descent_at_s),
             })  # fmt: skip
+        if self.px4 is not None:  # what PX4 did: the motors it removed from its allocation
+            out["px4_removed"] = [
+                {"t_s": t_s, "motors": [i + 1 for i in range(self.vehicle.n_rotors) if m >> i & 1]}
+                for t_s, m in self.px4.removed
+            ]
         if self.refused:
             out["refused"] = self.refused
         return out
@@ -792,6 +810,16 @@ class _Px4Path:
         self.every = int(round(cfg.physics_hz / cfg.inner_hz))
         self.dt = 1.0 / cfg.inner_hz
         self._i = 0
+        # PX4's motor-failure detector on the ESCs' currents and CA_FAILURE_MODE 1, as
+        # px4-params writes it (mavlink_bridge.px4.failure_detector): a rotor that stops is
+        # removed from the allocation, as the simulated vehicle's PX4 does
+        from mavlink_bridge.px4.failure_detector import MotorFailureDetector
+        from mavlink_bridge.px4.telemetry import Battery
+
+        self.detector = MotorFailureDetector(vehicle.n_rotors)
+        self._battery = Battery()
+        self._c_tau = np.array([r.torque_coeff_nm_per_hz2 for r in vehicle.rotors])
+        self.removed: list[tuple[float, int]] = []  # (t_s, mask) each time the allocation changed
 
     def setpoint(self, controller: Any, u: Vec, ref: Any) -> Any:
         return self.path.setpoint(controller, u, ref)
@@ -813,6 +841,25 @@ class _Px4Path:
                 )
             self._i += 1
             self.sim.step(self.loop.u_hold)
+        self._motor_failures()
+
+    def esc_reports(self) -> Any:
+        """What the ESCs report now (mavlink_bridge.px4.esc's model, a full battery)."""
+        from mavlink_bridge.px4.esc import esc_reports
+
+        b = self._battery
+        return esc_reports(self.sim.rotor_speed_hz(), self._c_tau, b.voltage_v, b.efficiency)
+
+    def _motor_failures(self) -> None:
+        from mavlink_bridge.px4.failure_detector import handle_failures
+
+        r = self.esc_reports()
+        new = handle_failures(
+            self.detector, self.loop.alloc, 1, self.sim.t_s, True, r.online, r.current_a,
+            self.loop.last_x,
+        )  # fmt: skip
+        if new is not None:
+            self.removed.append((round(self.sim.t_s, 4), new))
 
 
 def physics_nt03(controller: str = "hc", rate_hz: float = 100.0, aero: bool = True) -> RunConfig:

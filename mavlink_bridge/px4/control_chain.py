@@ -25,6 +25,11 @@ from numpy.typing import NDArray
 from dynamics.frames import enu_to_ned, flu_to_frd, q_enu_flu_to_ned_frd
 from dynamics.state import State
 from mavlink_bridge.px4.commander import Commander
+from mavlink_bridge.px4.failure_detector import (
+    DetectorParams,
+    MotorFailureDetector,
+    handle_failures,
+)
 from mavlink_bridge.px4.inner_loop import InnerLoop
 from mavlink_bridge.px4.mc_pos_control import PositionControl, Setpoint
 from mavlink_bridge.px4.modes import FlightMode
@@ -75,6 +80,7 @@ class ControlChain:
         self.pos_ctrl = self._position_control()
         self.inner = self._inner_loop()
         self.outputs = self._output_map()
+        self.detector = MotorFailureDetector(self.n, self._detector_params())
         self.inner_i = 0  # physics steps since the start (the inner loop runs every k-th)
         self._v_prev_ned = np.zeros(3)  # for the measured acceleration (the D term)
         self._pos_idle = True  # mc_pos_control's integrals start from zero when it takes over
@@ -92,6 +98,19 @@ class ControlChain:
             )
         att, rate = inner_loop_gains(self.params)
         return InnerLoop(self.airframe, self.max_speed_hz, att, rate)
+
+    def _detector_params(self) -> DetectorParams:
+        p = self.params
+
+        def get(name: str, default: float) -> float:
+            return float(p[name]) if name in p else default
+
+        return DetectorParams(
+            enabled=get("FD_ACT_EN", 1) == 1,
+            throttle_threshold=get("FD_ACT_MOT_THR", 0.2),
+            current_per_throttle_a=get("FD_ACT_MOT_C2T", 2.0),
+            time_threshold_s=get("FD_ACT_MOT_TOUT", 100) / 1000.0,
+        )
 
     def _output_map(self) -> Vec | None:
         """PWM_MAIN_FUNCn: which motor (allocation index) drives rotor n, -1 none; None when
@@ -118,7 +137,32 @@ class ControlChain:
                 return str(exc)
             self.inner.sp[:] = old.sp  # the setpoint carries over
             self.inner.u_hold[:] = old.u_hold
+            if old.alloc.failed:
+                self.inner.alloc.remove_motors(old.alloc.failed)
+        if name.startswith("FD_ACT_"):
+            self.detector.params = self._detector_params()
         return None
+
+    # --- a stopped motor -----------------------------------------------------------------------
+
+    def motor_failures(
+        self,
+        t_s: float,
+        c: Commander,
+        osp: OffboardSetpoint,
+        on_ground: bool,
+        online: int,
+        current_a: Vec,
+    ) -> int | None:
+        """Once per control period: the failure detector on the ESC reports (``online`` bit i
+        when ESC i reported, its current) against the allocator's throttles, then
+        CA_FAILURE_MODE's answer; the motors removed from the allocation when that changed."""
+        inner = self.drives_inner(c, osp, on_ground)
+        throttle = self.inner.last_x if inner else np.zeros(self.n)
+        mode = int(self.params["CA_FAILURE_MODE"]) if "CA_FAILURE_MODE" in self.params else 0
+        return handle_failures(
+            self.detector, self.inner.alloc, mode, t_s, c.armed, online, current_a, throttle
+        )
 
     # --- which module drives the rotors ---------------------------------------------------------
 

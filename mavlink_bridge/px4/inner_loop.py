@@ -159,13 +159,22 @@ def effectiveness(values: dict[str, float]) -> Vec:
     return E
 
 
+def _weak_rows_zeroed(E: Vec) -> Vec:
+    """Rows with no entry above 0.05 set to zero (``update_effectiveness_matrix_if_needed``:
+    an axis with marginal authority is not controlled, so that it does not degrade the others)."""
+    out = np.array(E, dtype=float)
+    out[np.all(np.abs(out) <= 0.05, axis=1)] = 0.0
+    return out
+
+
 class ControlAllocator:
     """Normalised [torque; thrust] -> rotor outputs in [0, 1] and rotor speeds (module doc)."""
 
     def __init__(self, values: dict[str, float]) -> None:
         self.E = effectiveness(values)
         n = self.E.shape[1]
-        mix = np.linalg.pinv(self.E)  # n x 6
+        self.failed = 0  # motors removed after a failure (CA_FAILURE_MODE 1), bit i: motor i+1
+        mix = np.linalg.pinv(_weak_rows_zeroed(self.E))  # n x 6
         rp = []
         for col in (0, 1):
             k = int(np.sum(np.abs(mix[:, col]) > 1e-3))
@@ -188,6 +197,21 @@ class ControlAllocator:
         self.mix = mix_n
         self.n = n
         self.thr_mdl_fac = float(values.get("THR_MDL_FAC", 1.0))
+
+    def remove_motors(self, mask: int) -> None:
+        """The allocation without the motors of ``mask`` (0: every motor back), as v1.14's
+        ``update_effectiveness_matrix_if_needed`` rebuilds it after a failure: their columns
+        of the effectiveness zeroed, the pseudo-inverse recomputed, the normalisation of the
+        whole vehicle kept (``updatePseudoInverse`` skips it after an actuator failure), so a
+        setpoint means the same newtons; a removed motor's output is then 0 (stopped)."""
+        E = self.E.copy()
+        for i in range(self.n):
+            if mask & (1 << i):
+                E[:, i] = 0.0
+        mix_n = np.linalg.pinv(_weak_rows_zeroed(E)) / self.scale
+        mix_n[np.abs(mix_n) < 1e-3] = 0.0
+        self.mix = mix_n
+        self.failed = mask
 
     def normalise(self, torque_nm: Vec, thrust_n: Vec) -> tuple[Vec, Vec]:
         """Newtons and newton-metres (FRD) -> the allocator's normalised inputs."""

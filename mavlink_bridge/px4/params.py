@@ -320,6 +320,19 @@ def lab_params(
               doc="vision attitude noise [rad]: PX4's least; motion capture is better"),
         Param("EKF2_NOAID_TOUT", 5_000_000, INT32, True, 500_000, 50_000_000,
               doc="local position invalid after this long without vision [us] (PX4's default)"),
+        # a stopped motor (control_allocator, commander/failure_detector)
+        Param("CA_FAILURE_MODE", 1, INT32, True, allowed=(0, 1),
+              doc="1: a motor the failure detector finds failed is removed from the allocation "
+                  "(`flightstack inspect --rotor-loss`: HR01 hovers on any five); PX4: 0, ignored"),
+        Param("FD_ACT_EN", 1, INT32, True, allowed=(0, 1),
+              doc="the motor-failure detector on ESC telemetry (PX4's default)"),
+        Param("FD_ACT_MOT_THR", 0.2, REAL32, True, 0.0, 1.0,
+              doc="a motor is judged above this throttle only (PX4's default)"),
+        Param("FD_ACT_MOT_C2T", 2.0, REAL32, True, 0.0, 50.0,
+              doc="failed below this current per unit throttle [A] (PX4's default; a healthy "
+                  "HR01 motor draws ~12 A per unit at hover)"),
+        Param("FD_ACT_MOT_TOUT", 100, INT32, True, 10, 10_000,
+              doc="... for longer than this [ms] (PX4's default)"),
     ]  # fmt: skip
     for i in range(1, n_rotors + 1):
         out.append(
@@ -353,6 +366,11 @@ PX4_V1_14_DEFAULTS: dict[str, float] = {
     "EKF2_EVP_NOISE": 0.1,
     "EKF2_EVA_NOISE": 0.1,
     "EKF2_NOAID_TOUT": 5_000_000,
+    "CA_FAILURE_MODE": 0,
+    "FD_ACT_EN": 1,
+    "FD_ACT_MOT_THR": 0.2,
+    "FD_ACT_MOT_C2T": 2.0,
+    "FD_ACT_MOT_TOUT": 100,
     "COM_OF_LOSS_T": 1.0,
     "COM_OBL_RC_ACT": 0,
     "COM_DISARM_LAND": 2.0,

@@ -223,8 +223,27 @@ def test_the_stack_flies_on_after_a_rotor_stops_and_lands(tmp_path):
     assert any(e.get("event") == "disarmed" and e.get("reason") == "landed" for e in events)
 
 
-def test_fly_on_is_refused_on_the_attitude_path():
-    from flightstack.runtime.offboard import OffboardConfig
+def test_on_px4_s_path_px4_removes_the_motor_and_the_stack_flies_on_and_lands(tmp_path):
+    """``offboard --setpoint attitude --rotor-loss fly-on``: rotor 1 stops (lockstep NT03,
+    through PX4's attitude interface). The vehicle's PX4 finds it by its ESC's current
+    (FailureDetector::updateMotorStatus, FD_ACT_MOT_TOUT 100 ms) and removes it from its
+    allocation (CA_FAILURE_MODE 1, written by px4-params); the stack names it from ESC_STATUS,
+    which it asked for at 50 Hz, and sends the cascade's attitude and thrust: held within 0.3 m
+    (in process: 0.07 m), landed at <= 1 m/s, disarmed by PX4's land detector."""
+    from flightstack.runtime.two_process import mavlink_flight
 
-    with pytest.raises(ValueError, match="PX4's CA_FAILURE_MODE"):
-        OffboardConfig(rotor_loss="fly-on", setpoint="attitude")
+    res, events, _ = mavlink_flight(
+        tmp_path, duration_s=16.0, setpoint="attitude", vehicle_args=["--rotor-failure", "1@14"],
+        stack_args=["--rotor-loss", "fly-on"],
+    )  # fmt: skip
+    removed = [e for e in events if e.get("event") == "allocation"]
+    assert len(removed) == 1 and removed[0]["removed"] == [1], removed
+    assert 14.1 <= removed[0]["t_s"] <= 14.2, removed  # 100 ms under current, at 100 Hz
+    found = res["rotor_loss"]
+    assert found["esc"]["rotor"] == 1 and found["residual"].startswith("n/a"), found
+    assert found["esc"]["share"] > 0.75, found  # it turned at under a quarter of the others
+    fly_on = found["fly_on"]
+    assert fly_on["rotor"] == 1 and fly_on["hold_error_max_m"] < 0.3, fly_on
+    touch = [e for e in events if e.get("event") == "touchdown"][-1]
+    assert touch["speed_m_s"] <= 1.0, touch
+    assert any(e.get("event") == "disarmed" and e.get("reason") == "landed" for e in events)

@@ -131,5 +131,5 @@ def test_bad_detection_options_are_named():
 
     with pytest.raises(RunError, match="rotor_loss must be one of"):
         RunConfig(rotor_loss="fix-it")
-    with pytest.raises(RunError, match="setpoint motors"):
-        RunConfig(rotor_loss="detect", setpoint="attitude")
+    # both paths take it: on the attitude path the ESC telemetry tells (test_rotor_loss_flight)
+    assert RunConfig(rotor_loss="fly-on", setpoint="attitude").rotor_loss == "fly-on"

@@ -112,3 +112,23 @@ def test_the_hc_and_gc_fly_on_and_land_where_they_do(controller):
     r = _flight(controller, 3, "mid-circle")
     assert r["detected"]["rotor"] == 3 and r["hold_error_max_m"] < 1.2, r
     assert r["touchdown_speed_m_s"] <= 1.0 and not r["fell"], r
+
+
+@pytest.mark.parametrize("rotor", [1, 4])
+def test_on_px4_s_path_px4_removes_the_motor_and_the_cascade_flies_on(rotor):
+    """Physics NT03 through PX4's attitude interface (in process), rotor 1 or 4 stopped at 8 s
+    (hovering): PX4's failure detector finds it by its ESC's current and removes it from its
+    allocation (CA_FAILURE_MODE 1) within 0.2 s; the stack names it from ESC_STATUS at 50 Hz
+    within 0.1 s and flies the cascade's attitude and thrust: held within 0.25 m (measured
+    0.07 m) and landed at <= 0.7 m/s (measured 0.50 m/s, the descent's speed)."""
+    cfg = dataclasses.replace(
+        physics_nt03("hc", aero=False), saturate=True, motor_lag=True, setpoint="attitude",
+        rotor_failures=(f"{rotor}@8",), rotor_loss="fly-on",
+    )  # fmt: skip
+    res = run_closed_loop(cfg)
+    out = res.rotor_loss
+    assert res.diverged is None, res.diverged
+    assert out["px4_removed"] == [{"t_s": pytest.approx(8.13, abs=0.07), "motors": [rotor]}], out
+    assert out["detected"]["rotor"] == rotor and 0.0 < out["delay_s"] <= 0.1, out
+    assert out["hold_error_max_m"] < 0.25 and not out["fell"], out
+    assert out["touchdown_speed_m_s"] <= 0.7, out
