@@ -82,23 +82,23 @@ def figure(rows: list[dict[str, Any]], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    paths = [p for p, _ in LOSS_PATHS if any(r.get("path", "motors") == p for r in rows)]
+    flown = [p for p, _ in LOSS_PATHS if any(r.get("path", "motors") == p for r in rows)]
     fig, axes = plt.subplots(
-        len(paths), len(LOSS_MOMENTS), figsize=(12, 3.4 * len(paths)), sharey=True, squeeze=False
+        len(flown), len(LOSS_MOMENTS), figsize=(12, 3.4 * len(flown)), sharey=True, squeeze=False
     )
-    for row_axes, path in zip(axes, paths):
+    for row_axes, setpoint in zip(axes, flown):
         for ax, (moment, _) in zip(row_axes, LOSS_MOMENTS):
             for j, c in enumerate(LOSS_CONTROLLERS):
                 sel = [
                     r for r in rows
                     if r["controller"] == c and r["moment"] == moment
-                    and r.get("path", "motors") == path
+                    and r.get("path", "motors") == setpoint
                 ]  # fmt: skip
                 x = [r["rotor"] + 0.25 * (j - 1) for r in sel]
                 worst = [min(r.get("hold_error_max_m") or 0.0, 3.0) for r in sel]
                 ax.bar(x, worst, width=0.25, label=c.upper())
             ax.axhline(HOLD_M, color="k", lw=0.8, ls="--")
-            ax.set_title(f"{PATH_NAMES[path]}, lost at: {moment}")
+            ax.set_title(f"{PATH_NAMES[setpoint]}, lost at: {moment}")
             ax.set_xlabel("rotor lost")
             ax.set_xticks(range(1, 7))
         row_axes[0].set_ylabel("worst error [m] (cut at 3)")
