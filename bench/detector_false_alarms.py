@@ -90,7 +90,8 @@ def main() -> int:
                 print(f"{k}/{len(items)} runs judged", file=sys.stderr)
     wall = time.perf_counter() - t0
     alarms = [r for r in out if r["alarm"]]
-    closest = sorted(out, key=lambda r: -r["peak_isolation"])[:5]
+    # the closest calls among the flights that flew (a diverging one's residual means nothing)
+    closest = sorted((r for r in out if not r["diverged"]), key=lambda r: -r["peak_isolation"])[:5]
     print(
         f"{len(items)} fault-free runs, {len(alarms)} alarms, {wall:.0f} s on {args.workers} workers"
     )

@@ -18,7 +18,15 @@ commanded below ``min_share`` of the hover command tells nothing and is not judg
 updateMotorStatus`` (``commander/failure_detector/FailureDetector.cpp``), a motor whose ESC
 telemetry stops (300 ms) is failed; here also one whose rpm stays below ``rpm_share`` of the
 rpm its command asks for over ``hold_s`` (PX4 compares the ESC's current with the throttle,
-``FD_ACT_MOT_C2T``; the simulated ESC reports both, the rpm being the cleaner signal).
+``FD_ACT_MOT_C2T``; the simulated ESC reports both, the rpm being the cleaner signal).  On
+the attitude path, where PX4's allocator chooses the commands, the rotor turning far below the
+others (:meth:`EscDetector._alone_rule`).
+
+A moment residual alone is no loss: a lost rotor takes its force and its moment, while a wrong
+inertia (``J w'`` mis-modelled on an attitude step) or an outside torque leave a moment only,
+which ``A^-1`` also turns into one rotor's deficit; a rotor is judged lost only when the force
+residual holds ``force_share`` of the force its deficit would leave missing
+(:meth:`ResidualDetector.force_consistency`).
 """
 
 from __future__ import annotations

@@ -89,9 +89,11 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         choices=("none", "detect", "fly-on"),
         default="none",
         help="detect: watch for a lost rotor (the wrench residual on the motors path, ESC "
-        'telemetry on both: ESC_STATUS/ESC_INFO are then read), say so (event "rotor lost") '
-        "and record it, the flight going on; fly-on (motors path): then fly the rotor-loss "
-        "cascade on the rotors left, brake, hold 3 s and land",
+        "telemetry on both: ESC_STATUS/ESC_INFO are then read, ESC_STATUS at 50 Hz on the "
+        'attitude path), say so (event "rotor lost") and record it, the flight going on; '
+        "fly-on: then fly the rotor-loss cascade on the rotors left (on the attitude path its "
+        "attitude and thrust, PX4 having removed the motor: CA_FAILURE_MODE 1), brake, hold "
+        "3 s and land",
     )
     p.add_argument(
         "--state",

@@ -86,9 +86,10 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         choices=("none", "detect", "fly-on"),
         default="none",
         help="detect: the residual detector (flightstack/fault.py) watches what the controller "
-        "sees and says which rotor was lost and when (the Python loop flies); fly-on: then the "
-        "rotor-loss cascade (flightstack/control/rotor_loss.py) holds there on the rotors left "
-        "and lands",
+        "sees and says which rotor was lost and when (on PX4's path, --setpoint attitude: the "
+        "ESC telemetry, PX4 removing the motor itself); the Python loop flies; fly-on: then "
+        "the rotor-loss cascade (flightstack/control/rotor_loss.py) holds there on the rotors "
+        "left and lands",
     )
     p.add_argument(
         "--derivative-filter-hz",

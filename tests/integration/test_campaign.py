@@ -186,19 +186,24 @@ def test_the_rotor_loss_section_reports_its_runs(tmp_path):
     from flightstack.campaign.plan import ROTOR_LOSS_GROUP
 
     runs, index = plan(policies=("exact",))
-    wanted = {"fc/1/hover", "gc/6/attitude step"}
+    wanted = {"fc/1/hover", "gc/6/attitude step", "hc/1/hover/px4"}
     keys = {k for (g, r, _, _), k in index.items() if g == ROTOR_LOSS_GROUP and r in wanted}
     mine = [r for r in runs if r.key in keys]
-    assert (
-        len(mine) == 2 and len([k for (g, *_), k in index.items() if g == ROTOR_LOSS_GROUP]) == 54
-    )
+    n_group = len([k for (g, *_), k in index.items() if g == ROTOR_LOSS_GROUP])
+    assert len(mine) == 3 and n_group == 108  # 6 rotors x 3 moments x 3 controllers x 2 paths
     results = execute(mine, workers=2, progress=False)
     assert all(r["error"] is None and r["kpi"]["loss_found"] for r in results.values()), results
     report = write_report(tmp_path / "r", results, mine, index, quick=False, seeds=1,
                           policies=("exact",)).read_text()  # fmt: skip
     section = report.split(f"## {ROTOR_LOSS_GROUP}")[1].split("\n## ")[0]
-    # found in 70 ms here: a control period either way on another CPU's rounding is allowed
-    for row in (r"\| FC \| 1 \| hover \| ", r"\| GC \| 6 \| attitude step \| "):
+    # found in 70 ms here (PX4's path: 60 ms): a control period either way on another CPU's
+    # rounding is allowed
+    rows = (
+        r"\| per rotor \| FC \| 1 \| hover \| ",
+        r"\| per rotor \| GC \| 6 \| attitude step \| ",
+        r"\| PX4 \| HC \| 1 \| hover \| ",
+    )
+    for row in rows:
         m = re.search(row + r"([\d.]+) \| ([\d.]+) \| ([^|]+) \|", section)
         assert m and 0.0 < float(m.group(1)) <= 0.09, section
     assert "held, landed at" in section
