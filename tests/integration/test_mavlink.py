@@ -109,12 +109,14 @@ def test_real_time_nt03_answers_nearly_every_control_cycle(tmp_path, rate_hz):
         veh.kill()
     stats = veh.wait_event("exit", 1)["stats"]
     cycles = off.stdout_json()["cycles"]
-    # a late wake-up of the vehicle advances several periods with one odometry sample
-    assert cycles + stats["overrun_periods"] >= 60 * rate_hz - 2, stats
+    # every period of the 60 s flew: answered by the stack, missed by it (a host stall: 5 in a
+    # row once in CI), or advanced in one late tick of the vehicle with one odometry sample
+    flown = cycles + stats["missed_cycles"] + stats["overrun_periods"]
+    assert flown >= 60 * rate_hz - 2, stats
     print(
         f"{rate_hz} Hz: {stats['missed_cycles']} missed of {cycles} cycles "
         f"(longest run {stats['longest_miss_run']}), vehicle late {stats['late_ticks']}, "
-        f"round trip {stats['round_trip_ms']}"
+        f"round trip {stats['round_trip_ms']}, missed at {stats.get('missed_at_s')}, gc {stats.get('gc')}"
     )
     assert stats["missed_cycles"] <= 0.005 * cycles, stats
     assert stats["longest_miss_run"] <= int(0.100 * rate_hz), stats
