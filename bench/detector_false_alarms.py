@@ -20,15 +20,11 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from dynamics.sensors import MeasurementNoise, NoiseConfig  # noqa: E402
-from dynamics.state import State  # noqa: E402
 from dynamics.vehicle import default_urdf_path, load_vehicle  # noqa: E402
 from flightstack.campaign.plan import plan  # noqa: E402
-from flightstack.fault import detect_in_log  # noqa: E402
+from flightstack.fault import detect_in_flight  # noqa: E402
 from flightstack.runtime.runner import RunConfig, run_closed_loop  # noqa: E402
 
 
@@ -47,17 +43,7 @@ def judge(item: tuple[str, RunConfig]) -> dict[str, Any]:
     key = describe(cfg)
     vehicle = load_vehicle(cfg.urdf or default_urdf_path())
     res = run_closed_loop(cfg, vehicle)
-    mn = MeasurementNoise(NoiseConfig(), np.random.default_rng(5))
-    seen = [
-        mn.apply(State(res.p_W[k], res.v_W[k], res.q_WB[k], res.w_B[k]))
-        for k in range(len(res.t_s))
-    ]
-    det = detect_in_log(
-        vehicle, res.t_s, res.p_W, np.array([s.v_W for s in seen]),
-        np.array([s.q_WB for s in seen]), np.array([s.w_B for s in seen]), res.u_hz2,
-        lag=cfg.motor_lag, saturate=cfg.saturate,
-        delay_periods=cfg.delay_periods("command_delay_ms"),
-    )  # fmt: skip
+    det = detect_in_flight(vehicle, cfg, res)  # the same judgement as tests/unit/test_fault.py
     d = det.detection
     return {
         "key": key,

@@ -213,6 +213,29 @@ def detect_in_log(
 ESC_STATUS_ATTITUDE_HZ = 50.0
 
 
+def detect_in_flight(
+    vehicle: VehicleModel, cfg: Any, res: Any, seed: int = 5, config: ResidualConfig | None = None
+) -> ResidualDetector:
+    """The residual detector over a flown in-process run (``cfg`` its RunConfig, ``res`` its
+    RunResult): on what a motion capture would have seen of it (Table 4.12 noise on the logged
+    states, drawn from ``seed``) and the controller's commands, with the run's motor lag,
+    saturation and command delay."""
+    from dynamics.sensors import MeasurementNoise, NoiseConfig
+    from dynamics.state import State
+
+    mn = MeasurementNoise(NoiseConfig(), np.random.default_rng(seed))
+    seen = [
+        mn.apply(State(res.p_W[k], res.v_W[k], res.q_WB[k], res.w_B[k]))
+        for k in range(len(res.t_s))
+    ]
+    return detect_in_log(
+        vehicle, res.t_s, res.p_W, np.array([s.v_W for s in seen]),
+        np.array([s.q_WB for s in seen]), np.array([s.w_B for s in seen]), res.u_hz2,
+        lag=cfg.motor_lag, saturate=cfg.saturate,
+        delay_periods=cfg.delay_periods("command_delay_ms"), config=config,
+    )  # fmt: skip
+
+
 @dataclass(frozen=True)
 class EscConfig:
     timeout_s: float = 0.3  # PX4's telemetry timeout (FailureDetector::updateMotorStatus)

@@ -9,11 +9,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from dynamics.sensors import MeasurementNoise, NoiseConfig
-from dynamics.state import State
 from dynamics.vehicle import default_urdf_path, load_vehicle
 from flightstack.campaign.plan import GAZEBO_EFFECTS
-from flightstack.fault import EscDetector, detect_in_log
+from flightstack.fault import EscDetector, detect_in_flight
 from flightstack.runtime.runner import RunConfig, physics_nt03, run_closed_loop
 
 
@@ -22,22 +20,11 @@ def hr01():
     return load_vehicle(default_urdf_path())
 
 
-def _detect(vehicle, cfg: RunConfig, seed: int = 5):
+def _detect(vehicle, cfg: RunConfig, seed: int = 5, config=None):
     """Fly ``cfg``, then run the detector over what a motion capture would have seen of it
     (Table 4.12 noise on the logged states, drawn here) and the controller's commands."""
     res = run_closed_loop(cfg, vehicle)
-    mn = MeasurementNoise(NoiseConfig(), np.random.default_rng(seed))
-    seen = [
-        mn.apply(State(res.p_W[k], res.v_W[k], res.q_WB[k], res.w_B[k]))
-        for k in range(len(res.t_s))
-    ]
-    det = detect_in_log(
-        vehicle, res.t_s, res.p_W, np.array([s.v_W for s in seen]),
-        np.array([s.q_WB for s in seen]), np.array([s.w_B for s in seen]), res.u_hz2,
-        lag=cfg.motor_lag, saturate=cfg.saturate,
-        delay_periods=cfg.delay_periods("command_delay_ms"),
-    )  # fmt: skip
-    return det, res
+    return detect_in_flight(vehicle, cfg, res, seed, config), res
 
 
 @pytest.mark.parametrize("rotor", range(6))
@@ -133,3 +120,17 @@ def test_bad_detection_options_are_named():
         RunConfig(rotor_loss="fix-it")
     # both paths take it: on the attitude path the ESC telemetry tells (test_rotor_loss_flight)
     assert RunConfig(rotor_loss="fly-on", setpoint="attitude").rotor_loss == "fly-on"
+
+
+def test_a_wrong_inertia_is_no_lost_rotor(hr01):
+    """HC on NT01 with the plant's inertia 20 % above the model's: at each attitude step the
+    model's J w' is wrong by the mismatch, a moment residual that A^-1 makes one rotor's deficit
+    (its isolation passes the 0.45 margin many times over: 11.6 measured). The force residual
+    holds none of that rotor's force, so no rotor is judged lost; without the force test this
+    run raised an alarm (bench/detector_false_alarms.py)."""
+    det, _ = _detect(hr01, RunConfig(controller="hc", task="nt01", inertia_scale=1.2))
+    assert det.detection is None, det.detection
+    assert det.peak_isolation > 2.0, det.peak_isolation  # the case the force test decides
+    off = dataclasses.replace(det.cfg, force_share=-1e9)  # the force test off: it would alarm
+    det2, _ = _detect(hr01, RunConfig(controller="hc", task="nt01", inertia_scale=1.2), config=off)
+    assert det2.detection is not None
