@@ -80,6 +80,7 @@ from mavlink_bridge.px4.params import (
 
 m2 = mavlink2
 PARAMS_PER_TICK = 8  # PARAM_VALUE answers to a list request, paced per loop turn
+FAILURE_CHECK_S = 0.01  # PX4's motor-failure detector's period (commander's monitoring loop)
 PX4_DEFAULTS = "px4-defaults"  # --params: PX4 v1.14's stock values instead of a file
 MOCAP_INTERNAL = "internal"  # --mocap: the motion capture fed to the estimator directly
 LOSS_ACTIONS = {v: k for k, v in OBL_ACTIONS.items()}
@@ -348,6 +349,7 @@ class SimulatedVehicle:
         self.battery = tm.Battery()
         self.injector = esc.FailureInjector(self.vehicle.n_rotors)
         self._esc_counter = 0
+        self._next_failure_check_s = 0.0
         self._c_tau = np.array([r.torque_coeff_nm_per_hz2 for r in self.vehicle.rotors])
         self.u_applied = np.zeros(self.vehicle.n_rotors)
         # called after every control period with (t_s, state, u applied): a live view's hook
@@ -991,7 +993,10 @@ class SimulatedVehicle:
                 self.event("mocap_stopped", t_s=round(self.sim.t_s, 4))
             self.mocap.capture(self.sim.t_s, self.sim.state)
         self.battery.update(period, self.vehicle, self.u_applied)
-        if self.cfg.esc_telemetry:
+        # PX4's commander runs its failure detector every 10 ms (COMMANDER_MONITORING_INTERVAL):
+        # at most at 100 Hz here too, whatever the control rate
+        if self.cfg.esc_telemetry and self.sim.t_s >= self._next_failure_check_s - 1e-9:
+            self._next_failure_check_s = self.sim.t_s + FAILURE_CHECK_S - 1e-9
             self._motor_failures()
         self.commander.update(self.sim.t_s, self.nav_state(), self.sim.on_ground, None)
         self._drain_commander_events()
