@@ -268,6 +268,7 @@ class OffboardSession:
         self._streaming = False
         self._idle_sent = 0
         self._gc_watch: GcWatch | None = None
+        self._interrupted = False  # a SIGINT or SIGTERM has stopped the flight
         self.gc_stats: dict[str, float] = {}
         self.clock = ClockSync()
         self._next_timesync = 0.0
@@ -634,9 +635,15 @@ class OffboardSession:
             )
 
     def fly(self) -> RunResult:
-        """Connect, arm, enter OFFBOARD and fly the task; returns the logged time series."""
+        """Connect, arm, enter OFFBOARD and fly the task; returns the logged time series.
+
+        Interrupted (SIGINT or SIGTERM), it commands PX4's landing, writes the logs and raises
+        KeyboardInterrupt, with SIGINT ignored from the interruption on: a second press must
+        cancel neither the hand-over nor the logs."""
         wall0 = time.perf_counter()
-        previous = signal.signal(signal.SIGTERM, self._sigterm)
+        self._interrupted = False
+        previous = signal.signal(signal.SIGTERM, self._on_signal)
+        previous_int = signal.signal(signal.SIGINT, self._on_signal)
         try:
             self.connect()
             self.request_odometry_rate()
@@ -659,19 +666,27 @@ class OffboardSession:
             if self.cfg.land_at_end:
                 self.ep.send(codec.land_command())
         except (KeyboardInterrupt, _TerminateError):
+            # a second Ctrl-C (an impatient user, or a supervisor that signals the process
+            # group) must not cancel the hand-over nor the log writing: `_on_signal` raises
+            # once only
             # PX4 refuses a disarm in the air: hand the vehicle to its own landing instead
             self.announce(json.dumps({"event": "interrupted", "action": "land"}))
             self._safe_send(codec.land_command())
             raise KeyboardInterrupt from None
         finally:
-            signal.signal(signal.SIGTERM, previous)
-            if self._gc_watch is not None:
-                self.gc_stats = self._gc_watch.stop()
-            result = self.result(time.perf_counter() - wall0)
-            self.write_logs(result)
-            self.ep.close()
-            if self.mocap_ep is not None:
-                self.mocap_ep.close()
+            try:
+                if self._gc_watch is not None:
+                    self.gc_stats = self._gc_watch.stop()
+                result = self.result(time.perf_counter() - wall0)
+                self.write_logs(result)
+                self.ep.close()
+                if self.mocap_ep is not None:
+                    self.mocap_ep.close()
+            finally:
+                # after an interruption SIGINT stays ignored: the caller is on its way out
+                # (the command line exits 130), and a press meanwhile must not kill it
+                signal.signal(signal.SIGTERM, previous)
+                signal.signal(signal.SIGINT, signal.SIG_IGN if self._interrupted else previous_int)
         return result
 
     def _idle_setpoint(self, odo: codec.Odometry) -> Any:
@@ -703,7 +718,14 @@ class OffboardSession:
             self._heartbeat(now)
             self._poll(0.05)
 
-    def _sigterm(self, *_: object) -> None:
+    def _on_signal(self, signum: int, _frame: object) -> None:
+        # the first SIGINT or SIGTERM interrupts the flight; any after it is ignored, however
+        # soon it comes (even before the handler of the first has run a line)
+        if self._interrupted:
+            return
+        self._interrupted = True
+        if signum == signal.SIGINT:
+            raise KeyboardInterrupt
         raise _TerminateError()
 
     def _safe_send(self, msg: Any) -> None:

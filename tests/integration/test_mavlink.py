@@ -297,12 +297,16 @@ def test_latency_loss_and_noise_options(tmp_path):
 
 
 @pytest.mark.realtime
-def test_ctrl_c_on_the_stack_lands_and_keeps_the_logs(tmp_path):
+@pytest.mark.parametrize("presses", [1, 2])
+def test_ctrl_c_on_the_stack_lands_and_keeps_the_logs(tmp_path, presses):
+    # pressed twice, the second Ctrl-C lands while the first hands over and writes the logs:
+    # it must cancel neither (before, the logs were lost and PX4 landed on its own failsafe)
     off, veh = fly(tmp_path, ["--task", "nt03"], [], "ctrl_c")
     try:
         veh.wait_event("armed", 20)
         time.sleep(2.0)
-        off.popen.send_signal(signal.SIGINT)
+        for _ in range(presses):  # back to back: the second comes before any handler has run
+            off.popen.send_signal(signal.SIGINT)
         try:  # generous: a loaded 2-core machine may be slow to write the logs on the way out
             rc = off.wait(30)
         except subprocess.TimeoutExpired:
