@@ -184,9 +184,7 @@ def run(args: argparse.Namespace) -> int:
     if args.replay:
         from flightstack.view import Flight, write_replay
 
-        flight = Flight(
-            result.t_s, result.p_W, result.q_WB, result.p_r, result.u_hz2, f"{cfg.label()} (sim)"
-        )
+        flight = Flight.of_run(result, f"{cfg.label()} (sim)")
         write_replay(flight, args.replay, vehicle, args.urdf)
         print(f"flightstack sim: wrote the replay {args.replay}", file=sys.stderr)
     if args.json:

@@ -227,8 +227,21 @@ class RunResult:
     def sim_s(self) -> float:
         return float(self.t_s[-1] + 1.0 / self.config.control_hz) if len(self.t_s) else 0.0
 
+    def rotor_failed(self) -> Vec | None:
+        """``(N, n)`` bool: whether each rotor has failed at each control instant (a planned
+        failure of any kind, from its time on); None when no failure was planned."""
+        n = self.u_hz2.shape[1]
+        failures = self.config.failures(n)
+        if not failures:
+            return None
+        out = np.zeros((len(self.t_s), n), dtype=bool)
+        for f in failures:
+            out[:, f.rotor] |= self.t_s >= f.t_s - 1e-9
+        return out
+
     def write_csv(self, path: str | Path) -> None:
-        """All time series as CSV with unit-bearing column names."""
+        """All time series as CSV with unit-bearing column names; with a planned rotor
+        failure, also ``rotor<i>_failed`` (0 or 1) per rotor, which the replay marks."""
         cols = {"t_s": self.t_s[:, None]}
         names = []
         for prefix, arr, labels in (
@@ -242,9 +255,13 @@ class RunResult:
             names += [f"{prefix}_{lab}" for lab in labels]
             cols[prefix] = arr
         names += [f"u{i + 1}_hz2" for i in range(self.u_hz2.shape[1])]
-        data = np.hstack(
-            [cols["t_s"], *(cols[k] for k in ("p", "v", "q", "w", "p_ref", "q_ref")), self.u_hz2]
-        )
+        blocks = [cols["t_s"], *(cols[k] for k in ("p", "v", "q", "w", "p_ref", "q_ref"))]
+        blocks.append(self.u_hz2)
+        failed = self.rotor_failed()
+        if failed is not None:
+            names += [f"rotor{i + 1}_failed" for i in range(failed.shape[1])]
+            blocks.append(failed.astype(float))
+        data = np.hstack(blocks)
         np.savetxt(
             path, data, delimiter=",", header="t_s," + ",".join(names), comments="", fmt="%.9g"
         )

@@ -24,6 +24,8 @@ def write_replay(
     vehicle = vehicle or load_vehicle(urdf)
     commands = flight_scene(flight, vehicle, urdf)
     title = f"{Path(flight.source).name}  ({vehicle.name})"
+    for i, t_s in flight.failure_onsets():
+        title += f"\nrotor {i + 1} failed at {t_s:.2f} s (black disc)"
     return write_html(out, commands, title)
 
 

@@ -45,6 +45,8 @@ class Flight:
         rotor commands [Hz^2]
     source : str
         what it was read from
+    failed : (N, n) bool array or None
+        whether each rotor has failed (a simulated rotor failure; None: none planned)
     """
 
     t_s: Vec
@@ -53,15 +55,36 @@ class Flight:
     p_ref: Vec | None
     u_hz2: Vec | None
     source: str
+    failed: Vec | None = None
 
     def __post_init__(self) -> None:
         n = len(self.t_s)
         if n == 0:
             raise FlightError(f"{self.source}: no samples")
-        for name in ("p_W", "q_WB", "p_ref", "u_hz2"):
+        for name in ("p_W", "q_WB", "p_ref", "u_hz2", "failed"):
             arr = getattr(self, name)
             if arr is not None and len(arr) != n:
                 raise FlightError(f"{self.source}: {name} has {len(arr)} rows, t_s has {n}")
+
+    @classmethod
+    def of_run(cls, result: Any, source: str) -> Flight:
+        """The flight of a :class:`~flightstack.runtime.runner.RunResult` (its failed rotors
+        included)."""
+        return cls(
+            result.t_s, result.p_W, result.q_WB, result.p_r, result.u_hz2, source,
+            result.rotor_failed(),
+        )  # fmt: skip
+
+    def failure_onsets(self) -> list[tuple[int, float]]:
+        """``(rotor index, time [s])`` of each rotor that fails in this flight."""
+        if self.failed is None:
+            return []
+        out = []
+        for i in range(self.failed.shape[1]):
+            k = np.flatnonzero(self.failed[:, i])
+            if len(k):
+                out.append((i, float(self.t_s[k[0]])))
+        return out
 
 
 def read_flight(path: str | Path, max_speed_hz: Vec | None = None) -> Flight:
@@ -101,6 +124,7 @@ def read_csv_flight(path: Path) -> Flight:
         (c for c in header if c.startswith("u") and c.endswith("_hz2")),
         key=lambda c: int(c[1:-4]),
     )
+    failed = [f"rotor{i + 1}_failed" for i in range(len(rotors))]
     return Flight(
         t_s=col["t_s"],
         p_W=stack(need[1:4]),
@@ -108,6 +132,7 @@ def read_csv_flight(path: Path) -> Flight:
         p_ref=stack(ref) if all(c in col for c in ref) else None,
         u_hz2=stack(rotors) if rotors else None,
         source=str(path),
+        failed=stack(failed) > 0.5 if rotors and all(c in col for c in failed) else None,
     )
 
 

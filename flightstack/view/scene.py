@@ -5,7 +5,8 @@ The vehicle's visuals come from Pinocchio's own meshcat loader
 (:class:`pinocchio.visualize.MeshcatVisualizer`) fed by a recording window instead of a
 server, so any URDF Pinocchio reads works.  Everything rigid hangs under ``/meshcat/hr01``,
 whose pose is animated; each rotor's arrow hangs at the rotor, along its axis, and is scaled
-by ``u_i / u_max``; a red marker appears on a rotor whose command sits on a bound.
+by ``u_i / u_max``; a red marker appears on a rotor whose command sits on a bound, and a black
+disc with a magenta rim covers a rotor that has failed (a simulated rotor failure).
 """
 
 from __future__ import annotations
@@ -25,6 +26,8 @@ Vec = NDArray[Any]  # float arrays; shapes are given in the docstrings
 ROOT = "/meshcat/hr01"
 FPS = 30
 ARROW_M = 0.35  # arrow length at u = u_max [m]
+STOPPED_RADIUS_M = 0.13  # the failed-rotor disc: about a 10-inch propeller's disc
+HIDDEN = 1e-4  # the scale of a marker that is not shown (three.js refuses a zero scale)
 
 
 class Recorder:
@@ -87,8 +90,9 @@ def vehicle_visuals(vis: Any, urdf: Path) -> int:
     return len(visual.geometryObjects)
 
 
-def draw_vehicle(vis: Any, vehicle: VehicleModel, urdf: Path) -> None:
-    """The vehicle's visuals, body axes, a thrust arrow and a bound marker per rotor."""
+def draw_vehicle(vis: Any, vehicle: VehicleModel, urdf: Path, stopped: bool = False) -> None:
+    """The vehicle's visuals, body axes, a thrust arrow and a bound marker per rotor; with
+    ``stopped``, a failed-rotor marker per rotor too (hidden until animated)."""
     import meshcat.geometry as g
 
     vehicle_visuals(vis, urdf)
@@ -101,6 +105,16 @@ def draw_vehicle(vis: Any, vehicle: VehicleModel, urdf: Path) -> None:
         mark = vis[f"hr01/saturated/{i}"]
         mark.set_transform(_pose(np.eye(3), r.position_m))
         mark["ball"].set_object(g.Sphere(0.045), g.MeshLambertMaterial(color=0xE02020))
+        if stopped:
+            disc = vis[f"hr01/stopped/{i}"]
+            disc.set_transform(_pose(_align_y(r.axis), r.position_m))
+            disc["disc"].set_object(
+                g.Cylinder(0.012, STOPPED_RADIUS_M), g.MeshLambertMaterial(color=0x101010)
+            )
+            disc["rim"].set_object(
+                g.Cylinder(0.008, STOPPED_RADIUS_M * 1.15), g.MeshLambertMaterial(color=0xD000D0)
+            )
+            disc.set_property("scale", [HIDDEN] * 3)
 
 
 PATH_COLORS = {"reference": 0x2060FF, "flown": 0x101010}
@@ -135,7 +149,7 @@ def flight_scene(
     import meshcat.animation
 
     vis, rec = _visualizer()
-    draw_vehicle(vis, vehicle, urdf)
+    draw_vehicle(vis, vehicle, urdf, stopped=flight.failed is not None)
     u_max = np.array([r.max_u_hz2 for r in vehicle.rotors])
     draw_path(vis, "reference", flight.p_ref)
     draw_path(vis, "flown", flight.p_W)
@@ -153,8 +167,12 @@ def flight_scene(
                 lengths, bound = rotor_scales(flight.u_hz2[k], u_max)
                 for i in range(len(u_max)):
                     f[f"hr01/thrust/{i}"].set_property("scale", "vector3", [1.0, lengths[i], 1.0])
-                    s = 1.0 if bound[i] else 1e-4
+                    s = 1.0 if bound[i] else HIDDEN
                     f[f"hr01/saturated/{i}"].set_property("scale", "vector3", [s, s, s])
+            if flight.failed is not None:
+                for i, failed in enumerate(flight.failed[k]):
+                    s = 1.0 if failed else HIDDEN
+                    f[f"hr01/stopped/{i}"].set_property("scale", "vector3", [s, s, s])
     vis.set_animation(anim, play=True, repetitions=1)
     camera(vis, flight.p_W if flight.p_ref is None else np.vstack([flight.p_W, flight.p_ref]))
     return rec.commands

@@ -91,6 +91,36 @@ def test_replay_draws_the_vehicle_and_moves_it_with_the_network_off(nt03_csv, tm
     assert c_early[0] - c_late[0] > 15, (c_early, c_late)
 
 
+@pytest.mark.realtime
+def test_replay_marks_the_failed_rotor_from_its_failure_on(tmp_path):
+    csv = tmp_path / "fail.csv"
+    proc = subprocess.run(
+        [sys.executable, "-m", "flightstack", "sim", "--task", "nt01", "--duration-s", "3",
+         "--rotor-failure", "3@1.5", "--csv", str(csv)],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert proc.returncode in (0, 1), proc.stderr
+    # the same flight told nothing of the failure: its columns dropped
+    lines = csv.read_text().splitlines()
+    keep = [i for i, c in enumerate(lines[0].split(",")) if not c.endswith("_failed")]
+    blind = tmp_path / "blind.csv"
+    blind.write_text("\n".join(",".join(row.split(",")[i] for i in keep) for row in lines) + "\n")
+    shots = {}
+    for run in (csv, blind):
+        html = run.with_suffix(".html")
+        rc = subprocess.run(
+            [sys.executable, "-m", "flightstack", "replay", str(run), "--out", str(html)],
+            capture_output=True, text=True, timeout=300,
+        )  # fmt: skip
+        assert rc.returncode == 0, rc.stderr
+        for t in (1.0, 2.5):
+            shots[run.stem, t] = screenshot(f"{html.as_uri()}#t={t}&bare", tmp_path / "s.png")
+    before = _changed(shots["fail", 1.0], shots["blind", 1.0]).sum()
+    after = _changed(shots["fail", 2.5], shots["blind", 2.5]).sum()
+    print(f"failed-rotor marker: {before} pixels differ before the failure, {after} after")
+    assert before == 0 and after > 100, (before, after)
+
+
 def test_replay_of_the_stack_tlog_has_the_samples_of_its_csv(tmp_path, hr01):
     result, _, _ = mavlink_flight(tmp_path, "hc", "nt03", "physics", 100.0, 4.0)
     from_csv = read_flight(tmp_path / "offboard.csv")

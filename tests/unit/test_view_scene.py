@@ -74,3 +74,49 @@ def test_reading_a_flight_names_the_problem(tmp_path):
     (tmp_path / "empty.tlog").write_bytes(b"")
     with pytest.raises(FlightError, match="no ODOMETRY"):
         read_flight(tmp_path / "empty.tlog")
+
+
+def test_a_failed_rotor_is_marked_from_its_failure_on(hr01, hr01_path):
+    u_max = np.array([r.max_u_hz2 for r in hr01.rotors])
+    flight = _flight(6, u_max)
+    plain = flight_scene(flight, hr01, hr01_path)
+    assert not any("/stopped/" in c["path"] for c in _by_type(plain, "set_object"))
+    failed = np.zeros((len(flight.t_s), 6), dtype=bool)
+    failed[flight.t_s >= 1.0, 1] = True  # rotor 2 from 1 s on
+    flight.failed = failed
+    assert flight.failure_onsets() == [(1, pytest.approx(1.0))]
+    commands = flight_scene(flight, hr01, hr01_path)
+    discs = {c["path"] for c in _by_type(commands, "set_object") if "/stopped/" in c["path"]}
+    assert len(discs) == 12  # a disc and a rim per rotor
+    (anim,) = _by_type(commands, "set_animation")
+    tracks = {a["path"]: {t["name"]: t for t in a["clip"]["tracks"]} for a in anim["animations"]}
+    for i in range(6):
+        keys = tracks[f"/meshcat/hr01/stopped/{i}"][".scale"]["keys"]
+        shown = [k["time"] for k in keys if k["value"][0] == 1.0]
+        if i == 1:  # frame k is the sample at k / FPS: shown from 1 s on, hidden before
+            assert shown == list(range(FPS, len(keys))), shown
+        else:
+            assert shown == []
+
+
+def test_sim_csv_carries_the_failed_rotors_to_the_replay(tmp_path):
+    import subprocess
+    import sys
+
+    csv, html = tmp_path / "r.csv", tmp_path / "r.html"
+    proc = subprocess.run(
+        [sys.executable, "-m", "flightstack", "sim", "--task", "nt01", "--duration-s", "2",
+         "--rotor-failure", "3@1.2", "--csv", str(csv)],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert proc.returncode in (0, 1), proc.stderr  # the flight may leave its bounds
+    header = csv.read_text().splitlines()[0].split(",")
+    assert [c for c in header if c.endswith("_failed")] == [f"rotor{i}_failed" for i in range(1, 7)]
+    flight = read_flight(csv)
+    assert flight.failure_onsets() == [(2, pytest.approx(1.2, abs=0.01))]
+    replay = subprocess.run(
+        [sys.executable, "-m", "flightstack", "replay", str(csv), "--out", str(html)],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert replay.returncode == 0, replay.stderr
+    assert "rotor 3 failed at 1.20 s" in html.read_text()
