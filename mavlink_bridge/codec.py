@@ -381,14 +381,19 @@ class AttitudeTarget:
 
 
 def encode_attitude_target(
-    q_ned_frd: Vec, thrust_body: Vec, time_boot_ms: int
+    q_ned_frd: Vec, thrust_body: Vec, time_boot_ms: int, yaw_rate_rad_s: float | None = None
 ) -> mavlink2.MAVLink_set_attitude_target_message:
-    """Attitude + 3-D normalised thrust (type_mask: body rates ignored, bit 32 set)."""
+    """Attitude + 3-D normalised thrust (type_mask: roll and pitch rates ignored, bit 32 set);
+    the yaw rate ignored too unless ``yaw_rate_rad_s`` is given (PX4 v1.14 takes it as the
+    yaw feed-forward about the world's down axis, ``yaw_sp_move_rate``)."""
     q = np.asarray(q_ned_frd, dtype=float)
     t = np.asarray(thrust_body, dtype=float)
-    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(t))):
+    yaw_rate = 0.0 if yaw_rate_rad_s is None else float(yaw_rate_rad_s)
+    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(t)) and math.isfinite(yaw_rate)):
         raise CodecError("attitude setpoint has non-finite values; not sent")
-    mask = ATT_IGNORE_ROLL_RATE | ATT_IGNORE_PITCH_RATE | ATT_IGNORE_YAW_RATE | ATT_THRUST_BODY_SET
+    mask = ATT_IGNORE_ROLL_RATE | ATT_IGNORE_PITCH_RATE | ATT_THRUST_BODY_SET
+    if yaw_rate_rad_s is None:
+        mask |= ATT_IGNORE_YAW_RATE
     return mavlink2.MAVLink_set_attitude_target_message(
         int(time_boot_ms) & 0xFFFFFFFF,
         VEHICLE_SYSTEM,
@@ -397,7 +402,7 @@ def encode_attitude_target(
         [float(x) for x in q],
         0.0,
         0.0,
-        0.0,
+        yaw_rate,
         float(min(1.0, max(0.0, -t[2]))),  # the scalar thrust, for readers without bit 32
         [float(x) for x in t],
     )

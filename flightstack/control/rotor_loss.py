@@ -19,6 +19,22 @@ at zero).  The vehicle is then flown like a multirotor whose thrust axis is ``d_
    moments; met by bounded weighted least squares over ``0 <= u <= u_max`` (SciPy's
    ``lsq_linear``), the moments weighted ``moment_weight`` times the thrust, the yaw moment
    ``yaw_weight`` times that, the cross force as the thrust.
+
+On PX4's path (``--setpoint attitude``) PX4's rate loop and its five-rotor allocation stand
+between steps 3 and 4: the stack sends the attitude of step 2, and two things more, since
+CA_METHOD 0 (pseudo-inverse, outputs clipped) realises only what five rotors can give.
+
+* The force is ``T d_B`` (``f_B_sp``), a force the rotors give with no moment at all, rather
+  than step 4's ``F u``, whose moments PX4 does not ask for: [0; F u] lies outside what
+  the five give, PX4's pseudo-inverse spreads the difference and a rotor near zero (the one
+  opposite the lost one) is clipped, which adds thrust.
+* The yaw is given up on PX4's side too: ``yaw_keep`` (0.9) of the vehicle's own yaw rate is
+  sent as PX4's yaw feed-forward (``yaw_rate_W``; PX4 v1.14's ``yaw_sp_move_rate``, from
+  SET_ATTITUDE_TARGET's ``body_yaw_rate``), so that PX4's yaw loop slows a spin gently
+  instead of stopping it with yaw torque that five rotors give only by clipping.  Without
+  either, rotor 2 lost mid-circle climbed 1.2 m with the stack asking 12 N less than the
+  weight (PX4's yaw integrator wound up against a 0.7 rad/s spin); with both it holds
+  within 0.09 m (``bench/rotor_loss_table.py``).
 """
 
 from __future__ import annotations
@@ -58,6 +74,7 @@ class LossGains:
     yaw_weight: float = 0.01  # the yaw moment's share of moment_weight at no yaw rate ...
     yaw_rate_weight: float = 0.005  # ... and its growth per rad/s of yaw rate ...
     yaw_rate_free: float = 3.0  # ... above this yaw rate [rad/s] (a spin is stopped, not a turn)
+    yaw_keep: float = 0.9  # PX4's path: the share of the yaw rate fed forward (see below)
     max_tilt_deg: float = 35.0  # of the thrust axis from up
     # the thrust axis: "middle" of the zero-moment force directions, or "max-force" (the
     # largest force's, where a rotor sits at zero)
@@ -162,6 +179,9 @@ class RotorLossController:
         # the attitude it flies to (ENU/FLU): what PX4's attitude interface is sent, with the
         # thrust F u along d_B (flightstack.runtime.setpoints.AttitudePath reads both)
         self.q_d = np.array([1.0, 0.0, 0.0, 0.0])
+        # and on that path, the force and the yaw rate it is sent with (see the module doc)
+        self.f_B_sp = np.zeros(3)
+        self.yaw_rate_W = 0.0
 
     def reset(self, t_s: float, state: State, ref: Reference) -> None:
         self.int_e_p = np.zeros(3)
@@ -201,6 +221,8 @@ class RotorLossController:
             self.m, self.g, self.J, self.int_e_p, self.int_e_a,
         )  # fmt: skip
         thrust = float(f_W @ (R @ self.d_B))
+        self.f_B_sp = max(thrust, 0.0) * self.d_B
+        self.yaw_rate_W = self.gains.yaw_keep * float((R @ s.w_B)[2])
         w = self._w.copy()
         g_ = self.gains
         spin = max(0.0, abs(float(s.w_B[2])) - g_.yaw_rate_free)

@@ -840,7 +840,7 @@ class OffboardSession:
                     sp = self.attitude_path.setpoint(flying, u, ref)
                     c2 = cpu()
                     last_answer = codec.encode_attitude_target(
-                        sp.q_ned_frd, sp.thrust_body, odo.time_usec // 1000
+                        sp.q_ned_frd, sp.thrust_body, odo.time_usec // 1000, sp.yaw_rate_ned
                     )
                 else:
                     c2 = cpu()

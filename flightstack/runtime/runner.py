@@ -845,7 +845,7 @@ class _Px4Path:
         from dynamics.frames import flu_to_frd, q_enu_flu_to_ned_frd
 
         if not isinstance(sp, np.ndarray):  # the start-up command of a delay line is a u
-            self.loop.set_attitude(sp.q_ned_frd, sp.thrust_body)
+            self.loop.set_attitude(sp.q_ned_frd, sp.thrust_body, sp.yaw_rate_ned or 0.0)
         if self.sim.kernel_args and not self.sim.failures.any:  # the period in one kernel call
             self.loop.fly(self.sim, sub, self._i, self.every, self.dt)
             self._i += sub

@@ -44,6 +44,8 @@ class AttitudeSetpoint:
     thrust_body: Vec
     q_WB: Vec  # the same attitude in our frames (ENU/FLU), for logs
     f_B_n: Vec  # the same force in Newtons, body FLU
+    # PX4's yaw feed-forward (NED, about the world's down axis) [rad/s]; None: ignored
+    yaw_rate_ned: float | None = None
 
 
 class AttitudePath:
@@ -56,6 +58,11 @@ class AttitudePath:
     def setpoint(self, controller: Any, u: Vec, ref: Reference) -> AttitudeSetpoint:
         q = getattr(controller, "q_d", None)
         q_WB = np.asarray(q if q is not None else ref.q_WB, dtype=float)
-        f_B = self.alloc.F @ np.asarray(u, dtype=float)
+        f_sp = getattr(controller, "f_B_sp", None)
+        f_B = self.alloc.F @ np.asarray(u, dtype=float) if f_sp is None else np.asarray(f_sp)
         _, thrust = self.px4.normalise(np.zeros(3), flu_to_frd(f_B))
-        return AttitudeSetpoint(q_enu_flu_to_ned_frd(q_WB), thrust, q_WB, f_B)
+        yaw_rate = getattr(controller, "yaw_rate_W", None)  # ENU: about the world's up axis
+        return AttitudeSetpoint(
+            q_enu_flu_to_ned_frd(q_WB), thrust, q_WB, f_B,
+            None if yaw_rate is None else -float(yaw_rate),
+        )  # fmt: skip

@@ -190,11 +190,19 @@ def test_attitude_targets_as_px4_reads_them():
     # above 1 in PX4's normalisation (a tilted hexarotor hovers there): passed on, as PX4 does
     np.testing.assert_allclose(t.thrust_frd, [0.1, -0.2, -1.6], atol=1e-6)
     assert t.time_boot_ms == 42 and t.rates_frd is None
+    assert m.type_mask & codec.ATT_IGNORE_YAW_RATE and t.yaw_rate_rad_s == 0.0
+    # with a yaw rate: PX4's yaw feed-forward, the bit that would ignore it clear
+    m2 = wire(codec.encode_attitude_target(q, np.array([0.0, 0.0, -0.4]), 43, -0.45), 1, 191)
+    assert not m2.type_mask & codec.ATT_IGNORE_YAW_RATE
+    assert codec.decode_attitude_target(m2).yaw_rate_rad_s == pytest.approx(-0.45)
+    with pytest.raises(codec.CodecError, match="non-finite"):
+        codec.encode_attitude_target(q, np.zeros(3), 44, math.nan)
     # attitude + scalar thrust (bit 32 clear): thrust along -z
     m.type_mask = codec.ATT_IGNORE_ROLL_RATE | codec.ATT_IGNORE_PITCH_RATE
     m.thrust, m.body_yaw_rate = 0.4, 0.5
     t = codec.decode_attitude_target(m)
-    np.testing.assert_allclose(t.thrust_frd, [0, 0, -0.4]) and t.yaw_rate_rad_s == 0.5
+    np.testing.assert_allclose(t.thrust_frd, [0, 0, -0.4])
+    assert t.yaw_rate_rad_s == 0.5
     # body rates + scalar thrust (attitude ignored): thrust_body is ignored, as PX4 ignores it
     m.type_mask = codec.ATT_IGNORE_ATTITUDE | codec.ATT_THRUST_BODY_SET
     m.body_roll_rate = 0.2

@@ -132,3 +132,38 @@ def test_on_px4_s_path_px4_removes_the_motor_and_the_cascade_flies_on(rotor):
     assert out["detected"]["rotor"] == rotor and 0.0 < out["delay_s"] <= 0.1, out
     assert out["hold_error_max_m"] < 0.25 and not out["fell"], out
     assert out["touchdown_speed_m_s"] <= 0.7, out
+
+
+@pytest.mark.parametrize("rotor", [2, 3])
+def test_on_px4_s_path_a_loss_mid_circle_holds_with_the_yaw_given_up(rotor):
+    """The campaign's worst PX4-path cases: rotor 2 or 3 stopped mid-circle (0.6 m/s), the
+    campaign's row (aero on).  Sent ``F u`` and no yaw feed-forward, PX4's yaw loop fought a
+    0.7 rad/s spin and its clipped five-rotor allocation climbed the vehicle 1.2 m (rotor 2;
+    0.56 m for rotor 3, measured); sent ``T d_B`` and 0.9 of the yaw rate, it holds within
+    0.25 m (measured 0.09 and 0.10 m) and lands at the descent's speed."""
+    from flightstack.campaign.plan import rotor_loss_rows
+
+    row = next(r for r in rotor_loss_rows() if r.thesis_key == f"hc/{rotor}/mid-circle/px4")
+    out = run_closed_loop(row.config).rotor_loss
+    assert out["detected"]["rotor"] == rotor, out
+    assert out["hold_error_max_m"] < 0.25 and not out["fell"], out
+    assert out["touchdown_speed_m_s"] <= 0.7, out
+
+
+def test_the_attitude_path_sends_the_cascade_s_force_and_yaw_rate(hr01):
+    from flightstack.control.rotor_loss import LandingPlan
+    from flightstack.runtime.setpoints import AttitudePath
+
+    ctl = RotorLossController(hr01, (1,), 0.01)
+    p = np.array([0.0, 0.0, 2.0])  # level, turning left at 0.5 rad/s
+    s = State(p, np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]), np.array([0.0, 0.0, 0.5]))
+    ref = LandingPlan(0.0, p, np.zeros(3)).reference(0.0)
+    u = ctl.update(0.0, s, ref)
+    sp = AttitudePath(hr01).setpoint(ctl, u, ref)
+    # the force along d_B (no moment), not F u; the yaw rate fed forward, in NED (down)
+    np.testing.assert_allclose(sp.f_B_n, ctl.f_B_sp)
+    assert np.linalg.norm(np.cross(sp.f_B_n, ctl.d_B)) < 1e-9 * np.linalg.norm(sp.f_B_n)
+    assert sp.yaw_rate_ned == pytest.approx(-0.9 * 0.5)
+    # a controller without one sends none (the mask then ignores it)
+    plain = AttitudePath(hr01).setpoint(object(), u, ref)
+    assert plain.yaw_rate_ned is None
