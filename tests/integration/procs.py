@@ -189,3 +189,80 @@ def link_flight(
         "stderr": "".join(off.err)[-300:] if rc != 0 else "",
         "vehicle": exit_event.get("stats", {}),
     }
+
+
+# Above this share of cycles missed (or of ticks late), no host excuses it: in the noisiest
+# hour measured here (2026-12-21: a 1-ms sleep late by > 1 ms 1 % of the time, against 0.05 %
+# on 2026-12-18) a 250 Hz flight missed 6.6 % with the vehicle late on 12.0 % of its ticks; a
+# loop whose work outgrows the period misses ~100 %.
+HOST_CEILING = 0.25
+
+
+class HostProbe:
+    """A loop with no work of its own, run beside a flight: a thread of this process that
+    sleeps one control period at a time under SCHED_FIFO (as the flights do, when permitted)
+    and counts its wake-ups later than half a period.  Their share is what the host's stalls
+    alone cost a real-time loop at that rate, in the same minutes as the flight."""
+
+    def __init__(self, rate_hz: float) -> None:
+        self.period_s = 1.0 / rate_hz
+        self.wakes = self.late = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self) -> None:
+        import os
+        import select
+
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+        except (OSError, AttributeError):
+            pass
+        due = time.monotonic() + self.period_s
+        while not self._stop.is_set():
+            select.select([], [], [], max(0.0, due - time.monotonic()))
+            now = time.monotonic()
+            self.wakes += 1
+            if now - due > 0.5 * self.period_s:
+                self.late += 1
+            due = max(due + self.period_s, now)
+
+    @property
+    def late_share(self) -> float:
+        return self.late / self.wakes if self.wakes else 0.0
+
+    def __enter__(self) -> HostProbe:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *_: object) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+
+
+def assert_real_time(
+    stats: dict[str, Any],
+    cycles: int,
+    miss_share: float,
+    late_share: float | None = None,
+    probe: HostProbe | None = None,
+) -> None:
+    """The real-time bounds of a flight, net of the host's stalls as the other process saw them.
+
+    This VM's host now and then runs neither process for milliseconds, on some days far more
+    often than on others; such a stall makes the vehicle's tick late and the stack's answer miss
+    alike, while a regression makes one process fall behind alone.  So the stack's misses
+    (counted by the vehicle) may exceed ``miss_share`` of the cycles by the share of the
+    vehicle's own late ticks, and the vehicle's late ticks may exceed ``late_share`` by twice
+    the stack's miss share; neither may pass :data:`HOST_CEILING` (25 %), whatever the host.
+    With a :class:`HostProbe` run beside the flight, the stack's misses may also grow by twice
+    its late share (the stalls of a process on the stack's side of the link, such as a
+    pseudo-terminal relay), if that is more.
+    """
+    missed, late = stats["missed_cycles"] / cycles, stats["late_ticks"] / cycles
+    host = max(late, 2.0 * probe.late_share) if probe is not None else late
+    seen = f", a loop with no work late on {probe.late_share:.3%}" if probe is not None else ""
+    print(f"real time: {missed:.3%} of {cycles} cycles missed, vehicle late on {late:.3%}{seen}")
+    assert missed <= min(HOST_CEILING, miss_share + host), stats
+    if late_share is not None:
+        assert late <= min(HOST_CEILING, late_share + 2.0 * missed), stats

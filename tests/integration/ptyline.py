@@ -61,6 +61,12 @@ class PtyLine:
     def _run(self) -> None:
         import time
 
+        # a cable carries bytes as they come: the relay asks for the real-time class the two
+        # processes fly under (--rt-priority 10), so that it does not wait behind them
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+        except (OSError, AttributeError):
+            pass  # not permitted: the relay runs in the normal class
         next_noise = time.monotonic() + self.noise_every_s
         while not self._stop.is_set():
             try:

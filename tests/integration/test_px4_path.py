@@ -127,7 +127,11 @@ def test_the_attitude_path_fits_a_921600_baud_uart_in_real_time(tmp_path):
     # makes bursts that overflow it now and then (4 of ~20 000 messages measured at 250 Hz
     # with the forwarded motion capture, BENCHMARKS.md): a few, never a share that matters
     link = exit_event["link"]
-    assert link["uart_dropped"] <= 0.001 * (link["sent"] + link["received"]), link
+    # a late tick of the vehicle (a host stall) sends its backlog in one burst: each may
+    # overflow the buffer once, on top of the 0.1 %; a UART budget gone wrong drops far more
+    late = exit_event["stats"]["late_ticks"]
+    print(f"UART: {link['uart_dropped']} dropped, the vehicle late on {late} ticks")
+    assert link["uart_dropped"] <= 0.001 * (link["sent"] + link["received"]) + late, link
     use = result["link_utilisation"]
     # ODOMETRY (~250 B) at 250 Hz and the PX4 streams fill about 3/4 of the line; the
     # setpoints (63 B, ~17 %), with the forwarded motion capture (~244 B at 50 Hz, ~13 %) when

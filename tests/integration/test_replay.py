@@ -202,7 +202,7 @@ def test_live_view_serves_127_0_0_1_only_and_follows_the_flight(tmp_path, hr01_p
 def test_a_live_view_costs_the_real_time_loop_no_control_cycle(tmp_path):
     """``vehicle --view`` at 250 Hz in real time: the same bounds as the real-time flights
     without it (test_mavlink.py: misses <= 0.5 %, no run of misses longer than 100 ms)."""
-    from tests.integration.procs import fly_to_end
+    from tests.integration.procs import assert_real_time, fly_to_end
 
     rt = ["--rt-priority", "10"]
     off, veh, rc = fly_to_end(
@@ -218,7 +218,7 @@ def test_a_live_view_costs_the_real_time_loop_no_control_cycle(tmp_path):
     cycles = off.stdout_json()["cycles"]
     print(f"250 Hz with the view: {stats['missed_cycles']} missed of {cycles} cycles")
     assert cycles + stats["overrun_periods"] >= 20 * 250 - 2, stats
-    assert stats["missed_cycles"] <= 0.005 * cycles, stats
+    assert_real_time(stats, cycles, 0.005)
     assert stats["longest_miss_run"] <= 25, stats
 
 

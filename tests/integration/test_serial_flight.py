@@ -16,7 +16,7 @@ from flightstack.runtime.two_process import (
     LOCKSTEP_SPIN_WAIT_MS,
     mavlink_flight,
 )
-from tests.integration.procs import Proc
+from tests.integration.procs import HostProbe, Proc, assert_real_time
 from tests.integration.ptyline import PtyLine
 
 BAUD = "921600"
@@ -84,7 +84,7 @@ def _realtime(tmp_path, line: PtyLine, name: str, *stack: str) -> tuple[Proc, Pr
 @pytest.mark.realtime
 @pytest.mark.parametrize("setpoint", ["motors", "attitude"])
 def test_a_real_time_flight_over_a_921600_baud_serial_line(tmp_path, setpoint):
-    with PtyLine() as line:
+    with PtyLine() as line, HostProbe(100.0) as probe:
         off, veh = _realtime(tmp_path, line, setpoint, "--setpoint", setpoint)
         rc, veh_rc = _end(off, veh)
     assert rc == 0 and veh_rc == 0, "".join(off.err)[-2000:] + "".join(veh.err)[-2000:]
@@ -95,7 +95,7 @@ def test_a_real_time_flight_over_a_921600_baud_serial_line(tmp_path, setpoint):
     stats = exit_event["stats"]
     # a serial write or read that blocked would miss most cycles; a loaded 2-core host's stalls
     # miss a few (6 of 1198 in one CI run, in runs of up to 3): 2 %, and no run of 0.1 s
-    assert stats["missed_cycles"] <= 0.02 * result["cycles"], stats
+    assert_real_time(stats, result["cycles"], 0.02, probe=probe)
     assert stats["longest_miss_run"] <= 10, stats
     assert result["link"]["bad_data"] == 0 and exit_event["link"]["bad_data"] == 0
 
