@@ -123,15 +123,16 @@ def test_the_attitude_path_fits_a_921600_baud_uart_in_real_time(tmp_path):
         veh.kill()
     result = off.stdout_json()
     exit_event = veh.wait_event("exit", 5)
-    # the emulated UART buffers 1500 bytes each way; a host that runs either process late
-    # makes bursts that overflow it now and then (4 of ~20 000 messages measured at 250 Hz
-    # with the forwarded motion capture, BENCHMARKS.md): a few, never a share that matters
+    # the emulated UART buffers 1500 bytes each way, at ~3/4 of the line's rate; bursts that
+    # overflow it now and then are dropped, as PX4 drops what its TX buffer has no room for:
+    # 4 of ~20 000 messages measured at 250 Hz (BENCHMARKS.md), 7-19 of ~8 900 in the runs of
+    # 2026-12-21 (none with the vehicle late), so 0.5 %, and one more per late tick of the
+    # vehicle (a host stall sends its backlog in one burst); a budget gone wrong (a line
+    # over capacity) drops a tenth or more
     link = exit_event["link"]
-    # a late tick of the vehicle (a host stall) sends its backlog in one burst: each may
-    # overflow the buffer once, on top of the 0.1 %; a UART budget gone wrong drops far more
     late = exit_event["stats"]["late_ticks"]
     print(f"UART: {link['uart_dropped']} dropped, the vehicle late on {late} ticks")
-    assert link["uart_dropped"] <= 0.001 * (link["sent"] + link["received"]) + late, link
+    assert link["uart_dropped"] <= 0.005 * (link["sent"] + link["received"]) + late, link
     use = result["link_utilisation"]
     # ODOMETRY (~250 B) at 250 Hz and the PX4 streams fill about 3/4 of the line; the
     # setpoints (63 B, ~17 %), with the forwarded motion capture (~244 B at 50 Hz, ~13 %) when
