@@ -40,7 +40,7 @@ from mavlink_bridge.clock import GcWatch
 from mavlink_bridge.link import MavEndpoint, load_signing_key
 from mavlink_bridge.px4.modes import FlightMode, mode_name, split_custom_mode
 from mavlink_bridge.px4.preflight import MAX_EPH_M
-from mavlink_bridge.px4.streams import measured_rate_hz
+from mavlink_bridge.px4.streams import MIN_RATE_INTERVALS, measured_rate_hz
 
 MAX_ODOMETRY_STEP_US = 1_000_000  # a later sample more than 1 s ahead is refused
 FLY_ON_MAX_S = 30.0  # flying on after a rotor loss: landed by then, or an error
@@ -618,7 +618,15 @@ class OffboardSession:
         got_n = self.ep.stats.received - self._prestream_counts[0]
         lost_n = self.ep.stats.seq_lost - self._prestream_counts[1]
         kept = got_n / (got_n + lost_n) if got_n + lost_n > 0 else 1.0
-        got = (measured_rate_hz(samples) or 0.0) / max(kept, 0.01)
+        measured = measured_rate_hz(samples)
+        if measured is None:  # the prestream waits for enough; a stream of equal stamps has none
+            raise OffboardError(
+                f"ODOMETRY's rate cannot be measured: {len(samples) + 1} samples in the prestream "
+                "and their timestamps do not advance; is the vehicle's estimator running "
+                "(`flightstack preflight`)?",
+                EXIT_RATE,
+            )
+        got = measured / max(kept, 0.01)
         self.odometry_rate = {
             "requested_hz": want,
             "measured_hz": round(got, 2),
@@ -707,12 +715,17 @@ class OffboardSession:
         self._streaming = True
         self._prestream_counts = (self.ep.stats.received, self.ep.stats.seq_lost)
         deadline = time.monotonic() + seconds
-        while time.monotonic() < deadline or self._idle_sent < 3:
+        # and on until the samples measure a rate (the first is left out, then the intervals)
+        enough = MIN_RATE_INTERVALS + 2
+        while time.monotonic() < deadline or self._idle_sent < 3 or len(self._sample_usec) < enough:
             now = time.monotonic()
             if now > deadline + self.cfg.heartbeat_timeout_s:
+                n = len(self._sample_usec)
                 raise OffboardError(
-                    f"no ODOMETRY to answer within {self.cfg.heartbeat_timeout_s:g} s on "
-                    f"{self.ep.spec}: the vehicle streams none?",
+                    (f"only {n} ODOMETRY samples" if n else "no ODOMETRY to answer")
+                    + f" within {seconds + self.cfg.heartbeat_timeout_s:g} s on "
+                    f"{self.ep.spec}: the vehicle streams "
+                    + ("too slowly to measure its rate?" if n else "none?"),
                     EXIT_NO_VEHICLE,
                 )
             self._heartbeat(now)

@@ -200,15 +200,16 @@ class StreamSet:
 
 
 STALL_FACTOR = 2.5  # an interval this many times the median is a stall of the host, not the rate
+MIN_RATE_INTERVALS = 5  # fewer intervals than this measure no rate
 
 
 def measured_rate_hz(times_usec: list[int]) -> float | None:
     """The rate of a stream from its samples' own timestamps: intervals over their count, less
     those longer than :data:`STALL_FACTOR` times the median (a host that did not run a process
-    for a while); None below 5 intervals.  A mean, not a median: samples of a 200 Hz estimator
+    for a while); None below :data:`MIN_RATE_INTERVALS` intervals.  A mean, not a median: samples of a 200 Hz estimator
     sent on a 250 Hz loop come 4, 4, 4 and 8 ms apart, whose median says 250 Hz."""
     t = [b - a for a, b in zip(times_usec, times_usec[1:]) if b > a]
-    if len(t) < 5:
+    if len(t) < MIN_RATE_INTERVALS:
         return None
     med = sorted(t)[len(t) // 2]
     kept = [x for x in t if x <= STALL_FACTOR * med]

@@ -9,7 +9,7 @@ import threading
 import time
 from pathlib import Path
 
-from tests.integration.procs import _default_sigint
+from tests.integration.procs import Proc, _default_sigint
 
 
 class MavProxy:
@@ -43,6 +43,7 @@ class MavProxy:
             preexec_fn=_default_sigint,
         )
         self.lines: list[str] = []
+        self.beside: list[Proc] = []  # processes whose output a failed expectation shows too
         self._new: queue.Queue[str] = queue.Queue()
         threading.Thread(target=self._drain, daemon=True).start()
 
@@ -68,6 +69,11 @@ class MavProxy:
                 raise AssertionError(
                     f"MAVProxy never printed {text!r} in {timeout_s} s; its output:\n"
                     + "".join(self.lines[-60:])
+                    + "".join(
+                        f"\n{p.args[0]} (exit {p.popen.poll()}), its stderr:\n"
+                        + "".join(p.err)[-3000:]
+                        for p in self.beside
+                    )
                 )
             try:
                 self._new.get(timeout=0.1)

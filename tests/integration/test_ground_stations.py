@@ -149,6 +149,7 @@ def test_mavproxy_follows_a_flight_and_flies_the_vehicle(tmp_path):
         ],
         "stack",
     )
+    mp.beside = [off, veh]
     try:
         mp.expect("Detected vehicle 1:1", 30)
         table = vehicle_params(

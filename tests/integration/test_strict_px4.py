@@ -7,12 +7,19 @@ from __future__ import annotations
 
 import json
 import re
+import socket
 import subprocess
 import sys
+import threading
+import time
 from pathlib import Path
 
+import numpy as np
 import pytest
+from pymavlink.dialects.v20 import common as mavlink2
 
+from dynamics.state import State
+from mavlink_bridge import codec
 from mavlink_bridge.link import free_udp_port
 from tests.integration.procs import Proc, fly, fly_to_end
 
@@ -166,9 +173,11 @@ def test_the_stack_refuses_with_px4_s_reasons_and_the_fix(params_file, tmp_path)
     bad = _changed(params_file, tmp_path / "imu.params", IMU_INTEG_RATE=200)
     rc, err = _stack_against(["--params", str(bad)], tmp_path / "b", rate_hz=250, lockstep=False)
     assert rc == 7, err
-    assert (
-        re.search(r"ODOMETRY arrives at (19[5-9]|20[0-5])\.\d Hz", err) and "IMU_INTEG_RATE" in err
-    ), err
+    got = re.search(r"ODOMETRY arrives at (\d+\.\d) Hz", err)
+    assert got and "IMU_INTEG_RATE" in err, err
+    # the estimator's 200 Hz, measured on a real-time vehicle: one that a noisy host runs late
+    # skips ticks (194.0 Hz seen on 2026-12-21), so 10 % under it, never near the 250 asked
+    assert 180 <= float(got[1]) <= 205, err
     # stock PX4: nothing on TELEM 2
     rc, err = _stack_against(["--params", "px4-defaults"], tmp_path / "c")
     assert rc == 4 and "no HEARTBEAT" in err, err
@@ -179,6 +188,59 @@ def test_the_stack_refuses_with_px4_s_reasons_and_the_fix(params_file, tmp_path)
     bad = _changed(params_file, tmp_path / "ev.params", EKF2_EV_CTRL=0)
     rc, err = _stack_against(["--params", str(bad)], tmp_path / "e")
     assert rc == 8 and "EKF2_EV_CTRL must include bits 0 and 1" in err, err
+
+
+def _slow_vehicle(port: int, odometry_hz: float, stop: threading.Event) -> None:
+    """A vehicle of a few lines: HEARTBEAT at 1 Hz, every command accepted, ODOMETRY at
+    ``odometry_hz`` (its own timestamps), to the stack on ``port``."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        s.settimeout(0.01)
+        mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+        t_usec, next_hb, next_odo = 0, 0.0, 0.0
+        at_rest = State.at_rest(np.array([0.0, 0.0, 0.0]))
+        while not stop.is_set():
+            now = time.monotonic()
+            out = []
+            if now >= next_hb:
+                out.append(mavlink2.MAVLink_heartbeat_message(13, 12, 0, 0, 3, 3))
+                next_hb = now + 1.0
+            if now >= next_odo:
+                out.append(codec.encode_odometry(at_rest, t_usec))
+                t_usec += int(1e6 / odometry_hz)
+                next_odo = now + 1.0 / odometry_hz
+            for msg in out:
+                s.sendto(msg.pack(mav), ("127.0.0.1", port))
+                mav.seq = (mav.seq + 1) % 256  # pack() leaves the sequence to send()
+            try:
+                data = s.recv(4096)
+            except TimeoutError:
+                continue
+            for m in mav.parse_buffer(data) or []:
+                if m.get_type() == "COMMAND_LONG":
+                    ack = mavlink2.MAVLink_command_ack_message(m.command, 0, 0, 0, 0, 0)
+                    s.sendto(ack.pack(mav), ("127.0.0.1", port))
+                    mav.seq = (mav.seq + 1) % 256
+
+
+def test_a_slow_stream_is_measured_before_it_is_refused(tmp_path):
+    # a prestream shorter than the samples a rate needs goes on until it has them: the
+    # refusal then names the 4 Hz the vehicle streams (it once said "0.0 Hz")
+    off = Proc("offboard", "--link", "udp:127.0.0.1:0", "--log", str(tmp_path / "log"),
+               "--mocap", "none", "--task", "takeoff", "--prestream-s", "0.1")  # fmt: skip
+    stop = threading.Event()
+    port = off.wait_event("listening")["local_port"]
+    fake = threading.Thread(target=_slow_vehicle, args=(port, 4.0, stop), daemon=True)
+    fake.start()
+    try:
+        rc = off.wait(60)
+    finally:
+        stop.set()
+        off.kill()
+        fake.join(5)
+    err = "".join(off.err)
+    got = re.search(r"ODOMETRY arrives at (\d+\.\d) Hz", err)
+    assert rc == 7 and got and float(got[1]) == pytest.approx(4.0, rel=0.05), err
 
 
 @pytest.mark.parametrize(("state", "code"), [("mocap", 3), ("px4", 8)])
