@@ -58,7 +58,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         default=1.0,
         help="stream idle setpoints this long before asking for OFFBOARD (PX4 enters OFFBOARD "
         "only while setpoints stream; the ODOMETRY rate is measured meanwhile, and the stream "
-        "goes on until seven samples have come; 0.05-10 s, default 1)",
+        "goes on until its samples span 1 s or number 100; 0.05-10 s, default 1)",
     )
     p.add_argument(
         "--spin-wait-ms",

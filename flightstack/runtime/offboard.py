@@ -58,6 +58,11 @@ MAX_START_OFFSET_M = 0.5  # the task's first point may be this far from the vehi
 # EV_MAX_INTERVAL, the gap after which EKF2 no longer starts vision fusion
 MOCAP_TIMEOUT_US = 400_000
 MIN_RATE_SHARE = 0.95  # of the control rate, the least ODOMETRY rate the stack flies on
+# the prestream goes on until its samples span this much of the vehicle's time or number this
+# many: a sample a late host skipped then takes 1 % off the rate, and five are needed to refuse
+# a full-rate stream (over 0.1 s at 100 Hz one did it)
+RATE_WINDOW_SAMPLES = 100
+RATE_WINDOW_US = 1_000_000
 # PX4's refusals (STATUSTEXT) and the parameter that lifts each, for a lab flight with no RC
 REFUSAL_FIXES = {
     "Preflight Fail: No manual control input": "set COM_RC_IN_MODE to 4 (no RC transmitter)",
@@ -709,15 +714,22 @@ class OffboardSession:
             np.zeros(self.vehicle.n_rotors), self.vehicle.max_speed_hz, odo.time_usec, armed=False
         )
 
+    def _rate_measurable(self) -> bool:
+        """Whether the prestream's samples measure ODOMETRY's rate: past the first (which may be
+        older than the request), :data:`RATE_WINDOW_SAMPLES` of them or :data:`RATE_WINDOW_US`
+        of the vehicle's time, and never fewer than a rate needs."""
+        t = self._sample_usec[1:]
+        if len(t) < MIN_RATE_INTERVALS + 1:
+            return False
+        return len(t) >= RATE_WINDOW_SAMPLES or t[-1] - t[0] >= RATE_WINDOW_US
+
     def _prestream(self, seconds: float) -> None:
         """PX4 enters OFFBOARD only while setpoints already stream: answer the vehicle's
         odometry with idle setpoints for ``seconds`` (and on, until the flight starts)."""
         self._streaming = True
         self._prestream_counts = (self.ep.stats.received, self.ep.stats.seq_lost)
         deadline = time.monotonic() + seconds
-        # and on until the samples measure a rate (the first is left out, then the intervals)
-        enough = MIN_RATE_INTERVALS + 2
-        while time.monotonic() < deadline or self._idle_sent < 3 or len(self._sample_usec) < enough:
+        while time.monotonic() < deadline or self._idle_sent < 3 or not self._rate_measurable():
             now = time.monotonic()
             if now > deadline + self.cfg.heartbeat_timeout_s:
                 n = len(self._sample_usec)

@@ -190,14 +190,17 @@ def test_the_stack_refuses_with_px4_s_reasons_and_the_fix(params_file, tmp_path)
     assert rc == 8 and "EKF2_EV_CTRL must include bits 0 and 1" in err, err
 
 
-def _slow_vehicle(port: int, odometry_hz: float, stop: threading.Event) -> None:
+def _slow_vehicle(
+    port: int, odometry_hz: float, stop: threading.Event, skipped: frozenset[int] = frozenset()
+) -> None:
     """A vehicle of a few lines: HEARTBEAT at 1 Hz, every command accepted, ODOMETRY at
-    ``odometry_hz`` (its own timestamps), to the stack on ``port``."""
+    ``odometry_hz`` (its own timestamps, exact), to the stack on ``port``; the samples numbered
+    in ``skipped`` are not sent, as by a vehicle a host woke late."""
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         s.settimeout(0.01)
         mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
-        t_usec, next_hb, next_odo = 0, 0.0, 0.0
+        t_usec, next_hb, next_odo, n = 0, 0.0, 0.0, 0
         at_rest = State.at_rest(np.array([0.0, 0.0, 0.0]))
         while not stop.is_set():
             now = time.monotonic()
@@ -206,8 +209,9 @@ def _slow_vehicle(port: int, odometry_hz: float, stop: threading.Event) -> None:
                 out.append(mavlink2.MAVLink_heartbeat_message(13, 12, 0, 0, 3, 3))
                 next_hb = now + 1.0
             if now >= next_odo:
-                out.append(codec.encode_odometry(at_rest, t_usec))
-                t_usec += int(1e6 / odometry_hz)
+                if n not in skipped:
+                    out.append(codec.encode_odometry(at_rest, t_usec))
+                t_usec, n = t_usec + int(1e6 / odometry_hz), n + 1
                 next_odo = now + 1.0 / odometry_hz
             for msg in out:
                 s.sendto(msg.pack(mav), ("127.0.0.1", port))
@@ -223,14 +227,16 @@ def _slow_vehicle(port: int, odometry_hz: float, stop: threading.Event) -> None:
                     mav.seq = (mav.seq + 1) % 256
 
 
-def test_a_slow_stream_is_measured_before_it_is_refused(tmp_path):
-    # a prestream shorter than the samples a rate needs goes on until it has them: the
-    # refusal then names the 4 Hz the vehicle streams (it once said "0.0 Hz")
+def _against_fake(tmp_path, odometry_hz: float, skipped=frozenset()) -> tuple[int, str]:
+    """The stack (``--prestream-s 0.1``, a task that starts 2 m away) against
+    :func:`_slow_vehicle`: its exit code and stderr."""
     off = Proc("offboard", "--link", "udp:127.0.0.1:0", "--log", str(tmp_path / "log"),
                "--mocap", "none", "--task", "takeoff", "--prestream-s", "0.1")  # fmt: skip
     stop = threading.Event()
     port = off.wait_event("listening")["local_port"]
-    fake = threading.Thread(target=_slow_vehicle, args=(port, 4.0, stop), daemon=True)
+    fake = threading.Thread(
+        target=_slow_vehicle, args=(port, odometry_hz, stop, skipped), daemon=True
+    )
     fake.start()
     try:
         rc = off.wait(60)
@@ -238,9 +244,23 @@ def test_a_slow_stream_is_measured_before_it_is_refused(tmp_path):
         stop.set()
         off.kill()
         fake.join(5)
-    err = "".join(off.err)
+    return rc, "".join(off.err)
+
+
+def test_a_slow_stream_is_measured_before_it_is_refused(tmp_path):
+    # a prestream shorter than the samples a rate needs goes on until it has them: the
+    # refusal then names the 4 Hz the vehicle streams (it once said "0.0 Hz")
+    rc, err = _against_fake(tmp_path, 4.0)
     got = re.search(r"ODOMETRY arrives at (\d+\.\d) Hz", err)
     assert rc == 7 and got and float(got[1]) == pytest.approx(4.0, rel=0.05), err
+
+
+def test_two_samples_a_late_host_skipped_do_not_refuse_a_full_rate_stream(tmp_path):
+    # 100 Hz with samples 3 and 6 not sent: over 0.1 s the stack measured 71 Hz and refused
+    # (exit 7); over the 1-s window it measures 98 Hz, flies on, and stops at the next check:
+    # the task starts 2 m from the vehicle (exit 9)
+    rc, err = _against_fake(tmp_path, 100.0, frozenset({3, 6}))
+    assert rc == 9 and "starts at (2.00, 0.00, 0.00) m" in err, err
 
 
 @pytest.mark.parametrize(("state", "code"), [("mocap", 3), ("px4", 8)])
