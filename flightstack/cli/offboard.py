@@ -57,8 +57,8 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         type=PRESTREAM_S,
         default=1.0,
         help="stream idle setpoints this long before asking for OFFBOARD (PX4 enters OFFBOARD "
-        "only while setpoints stream; the ODOMETRY rate is measured meanwhile, and the stream "
-        "goes on until its samples span 1 s or number 100; 0.05-10 s, default 1)",
+        "only while setpoints stream; the ODOMETRY rate is measured meanwhile, and judged on "
+        "1 s or 100 samples when it falls short; 0.05-10 s, default 1)",
     )
     p.add_argument(
         "--spin-wait-ms",

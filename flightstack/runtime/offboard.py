@@ -58,9 +58,11 @@ MAX_START_OFFSET_M = 0.5  # the task's first point may be this far from the vehi
 # EV_MAX_INTERVAL, the gap after which EKF2 no longer starts vision fusion
 MOCAP_TIMEOUT_US = 400_000
 MIN_RATE_SHARE = 0.95  # of the control rate, the least ODOMETRY rate the stack flies on
-# the prestream goes on until its samples span this much of the vehicle's time or number this
-# many: a sample a late host skipped then takes 1 % off the rate, and five are needed to refuse
-# a full-rate stream (over 0.1 s at 100 Hz one did it)
+# a prestream whose samples say less than MIN_RATE_SHARE goes on until they span this much of
+# the vehicle's time or number this many, and is judged on those: a sample a late host skipped
+# then takes 1 % off the rate, and five are needed to refuse a full-rate stream (over the 0.1 s
+# the demo and the lockstep flights stream, one did it); one at the rate ends on time, so a
+# lockstep flight starts when it did
 RATE_WINDOW_SAMPLES = 100
 RATE_WINDOW_US = 1_000_000
 # PX4's refusals (STATUSTEXT) and the parameter that lifts each, for a lab flight with no RC
@@ -612,26 +614,30 @@ class OffboardSession:
             us = 1e6 / ESC_STATUS_ATTITUDE_HZ
             self.ep.send(codec.message_interval_command(codec.ESC_STATUS_ID, us))
 
+    def _stream_rate(self) -> tuple[float | None, float]:
+        """The prestream's ODOMETRY rate (None: not measurable) and the share of the link's
+        messages that arrived meanwhile (the rate is scaled back by it: the samples the link
+        lost are the stream's, as the sequence numbers say)."""
+        got_n = self.ep.stats.received - self._prestream_counts[0]
+        lost_n = self.ep.stats.seq_lost - self._prestream_counts[1]
+        kept = got_n / (got_n + lost_n) if got_n + lost_n > 0 else 1.0
+        measured = measured_rate_hz(self._sample_usec[1:])  # the first may predate the request
+        return (None if measured is None else measured / max(kept, 0.01)), kept
+
     def check_odometry_rate(self) -> None:
         """The rate the samples of the prestream came at (their own timestamps, host stalls left
         out: :func:`~mavlink_bridge.px4.streams.measured_rate_hz`) against the control rate;
         refuse to fly below 95 % of it, naming what limits a PX4 stream."""
-        samples = self._sample_usec[1:]  # the first may be older than the request
+        samples = self._sample_usec[1:]
         want = self.cfg.rate_hz
-        # samples the link lost are not the stream's: the sequence numbers say how many
-        # messages went missing meanwhile, and the rate is scaled back by that share
-        got_n = self.ep.stats.received - self._prestream_counts[0]
-        lost_n = self.ep.stats.seq_lost - self._prestream_counts[1]
-        kept = got_n / (got_n + lost_n) if got_n + lost_n > 0 else 1.0
-        measured = measured_rate_hz(samples)
-        if measured is None:  # the prestream waits for enough; a stream of equal stamps has none
+        got, kept = self._stream_rate()
+        if got is None:  # the prestream waits for enough; a stream of equal stamps has none
             raise OffboardError(
                 f"ODOMETRY's rate cannot be measured: {len(samples) + 1} samples in the prestream "
                 "and their timestamps do not advance; is the vehicle's estimator running "
                 "(`flightstack preflight`)?",
                 EXIT_RATE,
             )
-        got = measured / max(kept, 0.01)
         self.odometry_rate = {
             "requested_hz": want,
             "measured_hz": round(got, 2),
@@ -714,14 +720,17 @@ class OffboardSession:
             np.zeros(self.vehicle.n_rotors), self.vehicle.max_speed_hz, odo.time_usec, armed=False
         )
 
-    def _rate_measurable(self) -> bool:
-        """Whether the prestream's samples measure ODOMETRY's rate: past the first (which may be
-        older than the request), :data:`RATE_WINDOW_SAMPLES` of them or :data:`RATE_WINDOW_US`
-        of the vehicle's time, and never fewer than a rate needs."""
+    def _rate_settled(self) -> bool:
+        """Whether the prestream's samples settle ODOMETRY's rate: past the first, enough of
+        them to measure one, and either at the control rate or :data:`RATE_WINDOW_SAMPLES` of
+        them (:data:`RATE_WINDOW_US` of the vehicle's time) to judge a slower one on."""
         t = self._sample_usec[1:]
         if len(t) < MIN_RATE_INTERVALS + 1:
             return False
-        return len(t) >= RATE_WINDOW_SAMPLES or t[-1] - t[0] >= RATE_WINDOW_US
+        if len(t) >= RATE_WINDOW_SAMPLES or t[-1] - t[0] >= RATE_WINDOW_US:
+            return True
+        got, _ = self._stream_rate()
+        return got is not None and got >= MIN_RATE_SHARE * self.cfg.rate_hz
 
     def _prestream(self, seconds: float) -> None:
         """PX4 enters OFFBOARD only while setpoints already stream: answer the vehicle's
@@ -729,7 +738,7 @@ class OffboardSession:
         self._streaming = True
         self._prestream_counts = (self.ep.stats.received, self.ep.stats.seq_lost)
         deadline = time.monotonic() + seconds
-        while time.monotonic() < deadline or self._idle_sent < 3 or not self._rate_measurable():
+        while time.monotonic() < deadline or self._idle_sent < 3 or not self._rate_settled():
             now = time.monotonic()
             if now > deadline + self.cfg.heartbeat_timeout_s:
                 n = len(self._sample_usec)
