@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -563,3 +564,41 @@ def warm_up() -> float:
         np.ones((1, 10)), v[:3], v[:3], np.ones(5), J, J, np.array([0.0, 0.0, -9.81]), np.zeros(7),
     )  # fmt: skip
     return time.perf_counter() - t0
+
+
+# The events a process says on its first run, when the kernels compile instead of loading
+# from their cache (~0.3 s): whoever started the process and times its start-up pauses its
+# timer between them (flightstack.runtime.two_process, the tests' Proc), so that a slow or
+# busy machine is slower, not failing.
+COMPILING_EVENT = "compiling kernels"
+COMPILED_EVENT = "kernels compiled"
+
+
+def warm_up_said(
+    warm: Callable[[], object], say: Callable[[dict[str, Any]], None], after_s: float = 1.0
+) -> float:
+    """Run ``warm`` (a kernel warm-up); when it is still running after ``after_s`` (a
+    compile, not a cache load), ``say`` the :data:`COMPILING_EVENT`, and the
+    :data:`COMPILED_EVENT` with its seconds once it is done.  Returns the seconds."""
+    import threading
+
+    said = threading.Event()
+
+    def compiling() -> None:
+        said.set()
+        say({"event": COMPILING_EVENT, "why": "a first run on this machine (or CPU): Numba "
+             "compiles the kernels once into their cache, beside the sources"})
+
+    timer = threading.Timer(after_s, compiling)
+    timer.daemon = True
+    t0 = time.perf_counter()
+    timer.start()
+    try:
+        warm()
+    finally:
+        timer.cancel()
+        timer.join()  # a say() under way ends before the next one
+    seconds = time.perf_counter() - t0
+    if said.is_set():
+        say({"event": COMPILED_EVENT, "s": round(seconds, 1)})
+    return seconds

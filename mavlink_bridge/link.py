@@ -327,6 +327,10 @@ class LinkStats:
     bytes_received: int = 0
     uart_dropped: int = 0  # messages a full UART buffer dropped (--baud emulation)
     seq_lost: int = 0  # messages the peers' sequence numbers say did not arrive
+    # datagrams from an address other than the peer's dropped unread, past the strangers'
+    # budget (:class:`StrangerBudget`), and by the first frame's message id
+    shed: int = 0
+    shed_by_id: dict[int, int] = field(default_factory=dict)
     by_type: dict[str, int] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
@@ -340,7 +344,47 @@ class LinkStats:
             "bytes_received": self.bytes_received,
             "uart_dropped": self.uart_dropped,
             "seq_lost": self.seq_lost,
+            "shed": self.shed,
+            "shed_by_id": {str(k): v for k, v in sorted(self.shed_by_id.items())},
         }
+
+
+# What datagrams from strangers (any address but the peer's) may cost a UDP endpoint: at most
+# this many parsed a second, in bursts of at most this many.  Parsing a frame in pymavlink
+# takes ~25 us here (bench/bench_flood.py), so the budget holds a flood's parsing under 5 % of
+# one core, whatever its rate: the peer's frames are read first and always, the strangers'
+# past the budget are dropped unread and counted (LinkStats.shed), as a UART's rate cap and
+# PX4's own receive thread keep a Pixhawk's flight loop apart from a flood.
+STRANGER_RATE_HZ = 2000.0
+STRANGER_BURST = 400
+
+
+class StrangerBudget:
+    """A token bucket: ``take(n, now)`` says how many of ``n`` strangers' datagrams to read."""
+
+    def __init__(self, rate_hz: float = STRANGER_RATE_HZ, burst: int = STRANGER_BURST) -> None:
+        if rate_hz <= 0 or burst < 1:
+            raise LinkError(f"a stranger budget needs a positive rate and burst: {rate_hz}, {burst}")
+        self.rate_hz, self.burst = float(rate_hz), int(burst)
+        self.tokens = float(burst)
+        self.t: float | None = None
+
+    def take(self, n: int, now: float) -> int:
+        if self.t is not None:
+            self.tokens = min(float(self.burst), self.tokens + (now - self.t) * self.rate_hz)
+        self.t = now
+        k = min(n, int(self.tokens))
+        self.tokens -= k
+        return k
+
+
+def first_message_id(data: bytes) -> int:
+    """The message id of a datagram's first MAVLink frame from its header alone (-1: none)."""
+    if len(data) >= 10 and data[0] == 0xFD:
+        return data[7] | data[8] << 8 | data[9] << 16
+    if len(data) >= 6 and data[0] == 0xFE:
+        return data[5]
+    return -1
 
 
 class Uart:
@@ -468,6 +512,7 @@ class MavEndpoint:
             )  # 10 us since 2015
         self.signed = signing_key is not None
         self._tlog: BinaryIO | None = None
+        self.strangers = StrangerBudget()
         # --baud: both directions pass through a UART model; messages wait for their bytes
         self.uart = (Uart(baud), Uart(baud)) if baud else None
         self._tx_wait: deque[tuple[float, bytes]] = deque()
@@ -619,11 +664,29 @@ class MavEndpoint:
             out.append(self._rx_wait.popleft()[1])
         return out
 
+    def _triage(self, chunks: list[tuple[bytes, object]]) -> list[tuple[bytes, object]]:
+        """The peer's datagrams first, in order, then the strangers' the budget allows; the
+        rest dropped unread and counted by message id."""
+        peer = getattr(self._transport, "peer", None)
+        own = [c for c in chunks if c[1] == peer]
+        if len(own) == len(chunks):
+            return chunks
+        strangers = [c for c in chunks if c[1] != peer]
+        k = self.strangers.take(len(strangers), time.monotonic())
+        for data, _ in strangers[k:]:
+            self.stats.shed += 1
+            mid = first_message_id(data)
+            self.stats.shed_by_id[mid] = self.stats.shed_by_id.get(mid, 0) + 1
+        return own + strangers[:k]
+
     def _receive(self) -> list[Any]:
         assert self._transport is not None
         out = []
         datagrams = self._transport.datagrams
-        for chunk, addr in self._transport.recv():
+        chunks = self._transport.recv()
+        if datagrams and chunks:
+            chunks = self._triage(chunks)
+        for chunk, addr in chunks:
             if datagrams:
                 # A datagram holds whole frames: never let a bad one swallow the next.
                 self._mav.buf = bytearray()

@@ -250,9 +250,11 @@ class SimulatedVehicle:
 
     def __init__(self, config: VehicleConfig, vehicle: VehicleModel | None = None) -> None:
         if config.engine == "compiled":
+            from dynamics.kernels import warm_up_said
             from mavlink_bridge.px4.kernels import warm_up
 
-            warm_up()  # before any link opens: a flight never waits for the compiler
+            # before any link opens: a flight never waits for the compiler (a compile is said)
+            warm_up_said(warm_up, lambda event: print(json.dumps(event), flush=True))
         self.cfg = config
         self.vehicle = vehicle or load_vehicle(config.urdf or default_urdf_path())
         try:

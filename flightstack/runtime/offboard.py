@@ -198,14 +198,13 @@ class OffboardSession:
         self.vehicle = vehicle or load_vehicle(cfg.urdf or default_urdf_path())
         self.run_cfg = cfg.run_config()
         self.task = make_task(cfg.task, cfg.duration_s, cfg.nt02_attitude)
+        from dynamics.kernels import warm_up_said
         from flightstack.control.kernels import warm_up
 
         # the laws' kernels, before the link opens (no flight waits for a compiler): loaded from
         # their cache in ~0.1 s, compiled on a machine's first run (or a new CPU: the cache is
-        # per CPU) in ~10-30 s, which is said
-        compiled_s = warm_up()
-        if compiled_s > 1.0:
-            announce(json.dumps({"event": "kernels compiled", "s": round(compiled_s, 1)}))
+        # per CPU) in ~10-30 s, which is said before and after
+        warm_up_said(warm_up, lambda event: announce(json.dumps(event)))
         self.controller = build_controller(self.run_cfg, self.vehicle)
         self.attitude_path = (
             AttitudePath(self.vehicle, getattr(self.controller, "alloc", None))

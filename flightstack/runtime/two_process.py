@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import os
+import queue
 import signal
 import subprocess
 import sys
@@ -196,25 +197,63 @@ class _Forked:
         return got["stdout"], got["stderr"]
 
 
-def _port_from(proc: Any, timeout_s: float = 30.0) -> tuple[int, int | None]:
-    deadline = time.monotonic() + timeout_s
+# how long a flight process may take from its start (imports, its URDF) to opening its link,
+# kernel compilation excluded: that is waited for as long as it takes, up to COMPILE_LIMIT_S
+START_TIMEOUT_S = 30.0
+COMPILE_LIMIT_S = 1800.0
+
+
+def _port_from(proc: Any, timeout_s: float = START_TIMEOUT_S) -> tuple[int, int | None]:
+    """The stack's ports from its ``listening`` event.  Its stderr is read by a thread (a
+    blocking read never outlives the timer), and the timer stops while the stack says it is
+    compiling its kernels (a first run: a slow or busy machine waits longer, nothing fails)."""
+    from dynamics.kernels import COMPILED_EVENT, COMPILING_EVENT
+
     assert proc.stderr is not None
-    said = []
-    while time.monotonic() < deadline:
-        line = proc.stderr.readline()
-        if not line:
+    lines: queue.Queue[str | None] = queue.Queue()
+
+    def read() -> None:
+        for line in iter(proc.stderr.readline, ""):
+            lines.put(line)
+            if '"listening"' in line:
+                return  # the rest is communicate()'s
+        lines.put(None)  # its stderr closed: it is exiting
+
+    threading.Thread(target=read, daemon=True).start()
+    said: list[str] = []
+    deadline, compiling_since = time.monotonic() + timeout_s, None
+    while True:
+        now = time.monotonic()
+        end = deadline if compiling_since is None else compiling_since + COMPILE_LIMIT_S
+        try:
+            line = lines.get(timeout=max(0.0, end - now))
+        except queue.Empty:
+            what = "compiled its kernels" if compiling_since is not None else "reported its port"
+            limit = COMPILE_LIMIT_S if compiling_since is not None else timeout_s
+            raise RuntimeError(
+                f"the offboard stack neither {what} nor exited in {limit:.0f} s; it said: "
+                f"{''.join(said).strip()[-500:]}"
+            ) from None
+        if line is None:
             break
         said.append(line)
         try:
             obj = json.loads(line)
         except json.JSONDecodeError:
             continue
-        if obj.get("event") == "listening":
+        event = obj.get("event") if isinstance(obj, dict) else None
+        if event == COMPILING_EVENT:
+            compiling_since = time.monotonic()
+            print("flightstack: the offboard stack compiles its kernels (first run on this "
+                  "machine); waiting for it", file=sys.stderr, flush=True)
+        elif event == COMPILED_EVENT and compiling_since is not None:
+            compiling_since, deadline = None, time.monotonic() + timeout_s
+        elif event == "listening":
             return int(obj["local_port"]), obj.get("mocap_port")
-    try:  # its stderr closed: it is exiting
+    try:
         code = proc.wait(timeout=5.0)
     except subprocess.TimeoutExpired:
-        raise RuntimeError("the offboard stack did not report its port") from None
+        raise RuntimeError("the offboard stack closed its stderr but did not exit") from None
     raise RuntimeError(
         f"the offboard stack failed (exit {code}) before it listened: {''.join(said).strip()[-500:]}"
     )

@@ -11,6 +11,9 @@ import threading
 import time
 from typing import Any
 
+from dynamics.kernels import COMPILED_EVENT, COMPILING_EVENT
+from flightstack.runtime.two_process import COMPILE_LIMIT_S
+
 
 def _default_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_DFL)
@@ -49,6 +52,9 @@ class Proc:
                     pass
 
     def wait_event(self, name: str, timeout_s: float = 30.0) -> dict[str, Any]:
+        """The first ``name`` event, within ``timeout_s``; the timer stops while the process
+        says it compiles its kernels (a first run), as the product's own orchestration's does
+        (:func:`flightstack.runtime.two_process._port_from`)."""
         for e in self.seen:
             if e.get("event") == name:
                 return e
@@ -61,6 +67,10 @@ class Proc:
             self.seen.append(e)
             if e.get("event") == name:
                 return e
+            if e.get("event") == COMPILING_EVENT:
+                deadline = time.monotonic() + COMPILE_LIMIT_S
+            elif e.get("event") == COMPILED_EVENT:
+                deadline = time.monotonic() + timeout_s
         raise AssertionError(
             f"no {name!r} event from {self.args[0]} in {timeout_s} s; stderr: {''.join(self.err)[-2000:]}"
         )

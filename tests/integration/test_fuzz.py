@@ -15,10 +15,12 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
 from mavlink_bridge import codec
+from mavlink_bridge import link as link_mod
 from tests.integration.procs import fly
 
 RATE_HZ = 100
 FLIGHT_S = 14.0
+FLOOD = 10_000  # frames in one second to each side (docs/concepts/link-safety.md: the margin)
 
 
 class _Sender:
@@ -143,15 +145,20 @@ def _fuzz(to_stack: _Sender, to_vehicle: _Sender, counts: dict, stop: threading.
         for m in noise:
             to_stack.send(m)
             to_vehicle.send(m)
+        counts["noise"] += 1  # one COMMAND_LONG of the noise to each side
         if not flooded and time.monotonic() >= t_flood:
             flooded = True
-            flood = _command(mavlink2.MAV_CMD_USER_1)
+            # a command the vehicle answers (each would cost it an ACK), of a kind no other
+            # frame here is: FLOOD in one second, to each side
+            flood = mavlink2.MAVLink_command_int_message(
+                1, 1, 0, mavlink2.MAV_CMD_USER_1, 0, 0, 0, 0, 0, 0, 0, 0, 0.0
+            )
             t0 = time.monotonic()
-            for i in range(10_000):  # 10 000 COMMAND_LONG in one second, to each side
+            for i in range(FLOOD):
                 to_vehicle.send(flood)
                 to_stack.send(flood)
                 if i % 100 == 99:
-                    time.sleep(max(0.0, t0 + (i + 1) / 10_000 - time.monotonic()))
+                    time.sleep(max(0.0, t0 + (i + 1) / FLOOD - time.monotonic()))
             counts["flood_s"] = time.monotonic() - t0
         time.sleep(0.02)
 
@@ -164,7 +171,7 @@ def test_hostile_frames_during_a_flight_are_counted_and_change_nothing(tmp_path)
         ["--rate-hz", str(RATE_HZ), "--exit-when-landed"],
         "fuzz",
     )
-    counts = {"odometry": 0, "actuators": 0, "commands": 0}
+    counts = {"odometry": 0, "actuators": 0, "commands": 0, "noise": 0}
     stop = threading.Event()
     try:
         veh_port = veh.wait_event("started", 30)["local_port"]
@@ -185,15 +192,33 @@ def test_hostile_frames_during_a_flight_are_counted_and_change_nothing(tmp_path)
         off.kill()
         veh.kill()
     result = off.stdout_json()
-    stats = veh.wait_event("exit", 1)["stats"]
-    print(f"sent {counts}; stack rejected {result['rejected_odometry']}; vehicle {stats}")
+    exit_event = veh.wait_event("exit", 1)
+    stats, vlink, olink = exit_event["stats"], exit_event["link"], result["link"]
+    print(f"sent {counts}; stack rejected {result['rejected_odometry']}, link {olink}; "
+          f"vehicle {stats}, link {vlink}")
     assert counts.get("flood_s", 9.9) < 2.0 and counts["odometry"] > 1000  # the fuzzer did run
-    # every hostile sample was refused and counted (loopback drops nothing of this volume)
-    assert 0.99 * counts["odometry"] <= result["rejected_odometry"] <= counts["odometry"] + 2
+
+    def shed(link, msg_id: int) -> int:
+        return int(link["shed_by_id"].get(str(msg_id), 0))
+
+    # every hostile frame was refused and counted, or dropped unread with the flood (past the
+    # strangers' budget, mavlink_bridge.link.StrangerBudget) and counted by its message id;
+    # loopback drops nothing of this volume
+    odometry = result["rejected_odometry"] + shed(olink, mavlink2.MAVLINK_MSG_ID_ODOMETRY)
+    assert 0.99 * counts["odometry"] <= odometry <= counts["odometry"] + 2
     # heartbeats "from the vehicle" with a mode no PX4 has are not believed (nor obeyed)
     assert result["rejected_heartbeats"] > 0
-    assert 0.99 * counts["actuators"] <= stats["rejected_commands"] <= counts["actuators"]
-    assert 0.99 * counts["commands"] <= stats["rejected_command_long"] <= counts["commands"]
+    assert stats["rejected_commands"] <= counts["actuators"]
+    actuators = stats["rejected_commands"] + shed(vlink, mavlink2.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS)
+    assert 0.99 * counts["actuators"] <= actuators <= counts["actuators"]
+    assert stats["rejected_command_long"] <= counts["commands"]
+    commands = stats["rejected_command_long"] + shed(vlink, mavlink2.MAVLINK_MSG_ID_COMMAND_LONG)
+    assert 0.99 * counts["commands"] <= commands <= counts["commands"] + counts["noise"]
+    # the flood (COMMAND_INT, sent by nothing else) was shed: each side read at most its
+    # budget's burst and its rate over the flood's second
+    allowed = link_mod.STRANGER_BURST + link_mod.STRANGER_RATE_HZ * (counts["flood_s"] + 0.5)
+    for link in (olink, vlink):
+        assert FLOOD - allowed <= shed(link, mavlink2.MAVLINK_MSG_ID_COMMAND_INT) <= FLOOD
     assert stats["handler_errors"] == 0  # no frame made a handler raise
     # none reached the rotors: the vehicle took exactly the stack's commands
     assert stats["commands"] <= result["cycles"] + 5

@@ -237,14 +237,27 @@ def test_random_datagrams_and_foreign_systems_do_not_disturb_the_flight(tmp_path
         veh.kill()
     result = off.stdout_json()
     assert result["kpi"]["ep_norm_m"] < 0.2  # still flew the task
-    # 5000 messages from system 42 and 5000 random datagrams went to each side: all counted.
+    # 5000 messages from system 42 and 5000 random datagrams went to each side, from an
+    # address that is not the peer's: all counted, as what they are when read, or as shed
+    # (unread past the strangers' budget, mavlink_bridge.link.StrangerBudget) by message id.
     # The stack hears only the vehicle (system 1); the vehicle, like PX4, hears every system
     # but takes motor commands only from its offboard computer: the 2500 HIL_ACTUATOR_CONTROLS
     # of system 42 are its foreign traffic, its 2500 heartbeats ordinary traffic.
-    assert result["link"]["foreign"] >= 4900 and result["link"]["bad_data"] > 2500
-    assert result["rejected_odometry"] == 5
-    vstats = veh.wait_event("exit", 1)["link"]
-    assert vstats["foreign"] >= 2450 and vstats["bad_data"] > 2500
+    olink, vlink = result["link"], veh.wait_event("exit", 1)["link"]
+    for link in (olink, vlink):
+        assert link["shed"] > 0  # the budget was used up: 10 000 in ~1 s
+        assert link["foreign"] + link["bad_data"] + link["shed"] >= 0.98 * 10_000 + 5 - 2500 * (
+            link is vlink
+        )  # the vehicle reads system 42's heartbeats as ordinary traffic
+
+    def shed(link, msg_id: int) -> int:
+        return int(link["shed_by_id"].get(str(msg_id), 0))
+
+    heartbeat, actuators = mavlink2.MAVLINK_MSG_ID_HEARTBEAT, mavlink2.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS
+    assert olink["foreign"] + shed(olink, heartbeat) + shed(olink, actuators) >= 4900
+    assert vlink["foreign"] + shed(vlink, actuators) >= 2450
+    # the non-finite ODOMETRY never reached the controller: refused, or shed unread
+    assert result["rejected_odometry"] + shed(olink, mavlink2.MAVLINK_MSG_ID_ODOMETRY) == 5
 
 
 def test_bad_link_busy_port_and_no_peer_errors(tmp_path):

@@ -143,3 +143,20 @@ def test_the_yaw_remainder_is_ieee_remainder_exactly():
     for x in xs:
         got, want = remainder_2pi(float(x)), math.remainder(float(x), 2 * pi)
         assert got == want and math.copysign(1.0, got) == math.copysign(1.0, want), x
+
+
+def test_a_slow_warm_up_is_said_before_and_after_and_a_cache_load_is_not():
+    import time
+
+    said: list[dict] = []
+    s = kernels.warm_up_said(lambda: time.sleep(0.4), said.append, after_s=0.1)
+    assert [e["event"] for e in said] == [kernels.COMPILING_EVENT, kernels.COMPILED_EVENT]
+    assert 0.35 < s and said[1]["s"] == round(s, 1)
+    said.clear()
+    kernels.warm_up_said(lambda: None, said.append, after_s=0.1)
+    time.sleep(0.2)  # the timer was cancelled: nothing comes later either
+    assert said == []
+    with pytest.raises(ZeroDivisionError):  # a failing warm-up raises, its timer stopped
+        kernels.warm_up_said(lambda: 1 / 0, said.append, after_s=0.1)
+    time.sleep(0.2)
+    assert said == []

@@ -9,7 +9,14 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
 from mavlink_bridge import codec
-from mavlink_bridge.link import LinkError, MavEndpoint, load_signing_key
+from mavlink_bridge.link import (
+    STRANGER_BURST,
+    LinkError,
+    MavEndpoint,
+    StrangerBudget,
+    first_message_id,
+    load_signing_key,
+)
 
 
 def _pair(key_a=None, key_b=None, peers_b=(1,)):
@@ -158,3 +165,52 @@ def test_sequence_gaps_count_as_lost_messages():
     finally:
         rx.close()
         tx.close()
+
+
+def test_the_stranger_budget_is_a_token_bucket():
+    bucket = StrangerBudget(rate_hz=100.0, burst=10)
+    assert bucket.take(25, 0.0) == 10  # a burst at most
+    assert bucket.take(25, 0.0) == 0  # nothing left at the same instant
+    assert bucket.take(25, 0.05) == 5  # 100 a second come back
+    assert bucket.take(1, 10.0) == 1 and bucket.tokens == 9.0  # full again, never over
+    with pytest.raises(LinkError, match="positive rate"):
+        StrangerBudget(rate_hz=0.0)
+
+
+def test_first_message_id_reads_the_header_alone():
+    mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    beat = bytes(codec.stack_heartbeat().pack(mav))
+    assert first_message_id(beat) == mavlink2.MAVLINK_MSG_ID_HEARTBEAT
+    cmd = bytes(codec.arm_command(True).pack(mav))
+    assert first_message_id(cmd) == mavlink2.MAVLINK_MSG_ID_COMMAND_LONG == 76
+    v1 = bytes([0xFE, 9, 0, 1, 1, 0]) + bytes(11)
+    assert first_message_id(v1) == 0 and first_message_id(b"\x00garbage") == -1
+
+
+def test_a_flood_from_a_stranger_is_shed_and_the_peer_is_read_first():
+    """Every datagram from the peer's address is read; a stranger's beyond the budget are
+    dropped unread and counted by message id, whoever they claim to be (system 1 here)."""
+    a, b = _pair()
+    stranger = MavEndpoint(f"udpout:127.0.0.1:{a.local_port}", 1, 1).open()
+    try:
+        b.send(codec.stack_heartbeat())
+        assert _receive(a, 1)  # a adopts b as its peer
+        flood = 3 * STRANGER_BURST
+        for i in range(flood):
+            stranger.send(codec.arm_command(True))
+            if i % 50 == 0:
+                b.send(codec.stack_heartbeat())
+        time.sleep(0.2)
+        got = a.poll(0.0)
+        kinds = [m.get_type() for m in got]
+        peer = flood // 50
+        assert kinds[:peer] == ["HEARTBEAT"] * peer  # the peer's first, all of them
+        # what the budget allowed (a burst, plus the rate over the sending time), no more
+        read = len(got) - peer
+        assert STRANGER_BURST <= read < STRANGER_BURST + flood // 4
+        assert a.stats.shed == flood - read
+        assert a.stats.shed_by_id == {mavlink2.MAVLINK_MSG_ID_COMMAND_LONG: flood - read}
+        assert a.stats.as_dict()["shed_by_id"] == {"76": flood - read}
+    finally:
+        for ep in (a, b, stranger):
+            ep.close()
