@@ -7,18 +7,29 @@ STAMP := $(VENV)/.installed
 
 .PHONY: demo test docs lint bench pi-check clean clean-cache
 
-# Numba compiles the kernels once per machine into their caches (a few seconds), here, so that
-# no process compiles them in flight.
+# Numba compiles the kernels once per machine into their caches (~40 s on two cores), here, so
+# that no process compiles them in flight: the plant's and PX4's beside the laws', on two cores,
+# then the compiled loop, which calls both.
+WARM_PX4 := from mavlink_bridge.px4.kernels import warm_up; warm_up()
+WARM_LAWS := from flightstack.control.kernels import warm_up; warm_up()
 WARM_UP := from flightstack.runtime.runner import warm_up; print('kernels compiled in %.1f s' % warm_up())
 
-# pip's and setuptools' chatter goes to .venv/install.log; a failure prints its tail.
+# uv installs the environment (~10 s, where pip takes ~2 min), with pip as the fallback where
+# uv cannot be had (--native-tls: the system's certificates, as pip uses them); the chatter
+# goes to .venv/install.log, and a failure prints its tail.
+FAILED = { tail -n 30 $(VENV)/install.log; echo "make: $(1) failed; full log: $(VENV)/install.log"; exit 1; }
 $(STAMP): pyproject.toml
 	@echo "make: setting up .venv (first run only; log in $(VENV)/install.log) ..."
 	@$(PYTHON) -m venv $(VENV)
-	@{ $(BIN)/python -m pip install --upgrade pip && $(BIN)/python -m pip install -e ".[dev]" \
-	  && $(BIN)/python -c "$(WARM_UP)"; } \
-	  > $(VENV)/install.log 2>&1 || { tail -n 30 $(VENV)/install.log; \
-	  echo "make: installing the Python environment failed; full log: $(VENV)/install.log"; exit 1; }
+	@{ { $(BIN)/python -m pip install uv \
+	     && $(BIN)/uv pip install --native-tls --python $(BIN)/python --upgrade pip -e ".[dev]"; } \
+	   || { echo "make: uv failed; installing with pip"; $(BIN)/python -m pip install --upgrade pip \
+	     && $(BIN)/python -m pip install -e ".[dev]"; }; } \
+	  > $(VENV)/install.log 2>&1 || $(call FAILED,installing the Python environment)
+	@echo "make: compiling the kernels (Numba, once per machine: ~40 s) ..."
+	@{ $(BIN)/python -c "$(WARM_PX4)" & px4=$$!; $(BIN)/python -c "$(WARM_LAWS)" \
+	   && wait $$px4 && $(BIN)/python -c "$(WARM_UP)"; } >> $(VENV)/install.log 2>&1 \
+	  || $(call FAILED,compiling the kernels)
 	@touch $(STAMP)
 
 demo: $(STAMP)
@@ -36,7 +47,7 @@ $(CHROMIUM_STAMP): $(STAMP)
 # cross-reference, a missing page or a docstring that does not parse fails the build.
 docs: $(STAMP)
 	@rm -rf docs/reference/_api
-	@$(BIN)/sphinx-build -q -E -W --keep-going -b html docs docs/_build/html \
+	@$(BIN)/sphinx-build -q -E -W --keep-going -j auto -b html docs docs/_build/html \
 	  && echo "make docs: the guide is docs/_build/html/index.html"
 
 # Two passes: everything else on two workers, then the wall-clock flights alone (they must

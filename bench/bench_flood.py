@@ -95,14 +95,14 @@ def one(tmp: Path, rate: float, flight_s: float, flood_s: float) -> dict:
     if result is not None:
         row["cycles_share"] = round(result["cycles"] / (flight_s * RATE_HZ), 4)
         row["oldest_odometry_ms"] = result["odometry_age"]["max_ms"]
-        row["stack_shed"] = result["link"]["shed_by_id"].get(str(COMMAND_INT), 0)
+        row["stack_shed"] = result["link"].get("shed_by_id", {}).get(str(COMMAND_INT), 0)
         row["ep_norm_m"] = result["kpi"]["ep_norm_m"] if result["kpi"] else None
     if exit_event is not None:
         st = exit_event["stats"]
         row["missed_share"] = round(st["missed_cycles"] / max(1, result["cycles"] if result else 1), 4)
         row["longest_miss_run"] = st["longest_miss_run"]
         row["vehicle_late_ticks"] = st["late_ticks"]
-        row["vehicle_shed"] = exit_event["link"]["shed_by_id"].get(str(COMMAND_INT), 0)
+        row["vehicle_shed"] = exit_event["link"].get("shed_by_id", {}).get(str(COMMAND_INT), 0)
     row["stack_said"] = [x.strip() for x in off.err if "stale" in x or "stopped" in x][-1:]
     row["survived"] = bool(
         rc == 0 and result is not None and row["cycles_share"] >= 0.97
