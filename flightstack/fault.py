@@ -76,6 +76,27 @@ class ResidualConfig:
     force_share: float = 0.5
 
 
+def median_of_others(x: Vec) -> Vec:
+    """Element ``i``: the median of ``x`` without ``x[i]`` (``np.median(np.delete(x, i))``,
+    the same numbers, for all ``i`` from one sort)."""
+    x = np.asarray(x, dtype=float)
+    n = len(x)
+    if n < 2:
+        raise ValueError(f"the median of the others needs two values or more, got {n}")
+    order = np.argsort(x, kind="stable")
+    s = x[order]
+    rank = np.empty(n, dtype=np.intp)
+    rank[order] = np.arange(n)
+
+    def kth(k: int) -> Vec:  # the k-th smallest of the others: s with s[rank[i]] left out
+        return np.where(k < rank, s[k], s[min(k + 1, n - 1)])
+
+    m = n - 1
+    if m % 2:
+        return kth(m // 2)
+    return (kth(m // 2 - 1) + kth(m // 2)) / 2.0
+
+
 class ResidualDetector:
     """Streams state samples and the commands the rotors should be giving; says when one is
     lost (:class:`Detection`, once)."""
@@ -140,7 +161,12 @@ class ResidualDetector:
         w_mid = 0.5 * (w_B + prev[2])
         force = R.T @ (self.m * (v_W - prev[1]) / dt - self.m * self.g_W) - self.F @ u_applied
         Jw = self.J @ w_mid
-        moment = self.J @ (w_B - prev[2]) / dt + np.cross(w_mid, Jw) - self.M @ u_applied
+        gyro = np.array([  # w_mid x J w_mid, as np.cross computes it (a third of the time)
+            w_mid[1] * Jw[2] - w_mid[2] * Jw[1],
+            w_mid[2] * Jw[0] - w_mid[0] * Jw[2],
+            w_mid[0] * Jw[1] - w_mid[1] * Jw[0],
+        ])
+        moment = self.J @ (w_B - prev[2]) / dt + gyro - self.M @ u_applied
         a = 1.0 - math.exp(-dt / self.cfg.tau_s)
         self.r += a * (np.concatenate([force, moment]) - self.r)
         deficit = -self.A_inv @ self.r
@@ -150,15 +176,13 @@ class ResidualDetector:
         self.share = np.where(judged, deficit / np.maximum(u_applied, 1e-9), 0.0)
         if self.detection is not None:
             return self.detection
+        isolation = self.share - median_of_others(self.share)
+        if judged.any():
+            self.peak_isolation = max(self.peak_isolation, float(isolation[judged].max()))
+        candidates = judged & (self.share >= self.cfg.loss_share) & (isolation >= self.cfg.margin)
         for i in range(len(self.share)):
-            isolation = self.share[i] - float(np.median(np.delete(self.share, i)))
-            if judged[i]:
-                self.peak_isolation = max(self.peak_isolation, float(isolation))
-            lost = (
-                judged[i]
-                and self.share[i] >= self.cfg.loss_share
-                and isolation >= self.cfg.margin
-                and self.force_consistency(i, float(deficit[i])) >= self.cfg.force_share
+            lost = bool(candidates[i]) and (
+                self.force_consistency(i, float(deficit[i])) >= self.cfg.force_share
             )
             if not lost:
                 self._since.pop(i, None)

@@ -78,6 +78,12 @@ def test_lockstep_nt03_takes_off_tracks_matches_in_process_and_repeats(tmp_path)
     )
 
 
+# NT03's first 30 s: the climb, the roll to 30 deg and half the circle (3000 and 7500 cycles;
+# 0.5 % of them is 15 and 37 misses, where the worst quiet flight of bench/bench_realtime.py
+# missed 0.093 %)
+RT_FLIGHT_S = 30
+
+
 @pytest.mark.realtime
 @pytest.mark.parametrize("rate_hz", [100, 250])
 def test_real_time_nt03_answers_nearly_every_control_cycle(tmp_path, rate_hz):
@@ -98,7 +104,7 @@ def test_real_time_nt03_answers_nearly_every_control_cycle(tmp_path, rate_hz):
     rt = ["--rt-priority", "10"]
     off, veh = fly(
         tmp_path,
-        ["--task", "nt03", "--rate-hz", str(rate_hz), *rt],
+        ["--task", "nt03", "--rate-hz", str(rate_hz), "--duration-s", str(RT_FLIGHT_S), *rt],
         ["--rate-hz", str(rate_hz), "--exit-when-landed", *rt],
         f"rt{rate_hz}",
     )
@@ -110,10 +116,10 @@ def test_real_time_nt03_answers_nearly_every_control_cycle(tmp_path, rate_hz):
         veh.kill()
     stats = veh.wait_event("exit", 1)["stats"]
     cycles = off.stdout_json()["cycles"]
-    # every period of the 60 s flew: answered by the stack, missed by it (a host stall: 5 in a
-    # row once in CI), or advanced in one late tick of the vehicle with one odometry sample
+    # every period of the flight flew: answered by the stack, missed by it (a host stall: 5 in
+    # a row once in CI), or advanced in one late tick of the vehicle with one odometry sample
     flown = cycles + stats["missed_cycles"] + stats["overrun_periods"]
-    assert flown >= 60 * rate_hz - 2, stats
+    assert flown >= RT_FLIGHT_S * rate_hz - 2, stats
     print(
         f"{rate_hz} Hz: {stats['missed_cycles']} missed of {cycles} cycles "
         f"(longest run {stats['longest_miss_run']}), vehicle late {stats['late_ticks']}, "

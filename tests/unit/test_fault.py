@@ -8,10 +8,12 @@ import dataclasses
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from dynamics.vehicle import default_urdf_path, load_vehicle
 from flightstack.campaign.plan import GAZEBO_EFFECTS
-from flightstack.fault import EscDetector, detect_in_flight
+from flightstack.fault import EscDetector, detect_in_flight, median_of_others
 from flightstack.runtime.runner import RunConfig, physics_nt03, run_closed_loop
 
 
@@ -134,3 +136,19 @@ def test_a_wrong_inertia_is_no_lost_rotor(hr01):
     off = dataclasses.replace(det.cfg, force_share=-1e9)  # the force test off: it would alarm
     det2, _ = _detect(hr01, RunConfig(controller="hc", task="nt01", inertia_scale=1.2), config=off)
     assert det2.detection is not None
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(st.floats(-1e3, 1e3, allow_nan=False) | st.sampled_from([0.0, 1.0, -1.0]),
+             min_size=2, max_size=9)
+)  # fmt: skip
+def test_the_median_of_the_others_is_numpy_s_to_the_bit(values):
+    x = np.array(values)
+    want = [np.median(np.delete(x, i)) for i in range(len(x))]
+    assert median_of_others(x).tolist() == want  # ties (the sampled values) included
+
+
+def test_the_median_of_the_others_needs_two_values():
+    with pytest.raises(ValueError, match="two values or more"):
+        median_of_others(np.array([1.0]))
