@@ -14,15 +14,18 @@ WARM_PX4 := from mavlink_bridge.px4.kernels import warm_up; warm_up()
 WARM_LAWS := from flightstack.control.kernels import warm_up; warm_up()
 WARM_UP := from flightstack.runtime.runner import warm_up; print('kernels compiled in %.1f s' % warm_up())
 
-# uv installs the environment (~10 s, where pip takes ~2 min), with pip as the fallback where
-# uv cannot be had (--native-tls: the system's certificates, as pip uses them); the chatter
-# goes to .venv/install.log, and a failure prints its tail.
+# uv installs the environment (~30 s, where pip takes ~2 min), with pip as the fallback where
+# uv cannot be had (--native-tls: the system's certificates, as pip uses them;
+# --compile-bytecode: the .pyc files pip writes, without which every process start compiles
+# its imports anew, 1.3 s more); the chatter goes to .venv/install.log, and a failure prints
+# its tail.
 FAILED = { tail -n 30 $(VENV)/install.log; echo "make: $(1) failed; full log: $(VENV)/install.log"; exit 1; }
 $(STAMP): pyproject.toml
 	@echo "make: setting up .venv (first run only; log in $(VENV)/install.log) ..."
 	@$(PYTHON) -m venv $(VENV)
 	@{ { $(BIN)/python -m pip install uv \
-	     && $(BIN)/uv pip install --native-tls --python $(BIN)/python --upgrade pip -e ".[dev]"; } \
+	     && $(BIN)/uv pip install --native-tls --compile-bytecode --python $(BIN)/python \
+	          --upgrade pip -e ".[dev]"; } \
 	   || { echo "make: uv failed; installing with pip"; $(BIN)/python -m pip install --upgrade pip \
 	     && $(BIN)/python -m pip install -e ".[dev]"; }; } \
 	  > $(VENV)/install.log 2>&1 || $(call FAILED,installing the Python environment)

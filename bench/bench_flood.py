@@ -99,7 +99,8 @@ def one(tmp: Path, rate: float, flight_s: float, flood_s: float) -> dict:
         row["ep_norm_m"] = result["kpi"]["ep_norm_m"] if result["kpi"] else None
     if exit_event is not None:
         st = exit_event["stats"]
-        row["missed_share"] = round(st["missed_cycles"] / max(1, result["cycles"] if result else 1), 4)
+        if result is not None:
+            row["missed_share"] = round(st["missed_cycles"] / max(1, result["cycles"]), 4)
         row["longest_miss_run"] = st["longest_miss_run"]
         row["vehicle_late_ticks"] = st["late_ticks"]
         row["vehicle_shed"] = exit_event["link"].get("shed_by_id", {}).get(str(COMMAND_INT), 0)
@@ -109,6 +110,10 @@ def one(tmp: Path, rate: float, flight_s: float, flood_s: float) -> dict:
         and row.get("missed_share", 1.0) <= 0.02
     )
     return row
+
+
+def _share(x: float | None) -> str:
+    return "-" if x is None else f"{x:.2%}"
 
 
 def main() -> None:
@@ -134,7 +139,7 @@ def main() -> None:
     for r in rows:
         sent = ", ".join(str(x) for x in r["sent_hz"]) or "-"
         print(f"| {r['rate_hz']:.0f} | {sent} | {'yes' if r['survived'] else 'no'} | "
-              f"{r.get('cycles_share', 0):.1%} | {r.get('missed_share', float('nan')):.2%} | "
+              f"{r.get('cycles_share', 0):.1%} | {_share(r.get('missed_share'))} | "
               f"{r.get('longest_miss_run', '-')} | {r.get('vehicle_late_ticks', '-')} | "
               f"{r.get('oldest_odometry_ms') or float('nan'):.1f} | "
               f"{r.get('stack_shed', '-')}, {r.get('vehicle_shed', '-')} |")

@@ -574,31 +574,29 @@ COMPILING_EVENT = "compiling kernels"
 COMPILED_EVENT = "kernels compiled"
 
 
-def warm_up_said(
-    warm: Callable[[], object], say: Callable[[dict[str, Any]], None], after_s: float = 1.0
-) -> float:
-    """Run ``warm`` (a kernel warm-up); when it is still running after ``after_s`` (a
-    compile, not a cache load), ``say`` the :data:`COMPILING_EVENT`, and the
-    :data:`COMPILED_EVENT` with its seconds once it is done.  Returns the seconds."""
-    import threading
+def warm_up_said(warm: Callable[[], object], say: Callable[[dict[str, Any]], None]) -> float:
+    """Run ``warm`` (a kernel warm-up); when Numba compiles a kernel in it (a cache miss: the
+    first run on a machine or CPU, not a cache load), ``say`` the :data:`COMPILING_EVENT` at
+    the first compile, and the :data:`COMPILED_EVENT` with the warm-up's seconds once it is
+    done.  Returns the seconds."""
+    from numba.core import event
 
-    said = threading.Event()
-
-    def compiling() -> None:
-        said.set()
-        say({"event": COMPILING_EVENT, "why": "a first run on this machine (or CPU): Numba "
-             "compiles the kernels once into their cache, beside the sources"})
-
-    timer = threading.Timer(after_s, compiling)
-    timer.daemon = True
     t0 = time.perf_counter()
-    timer.start()
-    try:
+    compiled: list[bool] = []
+
+    class _FirstCompile(event.Listener):
+        def on_start(self, ev: event.Event) -> None:
+            if not compiled:
+                compiled.append(True)
+                say({"event": COMPILING_EVENT, "why": "a first run on this machine (or CPU): "
+                     "Numba compiles the kernels once into their cache, beside the sources"})
+
+        def on_end(self, ev: event.Event) -> None:
+            pass
+
+    with event.install_listener("numba:compile", _FirstCompile()):
         warm()
-    finally:
-        timer.cancel()
-        timer.join()  # a say() under way ends before the next one
     seconds = time.perf_counter() - t0
-    if said.is_set():
+    if compiled:
         say({"event": COMPILED_EVENT, "s": round(seconds, 1)})
     return seconds

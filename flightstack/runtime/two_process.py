@@ -259,6 +259,36 @@ def _port_from(proc: Any, timeout_s: float = START_TIMEOUT_S) -> tuple[int, int 
     )
 
 
+def _outlive(off: Any, veh: Any, timeout_s: float) -> tuple[str, str]:
+    """The stack's (stdout, stderr) once it has exited, as ``communicate`` gives them; a
+    vehicle that exits first with an error ends the wait (the stack waits for its heartbeat
+    as long as the vehicle's first compile may take) and is reported with its own words."""
+    got: dict[str, str] = {}
+
+    def drain(name: str) -> None:
+        got[name] = getattr(off, name).read()
+
+    readers = [threading.Thread(target=drain, args=(n,), daemon=True) for n in ("stdout", "stderr")]
+    for t in readers:
+        t.start()
+    end = time.monotonic() + timeout_s
+    while any(t.is_alive() for t in readers):
+        if time.monotonic() > end:
+            raise subprocess.TimeoutExpired(off.args, timeout_s)
+        code = veh.poll()
+        if code not in (None, 0):
+            off.kill()
+            try:
+                _, said = veh.communicate(timeout=10)
+            except (subprocess.TimeoutExpired, ValueError, OSError):
+                said = ""
+            raise RuntimeError(f"the vehicle failed (exit {code}): {(said or '').strip()[-500:]}")
+        for t in readers:
+            t.join(0.05)
+    off.wait()
+    return got["stdout"], got["stderr"]
+
+
 LOCKSTEP_ODOMETRY_TIMEOUT_S = 5.0
 LOCKSTEP_SPIN_WAIT_MS = 2.0
 LOCKSTEP_PRESTREAM_S = 0.3  # long enough to measure the ODOMETRY rate (30 samples at 100 Hz)
@@ -358,6 +388,10 @@ def mavlink_flight(
             "udp:127.0.0.1:0" if odometry == "estimate" else "none",
             "--state",
             state,
+            # the vehicle starts beside the stack: its heartbeat comes once its kernels are
+            # loaded, or compiled on a first run (a vehicle that fails is seen by _outlive)
+            "--heartbeat-timeout-s",
+            str(COMPILE_LIMIT_S),
             *extra,
             *stack_args,
         ],
@@ -401,7 +435,7 @@ def mavlink_flight(
                 f"the vehicle exited (exit {veh.returncode}) before it opened its link: "
                 f"{veh.stderr.read().strip()[-500:]}"
             ) from None
-        stdout, stderr = off.communicate(timeout=timeout_s)
+        stdout, stderr = _outlive(off, veh, timeout_s)
         wall = time.perf_counter() - t0
         try:
             veh_out, _ = veh.communicate(timeout=60)

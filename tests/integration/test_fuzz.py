@@ -1,7 +1,9 @@
 """Structured fuzzing during a real-time flight: well-formed MAVLink frames (valid CRCs, the
 peer's own system id) with hostile field values, to both processes, plus a flood of 10 000
-COMMAND_LONG in one second to each.  Nothing crashes, nothing non-finite reaches the plant or
-the rotors, every rejection is counted, and the flight goes on."""
+COMMAND_INT in one second to each, from an address that is not the peer's.  Nothing crashes,
+nothing non-finite reaches the plant or the rotors, every frame is refused and counted or
+shed unread and counted (the strangers' budget), and the flight goes on: the flood is an
+eighth of what bench/bench_flood.py measured both sides survive (docs/concepts/mavlink.md)."""
 
 from __future__ import annotations
 
@@ -20,7 +22,7 @@ from tests.integration.procs import fly
 
 RATE_HZ = 100
 FLIGHT_S = 14.0
-FLOOD = 10_000  # frames in one second to each side (docs/concepts/link-safety.md: the margin)
+FLOOD = 10_000  # frames in one second to each side (80 000 survived: docs/concepts/mavlink.md)
 
 
 class _Sender:

@@ -140,7 +140,7 @@ def _stack_against(
     lock = ["--lockstep"] if lockstep else []
     off, veh = fly(
         tmp_path,
-        ["--task", task, "--duration-s", "2", "--rate-hz", str(rate_hz), "--heartbeat-timeout-s", "4",
+        ["--task", task, "--duration-s", "2", "--rate-hz", str(rate_hz), "--heartbeat-timeout-s", "30",
          "--odometry-timeout-s", "5", "--spin-wait-ms", "2", "--prestream-s", "0.3"],
         [*lock, "--rate-hz", str(rate_hz), "--exit-when-landed", "--max-sim-s", "60", *vehicle_args],
         "stack",

@@ -145,18 +145,21 @@ def test_the_yaw_remainder_is_ieee_remainder_exactly():
         assert got == want and math.copysign(1.0, got) == math.copysign(1.0, want), x
 
 
-def test_a_slow_warm_up_is_said_before_and_after_and_a_cache_load_is_not():
-    import time
+def test_a_compile_is_said_before_and_after_and_a_loaded_kernel_is_not():
+    from numba import njit
+
+    @njit  # a kernel of the test's own, not cached: its first call compiles
+    def twice(x):
+        return 2.0 * x
 
     said: list[dict] = []
-    s = kernels.warm_up_said(lambda: time.sleep(0.4), said.append, after_s=0.1)
+    s = kernels.warm_up_said(lambda: twice(1.5), said.append)
     assert [e["event"] for e in said] == [kernels.COMPILING_EVENT, kernels.COMPILED_EVENT]
-    assert 0.35 < s and said[1]["s"] == round(s, 1)
+    assert said[1]["s"] == round(s, 1)
     said.clear()
-    kernels.warm_up_said(lambda: None, said.append, after_s=0.1)
-    time.sleep(0.2)  # the timer was cancelled: nothing comes later either
+    # compiled (or loaded from the cache: Numba's "numba:compile" event fires only on a miss)
+    kernels.warm_up_said(lambda: twice(2.5), said.append)
     assert said == []
-    with pytest.raises(ZeroDivisionError):  # a failing warm-up raises, its timer stopped
-        kernels.warm_up_said(lambda: 1 / 0, said.append, after_s=0.1)
-    time.sleep(0.2)
+    with pytest.raises(ZeroDivisionError):  # a failing warm-up raises; nothing is said
+        kernels.warm_up_said(lambda: 1 / 0, said.append)
     assert said == []

@@ -62,3 +62,37 @@ def test_a_child_that_exits_before_it_listens_says_why():
     with pytest.raises(RuntimeError, match=r"exit 0\) before it listened: Traceback: no such URDF"):
         _port_from(p, timeout_s=10.0)
     p.communicate()
+
+
+def test_a_vehicle_that_fails_ends_the_wait_for_the_stack_with_its_words():
+    from flightstack.runtime.two_process import _outlive
+
+    off = _child("sleep:60")
+    veh = subprocess.Popen(
+        [sys.executable, "-c", "import sys; print('no such URDF', file=sys.stderr); sys.exit(3)"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        with pytest.raises(RuntimeError, match=r"the vehicle failed \(exit 3\): no such URDF"):
+            _outlive(off, veh, timeout_s=30.0)
+        assert off.wait(5) != 0  # the stack was stopped, not waited for
+    finally:
+        off.kill()
+        veh.kill()
+
+
+def test_the_stack_s_output_is_all_there_when_it_exits():
+    from flightstack.runtime.two_process import _outlive
+
+    off = subprocess.Popen(
+        [sys.executable, "-c", "import sys\nfor i in range(6000): print('{\"event\": \"tick\"}', "
+         "file=sys.stderr)"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    veh = _child("sleep:60")  # still flying: no reason to stop
+    try:
+        out, err = _outlive(off, veh, timeout_s=60.0)
+        assert err.count('"tick"') == 6000 and out == ""  # > 64 kB: no pipe filled up
+    finally:
+        veh.kill()
+        veh.communicate()
