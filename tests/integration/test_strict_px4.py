@@ -324,7 +324,9 @@ def test_a_lockstep_step_is_the_next_odometry_sample_at_the_requested_rate(tmp_p
     assert a["cycles"] == b["cycles"] == 600
     # the prestream runs on the wall clock (lockstep starts at OFFBOARD): a loaded host's late
     # wake-up of a few periods is caught up with one sample, an interval under the stall filter
-    # (2.5x the median) that lowers the mean (98.3 Hz in one CI-like run); 3 % still tells the
-    # requested 100 Hz from the estimator's 200 Hz and Onboard's 30 Hz
-    assert b["odometry_rate"]["measured_hz"] == pytest.approx(100.0, rel=0.03)
+    # (2.5x the median) that lowers the mean (98.3 Hz in one CI-like run, 96.55 Hz beside a
+    # nice-19 stress-ng on both cores). The stack itself flies on down to 95 % of the rate it
+    # asked (below, it measures longer, then refuses: exit 7), so that is the lower bound; the
+    # upper one tells the requested 100 Hz from the estimator's 200 Hz
+    assert 95.0 <= b["odometry_rate"]["measured_hz"] <= 105.0, b["odometry_rate"]
     assert a["kpi"] == b["kpi"]
