@@ -17,7 +17,9 @@ WARM_UP := from flightstack.runtime.runner import warm_up; print('kernels compil
 # uv installs the environment (~30 s, where pip takes ~2 min), with pip as the fallback where
 # uv cannot be had (--native-tls: the system's certificates, as pip uses them;
 # --compile-bytecode: the .pyc files pip writes, without which every process start compiles
-# its imports anew, 1.3 s more); the chatter goes to .venv/install.log, and a failure prints
+# its imports anew, 1.3 s more; compileall does the same for our own packages, which an
+# editable install leaves in place: Python recompiles a file edited since, without writing);
+# the chatter goes to .venv/install.log, and a failure prints
 # its tail.
 FAILED = { tail -n 30 $(VENV)/install.log; echo "make: $(1) failed; full log: $(VENV)/install.log"; exit 1; }
 $(STAMP): pyproject.toml
@@ -33,6 +35,7 @@ $(STAMP): pyproject.toml
 	@{ $(BIN)/python -c "$(WARM_PX4)" & px4=$$!; $(BIN)/python -c "$(WARM_LAWS)" \
 	   && wait $$px4 && $(BIN)/python -c "$(WARM_UP)"; } >> $(VENV)/install.log 2>&1 \
 	  || $(call FAILED,compiling the kernels)
+	@$(BIN)/python -m compileall -q dynamics flightstack mavlink_bridge >> $(VENV)/install.log 2>&1
 	@touch $(STAMP)
 
 demo: $(STAMP)
@@ -53,13 +56,17 @@ docs: $(STAMP)
 	@$(BIN)/sphinx-build -q -E -W --keep-going -j auto -b html docs docs/_build/html \
 	  && echo "make docs: the guide is docs/_build/html/index.html"
 
-# Two passes: everything else on two workers, then the wall-clock flights alone (they must
-# not share the two cores with other work).  pytest's exit 5 ("no tests collected") fails.
+# Three passes: everything CPU-bound on two workers; then the wall-clock flights, two at a
+# time (each keeps a core mostly idle: ~0.4 of one in all); then, one at a time, the real-time
+# tests that flood a link or load every core (the browser).  pytest's exit 5 ("no tests
+# collected") fails: a marker that selects nothing is a broken suite.
+PYTEST_PASS = $(BIN)/python -m pytest -q $(2) -m "$(1)"; rc=$$?; \
+	  if [ $$rc -eq 5 ]; then echo "make test: no tests selected by -m \"$(1)\""; exit 1; fi; \
+	  [ $$rc -eq 0 ] || exit $$rc
 test: $(STAMP) $(CHROMIUM_STAMP) docs
-	@$(BIN)/python -m pytest -q -n 2 -m "not realtime"; rc=$$?; \
-	  if [ $$rc -eq 5 ]; then echo "make test: no tests were collected"; exit 1; fi; [ $$rc -eq 0 ] || exit $$rc
-	@$(BIN)/python -m pytest -q -m realtime; rc=$$?; \
-	  if [ $$rc -eq 5 ]; then echo "make test: no real-time tests were collected"; exit 1; fi; exit $$rc
+	@$(call PYTEST_PASS,not realtime,-n 2)
+	@$(call PYTEST_PASS,realtime and not alone,-n 2)
+	@$(call PYTEST_PASS,realtime and alone)
 
 lint: $(STAMP)
 	$(BIN)/ruff check dynamics flightstack mavlink_bridge tests bench

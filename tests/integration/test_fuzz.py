@@ -166,6 +166,7 @@ def _fuzz(to_stack: _Sender, to_vehicle: _Sender, counts: dict, stop: threading.
 
 
 @pytest.mark.realtime
+@pytest.mark.alone
 def test_hostile_frames_during_a_flight_are_counted_and_change_nothing(tmp_path):
     off, veh = fly(
         tmp_path,

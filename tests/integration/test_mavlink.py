@@ -194,6 +194,7 @@ def _foreign_and_garbage(n: int, rng: np.random.Generator) -> list[bytes]:
 
 
 @pytest.mark.realtime
+@pytest.mark.alone
 def test_random_datagrams_and_foreign_systems_do_not_disturb_the_flight(tmp_path):
     off, veh = fly(
         tmp_path, ["--task", "nt03", "--duration-s", "12"], ["--exit-when-landed"], "fuzz"

@@ -72,6 +72,7 @@ def nt03_csv(tmp_path_factory) -> Path:
 # the browser is heavy (software WebGL on every core): these tests run in the second pass, alone,
 # so that they do not starve the other tests' wall-clock loops
 @pytest.mark.realtime
+@pytest.mark.alone
 def test_replay_draws_the_vehicle_and_moves_it_with_the_network_off(nt03_csv, tmp_path):
     html = nt03_csv.with_suffix(".html")  # written by sim --replay
     text = html.read_text()
@@ -92,6 +93,7 @@ def test_replay_draws_the_vehicle_and_moves_it_with_the_network_off(nt03_csv, tm
 
 
 @pytest.mark.realtime
+@pytest.mark.alone
 def test_replay_marks_the_failed_rotor_from_its_failure_on(tmp_path):
     csv = tmp_path / "fail.csv"
     proc = subprocess.run(
@@ -177,6 +179,7 @@ def _listening(pid: int) -> list[tuple[str, int]]:
 
 
 @pytest.mark.realtime
+@pytest.mark.alone
 def test_live_view_serves_127_0_0_1_only_and_follows_the_flight(tmp_path, hr01_path):
     from flightstack.view.live import LiveView
 

@@ -130,11 +130,12 @@ def test_a_wrong_inertia_is_no_lost_rotor(hr01):
     (its isolation passes the 0.45 margin many times over: 11.6 measured). The force residual
     holds none of that rotor's force, so no rotor is judged lost; without the force test this
     run raised an alarm (bench/detector_false_alarms.py)."""
-    det, _ = _detect(hr01, RunConfig(controller="hc", task="nt01", inertia_scale=1.2))
+    cfg = RunConfig(controller="hc", task="nt01", inertia_scale=1.2)
+    det, res = _detect(hr01, cfg)
     assert det.detection is None, det.detection
     assert det.peak_isolation > 2.0, det.peak_isolation  # the case the force test decides
     off = dataclasses.replace(det.cfg, force_share=-1e9)  # the force test off: it would alarm
-    det2, _ = _detect(hr01, RunConfig(controller="hc", task="nt01", inertia_scale=1.2), config=off)
+    det2 = detect_in_flight(hr01, cfg, res, 5, off)  # the same flight, the same noise
     assert det2.detection is not None
 
 
