@@ -35,6 +35,7 @@ ALL_TABLES = [
 THESIS = Path(__file__).resolve().parents[2].parent / "shared" / "seed" / "000_7383903f7574a4be.txt"
 
 
+@pytest.mark.heavy(seconds=60)
 def test_quick_campaign_writes_every_table_figure_and_row(tmp_path):
     out = tmp_path / "report"
     proc = subprocess.run(

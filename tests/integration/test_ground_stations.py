@@ -122,6 +122,7 @@ def test_a_loss_counts_only_when_the_kernel_did_not_drop_it():
     _assert_no_loss_but_the_readers(line, before)
 
 
+@pytest.mark.heavy(seconds=44)
 def test_mavproxy_follows_a_flight_and_flies_the_vehicle(tmp_path):
     gcs_port = free_udp_port()
     drops = _udp_receive_drops()
@@ -404,6 +405,7 @@ def test_offboard_loss_holds_and_the_stack_says_why(tmp_path):
 MAVSDK_SESSION = Path(__file__).with_name("mavsdk_session.py")
 
 
+@pytest.mark.heavy(seconds=67)
 def test_mavsdk_connects_reads_telemetry_and_flies(tmp_path):
     """MAVSDK-Python's gRPC server listens on all interfaces, so the whole session (vehicle,
     mavsdk_server, client) runs in a network namespace of its own: nothing is reachable from

@@ -144,6 +144,7 @@ def _cli(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
     )  # fmt: skip
 
 
+@pytest.mark.heavy(seconds=36)
 def test_the_command_line_search_and_the_fourth_column_of_the_report(tmp_path):
     found = tmp_path / "identify"
     proc = _cli("identify", "--quick", "--out", str(found))

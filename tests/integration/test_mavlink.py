@@ -32,6 +32,7 @@ def _flight(tmp_path, name, extra_vehicle=(), extra_off=()):
     return off, veh
 
 
+@pytest.mark.heavy(seconds=24)
 def test_lockstep_nt03_takes_off_tracks_matches_in_process_and_repeats(tmp_path):
     off, veh = _flight(tmp_path, "a")
     result = off.stdout_json()

@@ -15,6 +15,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[2]
 LEFT_OUT = ("matplotlib", "tqdm", "dask", "distributed", "pyarrow", "optuna", "meshcat")
 
@@ -96,6 +98,7 @@ def test_the_flight_commands_need_no_extra_and_the_others_name_theirs(tmp_path):
         assert f"pip install 'hr01-flightstack[{extra}]'" in p.stderr, (cmd, p.stderr[-2000:])
 
 
+@pytest.mark.heavy(seconds=57)
 def test_a_wheel_installed_as_on_a_flight_computer_finds_its_files_and_flies(tmp_path):
     """``pip install`` of the wheel (no editable link to this checkout): the URDF comes from
     the package's data, and inspect, sim and a lockstep flight run from the installed copy,

@@ -115,6 +115,7 @@ def _rows(path: Path) -> dict[str, tuple]:
         db.close()
 
 
+@pytest.mark.heavy(seconds=40)
 def test_a_campaign_killed_half_way_resumes_to_the_same_store_and_report(tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
     runs = plan(quick=True, seeds=1, policies=("exact",))[0]

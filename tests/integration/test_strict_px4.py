@@ -133,14 +133,18 @@ def test_one_wrong_value_fails_the_line_that_names_it(
 
 
 def _stack_against(
-    vehicle_args: list[str], tmp_path: Path, rate_hz: int = 100, lockstep=True, task="takeoff"
+    vehicle_args: list[str], tmp_path: Path, rate_hz: int = 100, lockstep=True, task="takeoff",
+    heartbeat_s: float = 30.0,
 ):
     """The stack's exit code and stderr against a vehicle; a refused flight never lands, so the
-    vehicle is stopped once the stack has exited."""
+    vehicle is stopped once the stack has exited.  ``heartbeat_s``: the stack's wait for the
+    vehicle's first HEARTBEAT, long enough for a busy machine to start the vehicle (a wait that
+    is meant to end without one may be shorter: it ends the same way, sooner)."""
     lock = ["--lockstep"] if lockstep else []
     off, veh = fly(
         tmp_path,
-        ["--task", task, "--duration-s", "2", "--rate-hz", str(rate_hz), "--heartbeat-timeout-s", "30",
+        ["--task", task, "--duration-s", "2", "--rate-hz", str(rate_hz),
+         "--heartbeat-timeout-s", str(heartbeat_s),
          "--odometry-timeout-s", "5", "--spin-wait-ms", "2", "--prestream-s", "0.3"],
         [*lock, "--rate-hz", str(rate_hz), "--exit-when-landed", "--max-sim-s", "60", *vehicle_args],
         "stack",
@@ -163,6 +167,7 @@ def test_the_stack_refuses_a_task_that_starts_away_from_the_vehicle(params_file,
     assert "vehicle --start-m" in err
 
 
+@pytest.mark.heavy(seconds=25)
 def test_the_stack_refuses_with_px4_s_reasons_and_the_fix(params_file, tmp_path):
     # no RC and COM_RC_IN_MODE 3: "Arming denied" with PX4's words, and the parameter that lifts it
     bad = _changed(params_file, tmp_path / "rc.params", COM_RC_IN_MODE=3)
@@ -178,8 +183,8 @@ def test_the_stack_refuses_with_px4_s_reasons_and_the_fix(params_file, tmp_path)
     # the estimator's 200 Hz, measured on a real-time vehicle: one that a noisy host runs late
     # skips ticks (194.0 Hz seen on 2026-12-21), so 10 % under it, never near the 250 asked
     assert 180 <= float(got[1]) <= 205, err
-    # stock PX4: nothing on TELEM 2
-    rc, err = _stack_against(["--params", "px4-defaults"], tmp_path / "c")
+    # stock PX4: nothing on TELEM 2, however long the stack waits
+    rc, err = _stack_against(["--params", "px4-defaults"], tmp_path / "c", heartbeat_s=5.0)
     assert rc == 4 and "no HEARTBEAT" in err, err
     # no motion capture at all: PX4 has no local position, and the stack says what gives one
     rc, err = _stack_against(["--mocap", "none"], tmp_path / "d")
