@@ -17,7 +17,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import scipy.linalg
 from numpy.typing import NDArray
 
 from dynamics.model import UnderActuatedError, VehicleModel
@@ -26,6 +25,16 @@ Vec = NDArray[Any]  # float arrays; shapes are given in the docstrings
 
 RANK_TOL = 1e-9
 
+
+
+def null_space(A: Vec) -> Vec:
+    """An orthonormal basis of ker ``A`` (columns), by SVD: scipy.linalg.null_space's rule
+    (singular values above ``eps * max(shape) * s_max`` count) in numpy, which every process
+    has loaded, where scipy.linalg would cost each process start 0.2-0.3 s."""
+    A = np.atleast_2d(np.asarray(A, dtype=float))
+    _, s, vh = np.linalg.svd(A, full_matrices=True)
+    tol = (s.max() if s.size else 0.0) * np.finfo(float).eps * max(A.shape)
+    return vh[int(np.sum(s > tol)) :].T.conj()
 
 def force_matrix(vehicle: VehicleModel) -> Vec:
     """``F`` (3 x n): body force per unit rotor command [N/Hz^2]."""
@@ -70,7 +79,7 @@ def actuation_report(vehicle: VehicleModel) -> ActuationReport:
     """Ranks of F, M, [F; M] and M F_bar, and cond([F; M])."""
     F, M = force_matrix(vehicle), moment_matrix(vehicle)
     A = np.vstack([F, M])
-    Fbar = scipy.linalg.null_space(F)
+    Fbar = null_space(F)
     rank_mfb = _rank(M @ Fbar) if Fbar.size else 0
     s = np.linalg.svd(A, compute_uv=False)
     cond = float(s[0] / s[-1]) if s[-1] > 0 and A.shape[1] >= 6 else float("inf")
@@ -116,7 +125,7 @@ class Allocation:
         self.M = moment_matrix(vehicle)
         self.A = np.vstack([self.F, self.M])
         self.A_pinv = np.linalg.pinv(self.A)
-        self.F_bar = scipy.linalg.null_space(self.F)
+        self.F_bar = null_space(self.F)
         self.K = self.F_bar @ self.F_bar.T
         MK = self.M @ self.K
         self.M_K_pinv = self.K @ self.M.T @ np.linalg.inv(MK @ self.M.T)

@@ -28,10 +28,9 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import scipy.linalg
-import scipy.optimize
 from numpy.typing import NDArray
 
+from dynamics.allocation import null_space
 from dynamics.model import VehicleModel
 
 Vec = NDArray[Any]
@@ -94,6 +93,8 @@ def interior_command(F: Vec, M: Vec, u_max: Vec) -> tuple[float, Vec]:
     a_ub = np.hstack([-np.eye(m), np.ones((m, 1))])  # t - u_i <= 0
     a_eq = np.hstack([M, np.zeros((M.shape[0], 1))])
     bounds = [(0.0, float(x)) for x in u_max] + [(0.0, float(u_max.min()))]
+    import scipy.optimize  # here: its import costs a process start 0.3 s
+
     res = scipy.optimize.linprog(
         c, A_ub=a_ub, b_ub=np.zeros(m), A_eq=a_eq, b_eq=np.zeros(M.shape[0]), bounds=bounds,
         method="highs",
@@ -106,6 +107,8 @@ def interior_command(F: Vec, M: Vec, u_max: Vec) -> tuple[float, Vec]:
 def max_force_along(F: Vec, M: Vec, u_max: Vec, d: Vec) -> float:
     """The largest ``d·F u`` with ``M u = 0``, ``0 <= u <= u_max`` (SciPy's HiGHS): the
     polytope's support function, an independent check of :func:`max_static_force`."""
+    import scipy.optimize  # here: its import costs a process start 0.3 s
+
     res = scipy.optimize.linprog(
         -(d @ F), A_eq=M, b_eq=np.zeros(M.shape[0]), bounds=list(zip(np.zeros_like(u_max), u_max)),
         method="highs",
@@ -157,7 +160,7 @@ def analyse_loss(F: Vec, M: Vec, u_max: Vec, weight_n: float, lost: tuple[int, .
     Fk, Mk, uk = F[:, keep], M[:, keep], u_max[keep]
     A = np.vstack([Fk, Mk])
     rank_a = _rank(A)
-    left = scipy.linalg.null_space(A.T).T if rank_a < 6 else np.zeros((0, 6))
+    left = null_space(A.T).T if rank_a < 6 else np.zeros((0, 6))
     hover = max_static_force(Fk, Mk, uk)
     rank_m = _rank(Mk)
     t, u_in = interior_command(Fk, Mk, uk)

@@ -28,7 +28,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import scipy.linalg
 from numpy.typing import NDArray
 
 from dynamics.kernels import wind_steps
@@ -123,6 +122,8 @@ class Wind:
         self._packed: tuple[Vec, ...] | None = None
 
     def _stationary_sample(self, sys_: list) -> Vec:
+        import scipy.linalg  # here, with scipy.signal: paid only by turbulent flights
+
         A, B = sys_[0], sys_[1]
         Q = scipy.linalg.solve_discrete_lyapunov(A, (B @ B.T) * (math.pi / self.dt))
         return self.rng.multivariate_normal(np.zeros(A.shape[0]), Q)

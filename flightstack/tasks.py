@@ -148,20 +148,54 @@ class Ramp:
         return np.zeros((t.size, 3))
 
 
+# The degree-7 Hermite segment on u in [0, 1]: with b_k the coefficients of u^k, b_k = d_k h^k / k!
+# for k < 4 from the left end's derivatives d_k (h: the segment's length); the right end's
+# e_m h^m = sum_k b_k k! / (k - m)! for m < 4 gives the other four through this matrix's inverse
+# (rows m = 0..3, columns k = 4..7, the integers k! / (k - m)!).
+_SEPTIC_RIGHT = np.array([[math.perm(k, m) for k in range(4, 8)] for m in range(4)], dtype=float)
+_SEPTIC_LEFT = np.array([[math.perm(k, m) for k in range(4)] for m in range(4)], dtype=float)
+
+
 class Septic:
-    """Degree-7 segments joining given (p, v, a, j) at breakpoints: C^3 everywhere."""
+    """Degree-7 segments joining given (p, v, a, j) at breakpoints: C^3 everywhere.
+
+    The same curve as scipy's ``BPoly.from_derivatives`` with four derivatives at each end
+    (tested against it), evaluated in numpy: scipy.interpolate's import cost each process
+    start 0.3-0.4 s. Outside the breakpoints the end segments go on (extrapolation).
+    """
 
     def __init__(self, times_s: list[float], derivs: list[list[Vec]]) -> None:
-        from scipy.interpolate import BPoly  # imported here: ~0.3 s a process start otherwise
-
-        self._polys = [
-            BPoly.from_derivatives(times_s, [[d[k][axis] for k in range(4)] for d in derivs])
-            for axis in range(3)
+        t = np.asarray(times_s, dtype=float)
+        if t.ndim != 1 or len(t) < 2 or not np.all(np.diff(t) > 0.0):
+            raise ValueError(f"Septic: breakpoints must increase, got {times_s}")
+        if len(derivs) != len(t) or any(len(d) != 4 for d in derivs):
+            raise ValueError("Septic: four derivatives (p, v, a, j) at every breakpoint")
+        d = np.asarray(derivs, dtype=float)  # (breakpoint, derivative, axis)
+        h = np.diff(t)
+        fact = np.array([1.0, 1.0, 2.0, 6.0])
+        powers = h[:, None] ** np.arange(4)[None, :]  # (segment, k)
+        left = d[:-1] * (powers / fact)[:, :, None]  # b_0..b_3
+        right = d[1:] * powers[:, :, None]  # e_m h^m
+        rest = right - np.einsum("mk,skx->smx", _SEPTIC_LEFT, left)
+        upper = np.einsum("km,smx->skx", np.linalg.inv(_SEPTIC_RIGHT), rest)  # b_4..b_7
+        b = np.concatenate([left, upper], axis=1)  # (segment, k = 0..7, axis)
+        self._t, self._h = t, h
+        # the nu-th derivative's coefficients in u: d^nu/du^nu u^k = k!/(k - nu)! u^(k - nu)
+        self._coef = [
+            b[:, nu:] * np.array([math.perm(k, nu) for k in range(nu, 8)])[None, :, None]
+            for nu in range(8)
         ]
 
     def __call__(self, t: Vec, nu: int = 0) -> Vec:
         t = np.atleast_1d(np.asarray(t, float))
-        return np.column_stack([p(t, nu) for p in self._polys])
+        if nu >= 8:
+            return np.zeros((len(t), self._coef[0].shape[2]))
+        seg = np.clip(np.searchsorted(self._t, t, side="right") - 1, 0, len(self._h) - 1)
+        h = self._h[seg]
+        u = (t - self._t[seg]) / h
+        c = self._coef[nu][seg]  # (point, power, axis)
+        powers = u[:, None] ** np.arange(c.shape[1])[None, :]
+        return np.einsum("np,npx->nx", powers, c) / (h**nu)[:, None]
 
 
 def _state(p: ArrayLike, v: ArrayLike, rpy_deg: ArrayLike) -> State:

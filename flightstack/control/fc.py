@@ -13,7 +13,6 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-import scipy.linalg
 from numpy.typing import NDArray
 
 from dynamics.allocation import Allocation, BoundedAllocation, shared_allocation
@@ -36,6 +35,8 @@ def lqr_gain(mass_kg: float, J: Vec, gains: FCGains, T: Vec | None = None) -> Ve
     B = np.zeros((12, 6))
     B[3:6, 0:3] = np.eye(3) / mass_kg
     B[9:12, 3:6] = np.linalg.inv(J)
+    import scipy.linalg  # here: 0.2-0.3 s of every process start otherwise, FC or not
+
     Q, R = np.diag(gains.q_diag), np.diag(gains.r_diag)
     P = scipy.linalg.solve_continuous_are(A, B, Q, R)
     return np.linalg.solve(R, B.T @ P)

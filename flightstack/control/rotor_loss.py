@@ -44,10 +44,9 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import scipy.optimize
 from numpy.typing import NDArray
 
-from dynamics.allocation import force_matrix, moment_matrix
+from dynamics.allocation import force_matrix, moment_matrix, null_space
 from dynamics.frames import quat_to_rot, rot_to_quat
 from dynamics.rigid_body import STANDARD_GRAVITY_M_S2
 from dynamics.rotor_loss import analyse_loss
@@ -91,9 +90,7 @@ def wedge_middle(F: Vec, M: Vec, samples: int = 7200) -> Vec:
     """The body direction in the middle of the forces the rotors of ``F``, ``M`` give with no
     moment and every command positive: ker M is scanned around its unit circle (one
     direction when ker M is a line); the middle of the feasible arc's forces, normalised."""
-    import scipy.linalg
-
-    N = scipy.linalg.null_space(M)
+    N = null_space(M)
     if N.shape[1] == 1:
         u = N[:, 0] if N[:, 0].sum() > 0 else -N[:, 0]
         f = F @ u
@@ -228,6 +225,8 @@ class RotorLossController:
         spin = max(0.0, abs(float(s.w_B[2])) - g_.yaw_rate_free)
         w[5] *= min(1.0, g_.yaw_weight + g_.yaw_rate_weight * spin) / g_.yaw_weight
         target = np.concatenate([[thrust, 0.0, 0.0], tau_B]) * w
+        import scipy.optimize  # here: only a flight that lost a rotor pays for the import
+
         sol = scipy.optimize.lsq_linear(
             self._A0 * w[:, None], target, bounds=(0.0, self._u_max), method="bvls"
         )

@@ -12,7 +12,7 @@ from dynamics.frames import quat_from_euler_zyx
 from flightstack.control.base import ControllerError
 from flightstack.control.gains import PRESETS, gains_to_toml, load_gains
 from flightstack.kpi import attitude_error_rad, compute_kpis
-from flightstack.tasks import ReferenceSampler, TaskError, make_task, nt03, waypoints
+from flightstack.tasks import ReferenceSampler, Septic, TaskError, make_task, nt03, waypoints
 
 # --- gains -----------------------------------------------------------------------------------
 
@@ -71,6 +71,34 @@ def test_position_derivatives_match_finite_differences(name):
     for nu in range(4):
         fd = (task.position(t + h, nu) - task.position(t - h, nu)) / (2 * h)
         np.testing.assert_allclose(task.position(t, nu + 1), fd, atol=2e-5)
+
+
+def test_the_septic_is_scipy_s_hermite_curve_and_meets_its_ends():
+    """Cross-check against an independent implementation (scipy's BPoly.from_derivatives, in
+    the Bernstein basis) on uneven segments, every derivative, inside and past the ends; and
+    the identity: each breakpoint's four given derivatives are met."""
+    from scipy.interpolate import BPoly
+
+    rng = np.random.default_rng(3)
+    t = [0.0, 1.5, 4.0, 4.2, 9.0]
+    derivs = [[rng.normal(size=3) * s for s in (1.0, 1.0, 3.0, 10.0)] for _ in t]
+    curve = Septic(t, derivs)
+    ref = [
+        BPoly.from_derivatives(t, [[d[k][a] for k in range(4)] for d in derivs]) for a in range(3)
+    ]
+    tt = np.linspace(-0.5, 9.5, 1001)
+    for nu in range(8):
+        want = np.column_stack([p(tt, nu) for p in ref])
+        np.testing.assert_allclose(curve(tt, nu), want, rtol=0, atol=1e-11 * np.abs(want).max())
+    np.testing.assert_array_equal(curve(tt, 8), np.zeros((len(tt), 3)))
+    for i, ti in enumerate(t):  # the jerk of the 0.2-s segment: rounding grows as 1 / h^3
+        for k in range(4):
+            got = curve(np.array([ti]), k)[0]
+            np.testing.assert_allclose(got, derivs[i][k], rtol=1e-9, atol=1e-12)
+    with pytest.raises(ValueError, match="must increase"):
+        Septic([0.0, 0.0], derivs[:2])
+    with pytest.raises(ValueError, match="four derivatives"):
+        Septic([0.0, 1.0], [derivs[0], derivs[1][:3]])
 
 
 def test_nt03_is_c3_at_every_join_and_meets_the_circle():
