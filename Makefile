@@ -63,9 +63,12 @@ docs: $(STAMP)
 PYTEST_PASS = $(BIN)/python -m pytest -q $(2) -m "$(1)"; rc=$$?; \
 	  if [ $$rc -eq 5 ]; then echo "make test: no tests selected by -m \"$(1)\""; exit 1; fi; \
 	  [ $$rc -eq 0 ] || exit $$rc
+# --dist worksteal: a worker that runs out takes half of the other's queue (pytest-xdist's
+# default hands a quarter of the tests out at the start, and one worker ground through its
+# share of flights for minutes while the other idled: 690 s against 533 s).
 test: $(STAMP) $(CHROMIUM_STAMP) docs
-	@$(call PYTEST_PASS,not realtime,-n 2)
-	@$(call PYTEST_PASS,realtime and not alone,-n 2)
+	@$(call PYTEST_PASS,not realtime,-n 2 --dist worksteal)
+	@$(call PYTEST_PASS,realtime and not alone,-n 2 --dist worksteal)
 	@$(call PYTEST_PASS,realtime and alone)
 
 lint: $(STAMP)
