@@ -56,19 +56,21 @@ docs: $(STAMP)
 	@$(BIN)/sphinx-build -q -E -W --keep-going -j auto -b html docs docs/_build/html \
 	  && echo "make docs: the guide is docs/_build/html/index.html"
 
-# Three passes: everything CPU-bound on two workers; then the wall-clock flights, two at a
-# time (each keeps a core mostly idle: ~0.4 of one in all); then, one at a time, the real-time
-# tests that flood a link or load every core (the browser).  pytest's exit 5 ("no tests
-# collected") fails: a marker that selects nothing is a broken suite.
+# Three passes: everything that is not a wall-clock flight, on three workers (a lockstep flight
+# keeps each of its two processes waiting for the other half of the time, so three workers
+# fill two cores: 455 s where two took 533 s); then the wall-clock flights, three at a time
+# (each keeps the cores mostly idle, ~0.4 of one in all; the deadline flights ask for a
+# real-time class); then, one at a time, the real-time tests that flood a link or load every
+# core (the browser).  --dist worksteal: a worker that runs out takes half of another's queue
+# (the default hands a quarter of the tests out at the start, and one worker ground through
+# its share of flights for minutes while the other idled: 690 s against 533 s on two).
+# pytest's exit 5 ("no tests collected") fails: a marker that selects nothing is a broken suite.
 PYTEST_PASS = $(BIN)/python -m pytest -q $(2) -m "$(1)"; rc=$$?; \
 	  if [ $$rc -eq 5 ]; then echo "make test: no tests selected by -m \"$(1)\""; exit 1; fi; \
 	  [ $$rc -eq 0 ] || exit $$rc
-# --dist worksteal: a worker that runs out takes half of the other's queue (pytest-xdist's
-# default hands a quarter of the tests out at the start, and one worker ground through its
-# share of flights for minutes while the other idled: 690 s against 533 s).
 test: $(STAMP) $(CHROMIUM_STAMP) docs
-	@$(call PYTEST_PASS,not realtime,-n 2 --dist worksteal)
-	@$(call PYTEST_PASS,realtime and not alone,-n 2 --dist worksteal)
+	@$(call PYTEST_PASS,not realtime,-n 3 --dist worksteal)
+	@$(call PYTEST_PASS,realtime and not alone,-n 3 --dist worksteal)
 	@$(call PYTEST_PASS,realtime and alone)
 
 lint: $(STAMP)
