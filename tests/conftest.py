@@ -14,12 +14,39 @@ def _heavy_seconds(item: pytest.Item) -> float:
     return 0.0 if mark is None else float(mark.kwargs["seconds"])
 
 
-def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    """The heavy tests first, the longest first (a stable sort: the rest keep their order).
-    pytest-xdist hands the first items out to its workers in turn, so the long ones share out
-    over both workers at the start instead of one worker running a minute-long test at the
-    end while the other idles."""
-    items.sort(key=lambda item: -_heavy_seconds(item))
+def _workers(config: pytest.Config) -> int:
+    """How many pytest-xdist workers share the run (1 without xdist): a worker is told in its
+    ``workerinput``; the controller has the ``-n`` option."""
+    worker = getattr(config, "workerinput", None)
+    n = worker.get("workercount") if worker else getattr(config.option, "numprocesses", None)
+    return n if isinstance(n, int) and n > 1 else 1
+
+
+@pytest.hookimpl(trylast=True)  # after -m and -k have deselected: the blocks are of what runs
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """The heavy tests at the start of each worker's share, the rest in their order.
+
+    pytest-xdist's worksteal scheduling (the Makefile's) hands each of the k workers a
+    contiguous block of the tests at the start (``len // k`` of what is left, in turn) and
+    lets an idle worker take the second half of another's queue. So the heavy tests are
+    shared out over the k blocks, longest first to the lightest block, and each block begins
+    with its own: no worker runs them one after another, none is left with one at the end."""
+    heavy = sorted((it for it in items if _heavy_seconds(it) > 0), key=_heavy_seconds, reverse=True)
+    if not heavy:
+        return
+    rest = [it for it in items if _heavy_seconds(it) == 0]
+    k = min(_workers(config), len(heavy))
+    groups: list[list[pytest.Item]] = [[] for _ in range(k)]
+    for it in heavy:
+        min(groups, key=lambda g: sum(map(_heavy_seconds, g))).append(it)
+    ordered: list[pytest.Item] = []
+    left, todo = len(items), iter(rest)
+    for i, group in enumerate(groups):
+        size = left // (k - i)  # the block xdist will hand worker i
+        ordered += group + [next(todo) for _ in range(max(0, size - len(group)))]
+        left -= size
+    ordered += list(todo)
+    items[:] = ordered
 
 
 @pytest.fixture(scope="session")
