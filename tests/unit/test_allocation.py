@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dynamics.allocation import Allocation, actuation_report, u_to_speed_hz
+from dynamics.allocation import Allocation, actuation_report, null_space, u_to_speed_hz
 from dynamics.vehicle import load_vehicle
 from tests.helpers import multirotor_urdf, write
 
@@ -108,3 +108,19 @@ def test_an_allocation_of_another_vehicle_is_refused(hr01, tmp_path):
     assert shared_allocation(hr01, alloc) is alloc
     with pytest.raises(ValueError, match="built for"):
         shared_allocation(other, alloc)
+
+
+def test_the_null_space_is_scipy_s_and_a_kernel():
+    """Cross-check against scipy.linalg.null_space (the same rule; its basis may differ by a
+    rotation where the kernel has more than one dimension, so the projectors are compared),
+    and the identities: A N = 0, N^T N = I, dim = columns - rank."""
+    import scipy.linalg
+
+    rng = np.random.default_rng(7)
+    rank2 = rng.normal(size=(4, 2)) @ rng.normal(size=(2, 6))
+    for a in (rng.normal(size=(3, 6)), rank2, np.eye(4), np.zeros((2, 3))):
+        n, ref = null_space(a), scipy.linalg.null_space(a)
+        assert n.shape == ref.shape
+        np.testing.assert_allclose(n @ n.T, ref @ ref.T, atol=1e-12)
+        np.testing.assert_allclose(a @ n, 0.0, atol=1e-12)
+        np.testing.assert_allclose(n.T @ n, np.eye(n.shape[1]), atol=1e-12)
