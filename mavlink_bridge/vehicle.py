@@ -368,6 +368,7 @@ class SimulatedVehicle:
             "rotor_failures": [],  # injected (MAV_CMD_INJECT_FAILURE): when, what
             "motors_removed": [],  # from the allocation (CA_FAILURE_MODE 1): when, which
             "clock_resyncs": 0,  # stalls longer than the catch-up limit: vehicle time skipped
+            "slowed_ticks": 0,  # lockstep, before OFFBOARD: late ticks that slowed vehicle time
             "clock_skipped_s": 0.0,
             "rejected_commands": 0,  # HIL_ACTUATOR_CONTROLS refused (non-finite, range, time)
             "rejected_command_long": 0,  # commands denied for their parameters or state
@@ -1251,6 +1252,13 @@ class SimulatedVehicle:
                 next_tick = min(next_tick, now)
             if not lock and not ticked and now >= next_tick:
                 late = now - next_tick
+                if self.cfg.lockstep and late >= period:
+                    # A lockstep vehicle's clock never jumps, before OFFBOARD either: PX4 SITL's
+                    # time advances only with its simulator's samples, so a host that is slow
+                    # slows the vehicle's time (its real-time factor), and the ODOMETRY the stack
+                    # measures its rate on keeps its period (a period missed: one, resynced)
+                    self.stats["slowed_ticks"] += 1
+                    next_tick, late = now, 0.0
                 if late > MAX_CATCH_UP_S:  # suspended: resynchronise (time skipped)
                     self.stats["clock_resyncs"] += 1
                     self.stats["clock_skipped_s"] = round(self.stats["clock_skipped_s"] + late, 4)

@@ -448,3 +448,50 @@ def _is_root() -> bool:
     import os
 
     return os.geteuid() == 0
+
+
+def _odometry_times_across_a_stall(gcs: _Client, veh: Proc, stall_s: float) -> list[int]:
+    """ODOMETRY's timestamps at 100 Hz for half a second, the vehicle stopped (SIGSTOP) for
+    ``stall_s``, then half a second more."""
+    ack = gcs.command(mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, 331, 10_000)
+    assert ack is not None and ack.result == mavlink2.MAV_RESULT_ACCEPTED
+    times: list[int] = []
+
+    def collect(seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            m = gcs.wait("ODOMETRY", 0.2)
+            if m is not None:
+                times.append(m.time_usec)
+
+    gcs.drain()
+    collect(0.5)
+    veh.popen.send_signal(19)  # SIGSTOP: the host does not run the vehicle
+    time.sleep(stall_s)
+    veh.popen.send_signal(18)  # SIGCONT
+    collect(0.5)
+    return times
+
+
+def test_a_lockstep_vehicle_slows_its_clock_for_a_slow_host_and_never_jumps_it(tmp_path):
+    """Before OFFBOARD a lockstep vehicle runs on the wall clock, but, as PX4 SITL's clock
+    follows its simulator, a host that does not run it on time slows its time: ODOMETRY keeps
+    its period whatever the load, so the stack's rate check measures the configuration and not
+    the host (a campaign's lockstep flight was once refused at 100 Hz on a busy machine).  A
+    real-time vehicle keeps the wall clock's pace instead: the same stall is a jump."""
+    period_us = 10_000
+    stall_s = 0.3  # under MAX_CATCH_UP_S: a real-time vehicle catches it up in one tick
+    for lockstep in (True, False):
+        gcs = _Client(255, 190)
+        veh = gcs.vehicle("--rate-hz", "100", *(("--lockstep",) if lockstep else ()))
+        try:
+            times = _odometry_times_across_a_stall(gcs, veh, stall_s)
+        finally:
+            veh.kill()
+            gcs.ep.close()
+        steps = [b - a for a, b in zip(times, times[1:])]
+        assert len(steps) > 40, times
+        if lockstep:
+            assert set(steps) == {period_us}, sorted(set(steps))
+        else:
+            assert max(steps) >= 0.8 * stall_s * 1e6, max(steps)
