@@ -66,7 +66,14 @@ from mavlink_bridge.px4 import telemetry as tm
 from mavlink_bridge.px4.airframe import airframe_values, mav_type
 from mavlink_bridge.px4.commander import COMMANDER_COMMANDS, Commander
 from mavlink_bridge.px4.control_chain import ControlChain, OffboardSetpoint
-from mavlink_bridge.px4.estimator import Estimate, Estimator, EstimatorParams, Imu, ImuNoise
+from mavlink_bridge.px4.estimator import (
+    Estimate,
+    Estimator,
+    EstimatorParams,
+    Imu,
+    ImuNoise,
+    ekf2_update_hz,
+)
 from mavlink_bridge.px4.inner_loop import hover_thrust, tuned_gains
 from mavlink_bridge.px4.mc_pos_control import Setpoint, yaw_of
 from mavlink_bridge.px4.modes import FlightMode
@@ -392,7 +399,8 @@ class SimulatedVehicle:
         }
         self._miss_run = 0
         self._last_command_usec = 0
-        self._topic_k = -1  # the estimator's last publication (IMU_INTEG_RATE periods)
+        self._topic_k = -1  # the estimator's last publication (EKF2 update periods)
+        self._ekf2_hz_now = self._ekf2_hz()
         self._max_step_ticks = max(1, int(round(config.rate_hz)))
         self._ticked_usec = -1  # the sample whose answer made the last lockstep tick
         self._last_odometry_usec = 0
@@ -458,6 +466,10 @@ class SimulatedVehicle:
     def _param_changed(self, name: str, value: float) -> None:
         if name.startswith("EKF2_") and self.estimator is not None:
             self.estimator.set_params(EstimatorParams.from_table(self.params))
+        if name in ("IMU_INTEG_RATE", "EKF2_PREDICT_US"):  # EKF2's rate, and ODOMETRY's ceiling
+            self._ekf2_hz_now = self._ekf2_hz()
+            for link in self.links:
+                link.streams.topic_hz = min(self.cfg.rate_hz, self._ekf2_hz_now)
         refused = self.chain.param_changed(name)
         if refused is not None:
             self.event("param_refused", param=name, reason=refused)
@@ -885,15 +897,21 @@ class SimulatedVehicle:
             baud = ep.spec.baud
         return px4_streams.StreamSet(
             int(self.params[f"MAV_{inst}_MODE"]),
-            topic_hz=min(self.cfg.rate_hz, self.params["IMU_INTEG_RATE"]),
+            topic_hz=min(self.cfg.rate_hz, self._ekf2_hz()),
             datarate_b_s=px4_streams.default_datarate(baud, self.params[f"MAV_{inst}_RATE"]),
             minimal=self.cfg.telemetry == "minimal",
         )
 
+    def _ekf2_hz(self) -> float:
+        """The rate EKF2 updates and publishes vehicle_odometry: IMU_INTEG_RATE's samples
+        summed per EKF2_PREDICT_US (:func:`~.px4.estimator.ekf2_update_hz`)."""
+        predict = self.params["EKF2_PREDICT_US"] if "EKF2_PREDICT_US" in self.params else 10_000
+        return ekf2_update_hz(self.params["IMU_INTEG_RATE"], predict)
+
     def _estimator_published(self) -> bool:
-        """Whether the estimator published a sample since the last pass: once per IMU
-        integration period (IMU_INTEG_RATE), on the vehicle's ticks."""
-        k = math.floor(self.sim.t_s * self.params["IMU_INTEG_RATE"] + 1e-6)
+        """Whether the estimator published a sample since the last pass: once per EKF2 update
+        (:meth:`_ekf2_hz`), on the vehicle's ticks."""
+        k = math.floor(self.sim.t_s * self._ekf2_hz_now + 1e-6)
         new = k > self._topic_k
         self._topic_k = max(self._topic_k, k)
         return new

@@ -36,8 +36,9 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "--rate-hz",
         type=RATE_HZ,
         default=PX4_PARAMS_RATE_HZ,
-        help="the fastest control rate the file is for: IMU_INTEG_RATE (the estimator's "
-        "publication rate, which caps ODOMETRY) is the smallest of PX4's rates at least this",
+        help="the fastest control rate the file is for: IMU_INTEG_RATE is the smallest of "
+        "PX4's rates at least this, and EKF2_PREDICT_US makes EKF2 update (and so ODOMETRY go "
+        "out) at least this often",
     )
     p.add_argument(
         "--mocap-latency-ms",

@@ -645,10 +645,12 @@ class OffboardSession:
         }
         if got < MIN_RATE_SHARE * want:
             raise OffboardError(
-                f"ODOMETRY arrives at {got:.1f} Hz, the control rate is {want:g} Hz: PX4 sends a "
-                "stream no faster than its estimator publishes (IMU_INTEG_RATE must be at least "
-                f"{want:g}) and slows every stream when the link's data rate is exceeded (MAV_1_RATE: "
-                "92160 B/s for a 921600-baud TELEM2); `flightstack preflight` shows which",
+                f"ODOMETRY arrives at {got:.1f} Hz, the control rate is {want:g} Hz: PX4 sends "
+                "it no faster than EKF2 updates (IMU_INTEG_RATE's samples summed per "
+                "EKF2_PREDICT_US, in whole samples: 125 Hz at 250 and 10000; `flightstack "
+                "px4-params` writes a pair for the rate) and slows every stream when the link's "
+                "data rate is exceeded (MAV_1_RATE: 92160 B/s for a 921600-baud TELEM2); "
+                "`flightstack preflight` shows which",
                 EXIT_RATE,
             )
 

@@ -63,6 +63,36 @@ EV_CTRL_HPOS, EV_CTRL_VPOS, EV_CTRL_VEL, EV_CTRL_YAW = 1, 2, 4, 8
 SENSOR_INTERVAL_MAX_MS = 10.0  # EKF2's least horizon (its sensor_interval_max_ms)
 
 
+# EKF2_PREDICT_US as ImuDownSampler::reset constrains it (imu_down_sampler.cpp, v1.14)
+PREDICT_US_MIN, PREDICT_US_MAX = 1_000, 100_000
+
+
+def _roundf(x: float) -> int:
+    """C's roundf for the positive ratios here: halves away from zero."""
+    return int(math.floor(x + 0.5))
+
+
+def ekf2_samples_per_update(imu_integ_rate_hz: float, predict_us: float) -> int:
+    """How many ``vehicle_imu`` samples (one per 1/IMU_INTEG_RATE) EKF2 sums into one filter
+    update: v1.14's ``ImuDownSampler::reset`` (src/modules/ekf2/EKF/imu_down_sampler.cpp),
+    ``_required_samples = max((int)roundf(target_dt_s / _delta_ang_dt_avg), 1)`` in float32,
+    the target EKF2_PREDICT_US constrained to 1-100 ms and the average interval that of a
+    steady IMU.  At IMU_INTEG_RATE 250 the default 10 ms is 2.4999998 samples: 2, so 125 Hz."""
+    f = np.float32
+    target_dt_s = f(min(max(int(predict_us), PREDICT_US_MIN), PREDICT_US_MAX)) * f(1e-6)
+    dt_avg = f(1.0) / f(imu_integ_rate_hz)
+    return max(_roundf(float(f(target_dt_s / dt_avg))), 1)
+
+
+def ekf2_update_hz(imu_integ_rate_hz: float, predict_us: float) -> float:
+    """The rate EKF2 updates, and so publishes ``vehicle_odometry`` (``EKF2::Run``: after each
+    ``_ekf.update()`` that ran a filter step, ``PublishOdometry``), for a steady IMU: the
+    fastest PX4 can send ODOMETRY, whatever SET_MESSAGE_INTERVAL asked.  ``ImuDownSampler::
+    update`` returns a sample once the required count is summed (its other condition, the
+    summed time past ``_target_dt_s``, is reached at the same sample for a steady IMU)."""
+    return imu_integ_rate_hz / ekf2_samples_per_update(imu_integ_rate_hz, predict_us)
+
+
 @dataclass(frozen=True)
 class ImuNoise:
     """White noise densities of the Pixhawk 4's IMU (ICM-20689, typical datasheet values)."""

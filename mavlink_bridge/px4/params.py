@@ -253,7 +253,7 @@ def vehicle_params(
 
 # the control rate a `px4-params` file is made for by default (100 and 250 Hz stacks fly on it)
 PX4_PARAMS_RATE_HZ = 250.0
-# The integration rates PX4 offers (imu_parameters.c: 100, 200, 250, 400 Hz)
+# The integration rates PX4 offers (imu_parameters.c: the values 100, 200, 250, 400 Hz)
 IMU_INTEG_RATES = (100, 200, 250, 400)
 TELEM2 = 102  # MAV_x_CONFIG: serial port TELEM 2 (Tools/serial/generate_config.py)
 TELEM1 = 101
@@ -261,12 +261,29 @@ PWM_MOTOR_1 = 101  # an output function: Motor 1 (output_functions.yaml), Motor 
 
 
 def imu_integ_rate_for(rate_hz: float) -> int:
-    """The smallest IMU_INTEG_RATE that publishes a new estimate at least every control
-    period (ODOMETRY cannot come faster than the estimator publishes)."""
+    """The smallest IMU_INTEG_RATE that publishes a new IMU sample at least every control
+    period (EKF2 cannot update, nor ODOMETRY go out, faster than its IMU samples come)."""
     for r in IMU_INTEG_RATES:
         if r >= rate_hz - 1e-9:
             return r
     return IMU_INTEG_RATES[-1]
+
+
+EKF2_PREDICT_US_DEFAULT = 10_000  # ekf2_params.c: EKF2's filter period, 100 Hz (1000-20000)
+
+
+def ekf2_predict_us_for(rate_hz: float) -> int:
+    """The EKF2_PREDICT_US with which EKF2 updates at least at ``rate_hz`` on
+    :func:`imu_integ_rate_for`'s IMU: PX4's 10 ms where 100 Hz is enough, else one IMU
+    interval (EKF2 then runs on every IMU sample: 4 ms, 250 Hz, for a 250 Hz stack).  PX4's
+    rounding (:func:`~.estimator.ekf2_samples_per_update`) makes 10 ms at IMU_INTEG_RATE 250
+    an update every 2 samples, 125 Hz: below a 250 Hz stack, and not 100 Hz either."""
+    from mavlink_bridge.px4.estimator import ekf2_update_hz
+
+    imu = imu_integ_rate_for(rate_hz)
+    if ekf2_update_hz(imu, EKF2_PREDICT_US_DEFAULT) >= rate_hz - 1e-9:
+        return EKF2_PREDICT_US_DEFAULT
+    return int(round(1e6 / imu))
 
 
 MOCAP_LATENCY_MS = 10.0  # the lab's motion capture (and the simulated one's default)
@@ -303,7 +320,10 @@ def lab_params(
               allowed=(9600, 19200, 38400, 57600, 115200, 230400, 460800, 500000, 921600, 1500000),
               doc="TELEM 2 runs at the companion's 921600 baud"),
         Param("IMU_INTEG_RATE", imu_integ_rate_for(rate_hz), INT32, True, allowed=IMU_INTEG_RATES,
-              doc="the estimator publishes (and ODOMETRY can go out) at least at the control rate"),
+              doc="IMU samples come at least at the control rate (EKF2 sums them per update)"),
+        Param("EKF2_PREDICT_US", ekf2_predict_us_for(rate_hz), INT32, True, 1_000, 20_000,
+              doc="EKF2 updates, and ODOMETRY can go out, at least at the control rate "
+                  "(v1.14 rounds it to whole IMU samples: 10000 at 250 Hz gives 125 Hz)"),
         # EKF2 on motion capture, no GPS (PX4's user guide, "Using Vision or Motion Capture")
         Param("EKF2_EV_CTRL", 11, INT32, True, 0, 15,
               doc="fuse vision horizontal (1) and vertical (2) position and yaw (8); the stack "
@@ -359,6 +379,7 @@ PX4_V1_14_DEFAULTS: dict[str, float] = {
     "MAV_1_RATE": 0,
     "SER_TEL2_BAUD": 921600,
     "IMU_INTEG_RATE": 200,
+    "EKF2_PREDICT_US": EKF2_PREDICT_US_DEFAULT,
     "EKF2_EV_CTRL": 0,
     "EKF2_HGT_REF": 1,
     "EKF2_GPS_CTRL": 7,

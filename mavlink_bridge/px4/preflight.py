@@ -11,7 +11,14 @@ import math
 from dataclasses import dataclass
 
 from mavlink_bridge.px4 import streams as px4_streams
-from mavlink_bridge.px4.params import PWM_MOTOR_1, TELEM2, imu_integ_rate_for
+from mavlink_bridge.px4.estimator import ekf2_samples_per_update, ekf2_update_hz
+from mavlink_bridge.px4.params import (
+    EKF2_PREDICT_US_DEFAULT,
+    PWM_MOTOR_1,
+    TELEM2,
+    ekf2_predict_us_for,
+    imu_integ_rate_for,
+)
 
 GEOMETRY_REL = 1e-4  # float32 on the wire, 6 significant digits in a QGroundControl file
 # the largest horizontal position uncertainty (ODOMETRY's pose covariance, PX4's eph) the stack
@@ -147,11 +154,23 @@ def checklist(
             f"the line runs at {baud}",
         )
     imu = values.get("IMU_INTEG_RATE", 200.0)
-    param_check("IMU_INTEG_RATE", "estimator rate", lambda v: v >= rate_hz - 1e-9,
-                str(imu_integ_rate_for(rate_hz)),
-                f"ODOMETRY comes no faster; the control rate is {rate_hz:g} Hz")  # fmt: skip
+    predict = values.get("EKF2_PREDICT_US", EKF2_PREDICT_US_DEFAULT)
+    ekf_hz = ekf2_update_hz(imu, predict)
+    if "IMU_INTEG_RATE" not in values:
+        out.append(Check("estimator rate", False, "IMU_INTEG_RATE is not reported",
+                         f"IMU_INTEG_RATE = {imu_integ_rate_for(rate_hz)}"))  # fmt: skip
+    else:
+        n = ekf2_samples_per_update(imu, predict)
+        out.append(Check(
+            "estimator rate", ekf_hz >= rate_hz - 1e-9,
+            f"EKF2 updates at {ekf_hz:g} Hz: IMU_INTEG_RATE = {imu:g}, EKF2_PREDICT_US = "
+            f"{predict:g} ({n} IMU sample{'s' if n > 1 else ''} per update); ODOMETRY comes no "
+            f"faster, the control rate is {rate_hz:g} Hz",
+            f"IMU_INTEG_RATE = {imu_integ_rate_for(rate_hz)}, "
+            f"EKF2_PREDICT_US = {ekf2_predict_us_for(rate_hz)}",
+        ))  # fmt: skip
     budget = link_budget_b_s(values, baud)
-    need = demand_b_s(rate_hz, min(imu, rate_hz))
+    need = demand_b_s(rate_hz, min(ekf_hz, rate_hz))
     if budget is None:
         out.append(Check("link budget", None, "MAV_1_RATE not reported"))
     else:
@@ -168,7 +187,7 @@ def checklist(
         out.append(Check(
             "ODOMETRY rate", odometry_hz >= 0.95 * rate_hz,
             f"{odometry_hz:.1f} Hz measured on this link, {rate_hz:g} Hz asked",
-            "IMU_INTEG_RATE and MAV_1_RATE above",
+            "IMU_INTEG_RATE and EKF2_PREDICT_US (estimator rate), MAV_1_RATE (link budget) above",
         ))  # fmt: skip
     n = int(values.get("CA_ROTOR_COUNT", 0))
     funcs = [f"PWM_MAIN_FUNC{i}" for i in range(1, n + 1)]

@@ -19,8 +19,9 @@ When it is sent (``MavlinkStream::update``, ``mavlink_stream.cpp``): a stream is
 every pass of the link's loop and sent when its interval, divided by the link's rate multiplier,
 has passed (less a slack of 0.3 main-loop delays); its last-sent time then advances by one
 interval, keeping its grid, unless it was more than half an interval late.  ODOMETRY is sent
-only when the estimator has published a new sample (``vehicle_odometry``, once per IMU
-integration period, IMU_INTEG_RATE), so it cannot come faster than that rate.
+only when the estimator has published a new sample (``vehicle_odometry``, once per EKF2
+update: :func:`~.estimator.ekf2_update_hz`, IMU_INTEG_RATE's samples summed per EKF2_PREDICT_US,
+100 Hz by default), so it cannot come faster than that rate, whatever a client asks.
 
 The data rate (``Mavlink::update_rate_mult``): a link has a budget in bytes per second
 (MAV_x_RATE; 0 means half the UART's, baud / 20); when the streams' sizes times their rates exceed
@@ -99,7 +100,7 @@ def default_datarate(baud: int | None, mav_rate_b_s: float) -> float | None:
 class StreamSet:
     """The streams of one link: interval per message id, rate multiplier, due times.
 
-    ``topic_hz``: the estimator's publication rate (IMU_INTEG_RATE), the fastest ODOMETRY.
+    ``topic_hz``: the estimator's publication rate (EKF2's update rate), the fastest ODOMETRY.
     ``datarate_b_s``: the link's budget (:func:`default_datarate`), None for none.
     ``minimal``: only ODOMETRY until a client asks for more (a test aid, not a PX4 mode).
     """

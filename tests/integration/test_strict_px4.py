@@ -114,6 +114,7 @@ def test_preflight_accepts_the_generated_file_and_lists_every_fix_for_stock_valu
         ("COM_OBL_RC_ACT", 3, "offboard loss action", [], 100),
         ("MAV_1_MODE", 0, "companion streams", [], 100),
         ("IMU_INTEG_RATE", 200, "estimator rate", ["--rate-hz", "250"], 250),
+        ("EKF2_PREDICT_US", 10_000, "estimator rate", ["--rate-hz", "250"], 250),
         ("MAV_1_RATE", 0, "link budget", ["--rate-hz", "250", "--baud", "921600"], 250),
         ("PWM_MAIN_FUNC3", 0, "motor outputs", [], 100),
         ("SER_TEL2_BAUD", 57600, "link", ["--baud", "921600"], 100),
@@ -174,15 +175,15 @@ def test_the_stack_refuses_with_px4_s_reasons_and_the_fix(params_file, tmp_path)
     rc, err = _stack_against(["--params", str(bad)], tmp_path / "a")
     assert rc == 5, err
     assert "Preflight Fail: No manual control input" in err and "COM_RC_IN_MODE to 4" in err
-    # a 250 Hz stack on PX4's 200 Hz estimator: refused before arming, naming IMU_INTEG_RATE
-    bad = _changed(params_file, tmp_path / "imu.params", IMU_INTEG_RATE=200)
-    rc, err = _stack_against(["--params", str(bad)], tmp_path / "b", rate_hz=250, lockstep=False)
+    # a 250 Hz stack on EKF2's default 10 ms at IMU_INTEG_RATE 250: EKF2 updates every 2 IMU
+    # samples (v1.14's rounding), 125 Hz; refused before arming, naming both parameters.  In
+    # lockstep the vehicle's clock keeps its period on a busy host: the rate is exact
+    bad = _changed(params_file, tmp_path / "imu.params", EKF2_PREDICT_US=10_000)
+    rc, err = _stack_against(["--params", str(bad)], tmp_path / "b", rate_hz=250)
     assert rc == 7, err
     got = re.search(r"ODOMETRY arrives at (\d+\.\d) Hz", err)
-    assert got and "IMU_INTEG_RATE" in err, err
-    # the estimator's 200 Hz, measured on a real-time vehicle: one that a noisy host runs late
-    # skips ticks (194.0 Hz seen on 2026-12-21), so 10 % under it, never near the 250 asked
-    assert 180 <= float(got[1]) <= 205, err
+    assert got and "IMU_INTEG_RATE" in err and "EKF2_PREDICT_US" in err, err
+    assert float(got[1]) == pytest.approx(125.0, abs=0.5), err
     # stock PX4: nothing on TELEM 2, however long the stack waits
     rc, err = _stack_against(["--params", "px4-defaults"], tmp_path / "c", heartbeat_s=5.0)
     assert rc == 4 and "no HEARTBEAT" in err, err

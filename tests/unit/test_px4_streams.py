@@ -3,10 +3,13 @@ rate as ODOMETRY's ceiling, and the data-rate budget (mavlink_main.cpp, mavlink_
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as m2
 
 from mavlink_bridge.px4 import streams as st
+from mavlink_bridge.px4.estimator import ekf2_update_hz
+from mavlink_bridge.px4.params import IMU_INTEG_RATES, ekf2_predict_us_for, imu_integ_rate_for
 
 ATT, SYS, HOME = (
     m2.MAVLINK_MSG_ID_ATTITUDE,
@@ -106,3 +109,66 @@ def test_the_measured_rate_is_a_mean_without_the_host_s_stalls():
     stalled = steady[:100] + [x + 80_000 for x in steady[100:]]  # one 90-ms gap: a stall
     assert st.measured_rate_hz(stalled) == pytest.approx(100, rel=1e-9)
     assert st.measured_rate_hz(steady[:4]) is None
+
+
+class _DownSampler:
+    """v1.14's ``ImuDownSampler`` (src/modules/ekf2/EKF/imu_down_sampler.cpp) sample by sample,
+    written apart from the closed form under test: a running average of the IMU's interval
+    (0.9 old + 0.1 new, from 5 ms), the required count and the minimum summed time set again
+    after each output, in float32."""
+
+    def __init__(self, predict_us: int) -> None:
+        self.f = np.float32
+        self.predict_us = predict_us
+        self.dt_avg = self.f(0.005)
+        self.reset()
+
+    def reset(self) -> None:
+        f = self.f
+        target = f(min(max(self.predict_us, 1000), 100_000)) * f(1e-6)
+        self.required = max(int(np.floor(f(target / self.dt_avg) + f(0.5))), 1)
+        self.target_dt = f(self.required) * self.dt_avg
+        self.min_dt = max(self.dt_avg * f(self.required - 1), self.dt_avg * f(0.5))
+        self.n, self.summed = 0, self.f(0.0)
+
+    def update(self, dt: float) -> bool:
+        f = self.f
+        self.dt_avg = f(0.9) * self.dt_avg + f(0.1) * f(dt)
+        self.summed = self.summed + f(dt)
+        self.n += 1
+        if (self.n >= self.required and self.summed > self.min_dt) or self.summed > self.target_dt:
+            self.reset()
+            return True
+        return False
+
+
+@pytest.mark.parametrize(
+    ("imu_hz", "predict_us", "ekf_hz"),
+    [
+        (200, 10_000, 100.0),  # PX4's defaults
+        (400, 10_000, 100.0),
+        (100, 10_000, 100.0),
+        # 2.4999998 samples rounded to 2: v1.14 SITL gave ODOMETRY at 123 Hz when 250 was
+        # asked with the file's IMU_INTEG_RATE 250 and no EKF2_PREDICT_US (issue 35)
+        (250, 10_000, 125.0),
+        (250, 4_000, 250.0),  # what `px4-params` writes for a 250 Hz stack
+        (200, 5_000, 200.0),
+        (400, 2_500, 400.0),
+        (250, 500, 250.0),  # below PX4's 1 ms: constrained, then at least one sample
+    ],
+)
+def test_ekf2_updates_on_whole_imu_samples_as_v1_14_s_down_sampler(imu_hz, predict_us, ekf_hz):
+    assert ekf2_update_hz(imu_hz, predict_us) == ekf_hz
+    d = _DownSampler(predict_us)
+    outputs = sum(d.update(1.0 / imu_hz) for _ in range(10 * imu_hz))  # 10 s of steady IMU
+    # the first updates follow the running average from its 5 ms start: one or two off
+    assert abs(outputs - 10 * ekf_hz) <= 2, outputs
+
+
+@pytest.mark.parametrize("rate_hz", [30, 50, 100, 120, 150, 200, 250, 300, 400])
+def test_px4_params_pairs_the_imu_and_ekf2_rates_to_reach_the_control_rate(rate_hz):
+    imu, predict = imu_integ_rate_for(rate_hz), ekf2_predict_us_for(rate_hz)
+    assert imu in IMU_INTEG_RATES and 1_000 <= predict <= 20_000  # ekf2_params.c's range
+    assert ekf2_update_hz(imu, predict) >= min(rate_hz, max(IMU_INTEG_RATES))
+    # EKF2 left at PX4's 100 Hz where that is enough (a Pixhawk's CPU is not spent for nothing)
+    assert (predict == 10_000) == (rate_hz <= 100)
