@@ -245,6 +245,12 @@ class OffboardSession:
 
             self.loss = LossMonitor(self.vehicle, motors_path=self.attitude_path is None)
         self._loss_said = False
+        # fly-on: the cascade for each rotor's loss, built now (its modules, scipy's solvers
+        # and the allocation over the other rotors: ~0.8 CPU-s in a fresh process), not at the
+        # loss, where a busy host would leave PX4 without a setpoint for COM_OF_LOSS_T
+        self._cascades: dict[int, Any] = {}
+        if cfg.rotor_loss == "fly-on":
+            self._cascades = self._build_cascades()
         self._flyer: Any = None  # fly-on: the cascade, and its LandingPlan
         self._plan: Any = None
         self.fly_on: dict[str, Any] | None = None
@@ -914,18 +920,32 @@ class OffboardSession:
                 budget.record(woke, c0, c1, c2, c3, c4)
                 c0 = c4
 
+    def _build_cascades(self) -> dict[int, Any]:
+        """The fly-on cascade for the loss of each rotor (or why the others cannot hover)."""
+        from flightstack.control.rotor_loss import RotorLossController
+
+        out: dict[int, Any] = {}
+        for rotor in range(self.vehicle.n_rotors):
+            try:
+                out[rotor] = RotorLossController(self.vehicle, (rotor,), 1.0 / self.cfg.rate_hz)
+            except ValueError as exc:
+                out[rotor] = exc
+        return out
+
     def _take_over(self, t_s: float, state: Any) -> None:
         """Fly on without the rotor found lost: the cascade and its landing (or, when the
         others cannot hover, say so and fly on as before)."""
-        from flightstack.control.rotor_loss import LandingPlan, RotorLossController
+        from flightstack.control.rotor_loss import LandingPlan
 
         d = self.loss.first
-        try:
-            self._flyer = RotorLossController(self.vehicle, (d.rotor,), 1.0 / self.cfg.rate_hz)
-        except ValueError as exc:
-            self.fly_on = {"refused": str(exc)}
-            self.announce(json.dumps({"event": "no flying on", "reason": str(exc)}))
+        flyer = self._cascades.get(d.rotor)
+        if flyer is None:
+            flyer = self._build_cascades()[d.rotor]
+        if isinstance(flyer, ValueError):
+            self.fly_on = {"refused": str(flyer)}
+            self.announce(json.dumps({"event": "no flying on", "reason": str(flyer)}))
             return
+        self._flyer = flyer
         self._plan = LandingPlan(t_s, state.p_W, state.v_W)
         self._flyer.reset(t_s, state, self._plan.reference(t_s))
         self.fly_on = {"from_s": round(t_s, 4), "rotor": d.rotor + 1,
