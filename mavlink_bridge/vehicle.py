@@ -81,6 +81,7 @@ from mavlink_bridge.px4.param_files import apply_param_file, read_param_file
 from mavlink_bridge.px4.params import (
     OBL_ACTIONS,
     PX4_PARAMS_RATE_HZ,
+    PX4_V1_14_DEFAULTS,
     load_px4_defaults,
     vehicle_params,
 )
@@ -166,6 +167,10 @@ class VehicleConfig:
     # on the real vehicle) or "truth" (the simulator's state, as the thesis' Gazebo flights
     # fed their controllers; a simulation option, never the default)
     odometry: str = "estimate"
+    # a simulated GPS (an outdoor session, as PX4 SITL has one by default): EKF2 then has a
+    # global position where EKF2_GPS_CTRL fuses it (PX4's 7 unless a parameter file says
+    # otherwise), and Hold, which needs one, can run; off: the lab, motion capture only
+    gps: bool = False
     # the simulated motion-capture system's channel to the companion (None: no system;
     # "internal": straight into the estimator, as a companion forwarding it would, for a
     # session with no companion, a ground station flying the vehicle)
@@ -304,6 +309,8 @@ class SimulatedVehicle:
             signing=config.signing_key is not None,
             mocap_latency_ms=config.mocap_latency_ms,
         )
+        if config.gps:  # outdoors: EKF2 fuses the GPS, PX4's default (7), unless the file says
+            self.params.set("EKF2_GPS_CTRL", PX4_V1_14_DEFAULTS["EKF2_GPS_CTRL"])
         if config.params_file == PX4_DEFAULTS:
             load_px4_defaults(self.params)
         elif config.params_file:
@@ -580,7 +587,7 @@ class SimulatedVehicle:
             self.stats["rejected_commands"] += 1
             return False
         self._last_command_usec = msg.time_usec
-        if self.offboard:  # the flight's commands (not the stream before OFFBOARD)
+        if self.offboard and self.armed:  # the flight's commands (not the stream before it)
             self.stats["commands"] += 1
         else:
             self.stats["setpoints_before_offboard"] += 1
@@ -712,7 +719,7 @@ class SimulatedVehicle:
         )
         if answers:
             self._last_command_usec = t_us
-            if self.offboard:
+            if self.offboard and self.armed:
                 self.stats["commands"] += 1
             else:
                 self.stats["setpoints_before_offboard"] += 1
@@ -777,8 +784,11 @@ class SimulatedVehicle:
             self._inject_failure(msg, p)
             return
         if cmd in COMMANDER_COMMANDS:
-            was_offboard = self.offboard
+            # the flight starts when the vehicle is both in OFFBOARD and armed, whichever
+            # command makes it so (indoors the lab arms in OFFBOARD: Hold needs a global position)
+            was_offboard = self.offboard and self.armed
             self.commander.offboard_signal = self._offboard_signal(time.monotonic())
+            self.commander.global_position_valid = self._global_position_valid()
             self.commander.gcs_connected = time.monotonic() - self._gcs_seen < GCS_TIMEOUT_S
             result = self.commander.command(
                 cmd, p, self.nav_state(), self.sim.on_ground, self.sim.t_s
@@ -789,14 +799,15 @@ class SimulatedVehicle:
                     for chunk in codec.statustext(text, m2.MAV_SEVERITY_CRITICAL):
                         self._send(chunk)
                 self.commander.refusals = []
-            if result == m2.MAV_RESULT_ACCEPTED and self.offboard and not was_offboard:
+            flying = self.offboard and self.armed
+            if result == m2.MAV_RESULT_ACCEPTED and flying and not was_offboard:
                 self.last_command_wall = time.monotonic()  # the setpoint timeout runs from here
                 # answers to samples sent before OFFBOARD (the client's stream) that arrive
                 # now must not fly nor tick: the flight starts with this sample
                 self._offboard_from_usec = self._last_odometry_usec
             self._send(rx.ack(msg, result))
             self._drain_commander_events()
-            if self.offboard and not was_offboard and self.cfg.lockstep:
+            if flying and not was_offboard and self.cfg.lockstep:
                 self._restart_sensors()
                 self._send_odometry(time.monotonic())  # lockstep: the first sample to answer
                 self.links[0].streams.mark_sent(tm.ODOMETRY, self.sim.t_s)
@@ -862,6 +873,8 @@ class SimulatedVehicle:
             for m in msgs:
                 link.ep.send(m)
             return
+        if msg_id == m2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT and not self.commander.global_position_valid:
+            return  # no vehicle_global_position published: PX4's stream has nothing to send
         msg = self.encoder.message(msg_id, self._snapshot())
         if msg is not None:
             link.ep.send(msg)
@@ -901,6 +914,14 @@ class SimulatedVehicle:
             datarate_b_s=px4_streams.default_datarate(baud, self.params[f"MAV_{inst}_RATE"]),
             minimal=self.cfg.telemetry == "minimal",
         )
+
+    def _global_position_valid(self) -> bool:
+        """EKF2's global position: a GPS fused (EKF2_GPS_CTRL bit 0) beside a valid local
+        position (``Ekf::global_position_is_valid``: the origin set and the local position
+        valid).  The GPS only validates here; the position itself still comes from vision
+        or the truth, where EKF2 would fuse the GPS's too."""
+        gps_fused = self.cfg.gps and int(self.params["EKF2_GPS_CTRL"]) & 1
+        return bool(gps_fused) and self.commander.local_position_valid
 
     def _ekf2_hz(self) -> float:
         """The rate EKF2 updates and publishes vehicle_odometry: IMU_INTEG_RATE's samples
@@ -1019,6 +1040,7 @@ class SimulatedVehicle:
         if self.cfg.esc_telemetry and self.sim.t_s >= self._next_failure_check_s - 1e-9:
             self._next_failure_check_s = self.sim.t_s + FAILURE_CHECK_S - 1e-9
             self._motor_failures()
+        self.commander.global_position_valid = self._global_position_valid()
         self.commander.update(self.sim.t_s, self.nav_state(), self.sim.on_ground, None)
         self._drain_commander_events()
         if self.observer is not None:

@@ -146,6 +146,14 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "motion capture",
     )
     p.add_argument(
+        "--gps",
+        action="store_true",
+        help="an outdoor session: a simulated GPS, which EKF2 fuses (EKF2_GPS_CTRL 7 unless "
+        "--params says otherwise), so PX4 has a global position and arms and flies in Hold, "
+        "as MAVSDK's action.arm() and MAVProxy's `arm throttle` ask; without it (the lab, on "
+        "motion capture) PX4 v1.14 refuses Hold and the stack arms in OFFBOARD",
+    )
+    p.add_argument(
         "--mocap-rate-hz", type=Number(float, low=1.0, high=1000.0), default=100.0,
         help="motion-capture sample rate (vehicle time)",
     )  # fmt: skip
@@ -250,6 +258,7 @@ def run(args: argparse.Namespace) -> int:
             mocap_rate_hz=args.mocap_rate_hz,
             mocap_latency_ms=args.mocap_latency_ms,
             mocap_stop_s=args.mocap_stop_s,
+            gps=args.gps,
             esc_telemetry=args.esc_telemetry == "on",
             rotor_failures=tuple(args.rotor_failure),
         )

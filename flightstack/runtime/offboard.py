@@ -1,9 +1,10 @@
 """Offboard runtime: fly a controller on a task against a MAVLink vehicle.
 
-Sequence: open the link, wait for the vehicle's HEARTBEAT, arm, enter OFFBOARD, then answer
-every ODOMETRY with one HIL_ACTUATOR_CONTROLS computed by the controller, until the task ends
+Sequence: open the link, wait for the vehicle's HEARTBEAT, stream idle setpoints, enter
+OFFBOARD, arm there (PX4 v1.14 indoors: Hold needs a global position), then answer every
+ODOMETRY with one HIL_ACTUATOR_CONTROLS computed by the controller, until the task ends
 (then it commands a landing).  The time base is the vehicle's: ``t = time_usec - t0`` of the
-first ODOMETRY after OFFBOARD was accepted, so lockstep runs are reproducible.  Stale or
+first ODOMETRY after the arming was accepted, so lockstep runs are reproducible.  Stale or
 non-finite odometry stops commanding with a message and a non-zero exit, and so does a
 vehicle that leaves OFFBOARD on its own (its failsafe, a ground station, a pilot) or
 disarms: its HEARTBEAT says so.  Ctrl-C commands a landing (PX4 refuses a disarm in the air).
@@ -67,7 +68,13 @@ RATE_WINDOW_SAMPLES = 100
 RATE_WINDOW_US = 1_000_000
 # PX4's refusals (STATUSTEXT) and the parameter that lifts each, for a lab flight with no RC
 REFUSAL_FIXES = {
-    "Preflight Fail: No manual control input": "set COM_RC_IN_MODE to 4 (no RC transmitter)",
+    "Preflight Fail: No manual control input": (
+        "fly a mode that needs no sticks (the stack arms in OFFBOARD), or connect a transmitter"
+    ),
+    "Preflight Fail: No valid global position estimate": (
+        "PX4 v1.14 holds only on a global position (a GPS): arm in OFFBOARD, as the stack does"
+    ),
+    "Preflight Fail: No offboard signal": "stream setpoints before arming in OFFBOARD",
     "Preflight Fail: No connection to the ground control station": (
         "set NAV_DLL_ACT to 0, or connect a ground station"
     ),
@@ -681,8 +688,11 @@ class OffboardSession:
             # before arming, so that the first samples of the flight do not wait out its pause
             gc.collect()
             gc.freeze()
-            self._command(codec.arm_command(True), "arm")
-            self._command(codec.offboard_mode_command(), "OFFBOARD mode", stop_stream=True)
+            # the lab's sequence on PX4 v1.14: OFFBOARD while the setpoints stream, then arm
+            # there (indoors Hold needs a global position and refuses to arm; OFFBOARD needs
+            # only the attitude, the rates and the offboard signal: mode_requirements.cpp)
+            self._command(codec.offboard_mode_command(), "OFFBOARD mode")
+            self._command(codec.arm_command(True), "arm", stop_stream=True)
             self._gc_watch = GcWatch()
             self.budget.begin()
             try:

@@ -47,7 +47,13 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from dynamics.state import State
 from mavlink_bridge.px4.mc_pos_control import Setpoint, yaw_of
-from mavlink_bridge.px4.modes import FlightMode
+from mavlink_bridge.px4.modes import (
+    GLOBAL_POSITION,
+    LOCAL_POSITION,
+    MODE_REQUIREMENTS,
+    OFFBOARD_SIGNAL,
+    FlightMode,
+)
 from mavlink_bridge.px4.params import ParamTable
 
 FORCE_DISARM_MAGIC = 21196
@@ -96,8 +102,15 @@ class Commander:
         self.geometry_ok = int(params["CA_ROTOR_COUNT"]) > 0 if "CA_ROTOR_COUNT" in params else True
         self.refusals: list[str] = []  # PX4's words for the last refusal (STATUSTEXT)
         self.local_position_valid = True  # the estimator's xy and z (the vehicle updates it)
+        # a global position (EKF2 with a GPS fused; the vehicle updates it): indoors, on
+        # motion capture alone, v1.14 has none, even after SET_GPS_GLOBAL_ORIGIN
+        # (``Ekf::global_position_is_valid`` wants the origin set by the GPS checks)
+        self.global_position_valid = False
         self.offboard_needs_position = False  # OFFBOARD with position setpoints
         self.blind = False  # descending without a position (the failsafe Descend)
+        self._armed_at: float | None = None  # vehicle time of the arming (COM_DISARM_PRFLT)
+        # a failsafe's action waiting out COM_FAIL_ACT_T in Hold: (the mode, when)
+        self._delayed: tuple[FlightMode, float] | None = None
 
     # --- what the vehicle reads -------------------------------------------------------------
 
@@ -166,19 +179,40 @@ class Commander:
             self._event("descent", reason=why, z_m=float(state.p_W[2]))
 
     def arming_checks(self) -> list[str]:
-        """The failed checks, each in PX4's words (``Preflight Fail: ...``); empty: may arm."""
+        """The failed checks, each in PX4's words (``Preflight Fail: ...``); empty: may arm.
+
+        v1.14 arms only where the current mode could run (``ArmStateMachine``: ``canArm
+        (nav_state)``), so these are the current mode's requirements (:meth:`mode_problems`)
+        and the checks that hold for every mode.  No manual control fails none of this
+        vehicle's modes (``modeCheck.cpp`` fails only those that need sticks, whatever
+        COM_RC_IN_MODE says: PX4 v1.14 SITL armed in Hold and in OFFBOARD without one)."""
         fails = []
-        rc_mode = int(self.params["COM_RC_IN_MODE"]) if "COM_RC_IN_MODE" in self.params else 4
-        if rc_mode != 4 and not self.manual_control:
-            fails.append("Preflight Fail: No manual control input")
         dll = int(self.params["NAV_DLL_ACT"]) if "NAV_DLL_ACT" in self.params else 0
         if dll != 0 and not self.gcs_connected:
             fails.append("Preflight Fail: No connection to the ground control station")
         if not self.geometry_ok:
             fails.append("Preflight Fail: Invalid rotor geometry (CA_ROTOR_COUNT)")
-        if not self.local_position_valid and self._needs_position():
-            fails.append("Preflight Fail: No valid local position estimate")
+        # armed in Land, this vehicle holds (PX4 refuses to arm in Land: "Mode not suitable
+        # for arming"; here arming there is arming in Hold, judged as Hold)
+        mode = FlightMode.HOLD if self.mode is FlightMode.LAND else self.mode
+        fails += [f"Preflight Fail: {p}" for p in self.mode_problems(mode)]
         return fails
+
+    def mode_problems(self, mode: FlightMode) -> list[str]:
+        """Why ``mode`` cannot run now, in v1.14's words (``modeCheck.cpp``); empty: it can."""
+        req = MODE_REQUIREMENTS[mode]
+        out = []
+        if LOCAL_POSITION in req and mode is not FlightMode.OFFBOARD:
+            needs = not (mode is FlightMode.LAND and self.blind)
+        else:  # OFFBOARD: when its setpoints are positions or velocities
+            needs = mode is FlightMode.OFFBOARD and self.offboard_needs_position
+        if needs and not self.local_position_valid:
+            out.append("No valid local position estimate")
+        if GLOBAL_POSITION in req and not self.global_position_valid:
+            out.append("No valid global position estimate")
+        if OFFBOARD_SIGNAL in req and not self.offboard_signal:
+            out.append("No offboard signal")
+        return out
 
     def _needs_position(self) -> bool:
         """Whether the current mode flies on the local position (v1.14's mode requirements,
@@ -187,6 +221,13 @@ class Commander:
         if self.mode is FlightMode.OFFBOARD:
             return self.offboard_needs_position
         return not (self.mode is FlightMode.LAND and self.blind)
+
+    def _fallback(self, mode: FlightMode) -> FlightMode:
+        """The mode PX4 flies when ``mode`` cannot run: Hold without a global position is a
+        landing (v1.14's ``Failsafe::checkModeFallback``: Hold, then Land, then Descend)."""
+        if mode is FlightMode.HOLD and not self.global_position_valid:
+            return FlightMode.LAND
+        return mode
 
     def _disarm(self, why: str) -> None:
         self.armed, self.flew, self.in_failsafe, self.blind = False, False, False, False
@@ -209,6 +250,7 @@ class Commander:
                     return TEMPORARILY_REJECTED
                 if not self.armed:
                     self.armed, self.flew, self._ground_since = True, not on_ground, None
+                    self._armed_at, self._delayed = t_s, None
                     self.in_failsafe = False
                     if self.mode in (FlightMode.HOLD, FlightMode.LAND):
                         self.mode = FlightMode.HOLD
@@ -231,16 +273,24 @@ class Commander:
                 return UNSUPPORTED
             if mode is FlightMode.TAKEOFF:
                 return self._takeoff(math.nan, state, on_ground)
-            if mode is FlightMode.OFFBOARD and not self.offboard_signal and not self.offboard:
-                self.refusals = ["Switching to Offboard is not possible: No offboard signal"]
-                self._event("offboard_refused", reason="no offboard signal (no recent setpoint)")
+            # disarmed, any mode may be chosen (v1.14's UserModeIntention::change: always
+            # allowed when disarmed; arming then checks it); armed, only one that can run
+            problems = self.mode_problems(mode) if self.armed and mode is not self.mode else []
+            if problems:
+                self.refusals = [f"Switching to {mode.px4_name} is not possible: {problems[0]}"]
+                self._event("mode_refused", mode=mode.px4_name, reason=problems[0])
                 return TEMPORARILY_REJECTED
             self._set_mode(mode, state, "commanded")
-            self.in_failsafe = False
+            self.in_failsafe, self._delayed = False, None
             return ACCEPTED
         if (
             command == mavlink2.MAV_CMD_NAV_LOITER_UNLIM
         ):  # Hold where it is (pymavlink's set_mode_loiter)
+            problems = self.mode_problems(FlightMode.HOLD) if self.armed else []
+            if problems:
+                self.refusals = [f"Switching to Hold is not possible: {problems[0]}"]
+                self._event("mode_refused", mode=FlightMode.HOLD.px4_name, reason=problems[0])
+                return TEMPORARILY_REJECTED
             self._set_mode(FlightMode.HOLD, state, "commanded")
             return ACCEPTED
         if command == mavlink2.MAV_CMD_NAV_TAKEOFF:
@@ -262,7 +312,9 @@ class Commander:
         if math.isfinite(alt_amsl_m):
             target = max(lowest, self.home_z_m + (alt_amsl_m - self.home_alt_amsl_m))
         if target <= float(state.p_W[2]) + TAKEOFF_REACHED_M and not on_ground:
-            self._set_mode(FlightMode.HOLD, state, "already above the take-off altitude")
+            self._set_mode(
+                self._fallback(FlightMode.HOLD), state, "already above the take-off altitude"
+            )
             return ACCEPTED
         self._set_mode(FlightMode.TAKEOFF, state, "take-off commanded", target_z=target)
         return ACCEPTED
@@ -288,11 +340,32 @@ class Commander:
                 self._event("failsafe", reason="offboard lost", action="terminate")
                 self._disarm(f"offboard loss action {action} (terminate/disarm)")
                 return
-            mode = FlightMode.HOLD if action == 5 else FlightMode.LAND
+            mode = self._fallback(FlightMode.HOLD) if action == 5 else FlightMode.LAND
             why = f"no actuator command for {self.params['COM_OF_LOSS_T']:g} s"
             self.in_failsafe = True
-            self._event("failsafe", reason=why, action=mode.px4_name)
-            self._set_mode(mode, state, why)
+            delay = float(self.params["COM_FAIL_ACT_T"]) if "COM_FAIL_ACT_T" in self.params else 0.0
+            if mode is FlightMode.LAND and delay > 0.1 and self.global_position_valid:
+                # v1.14's failsafe framework: Hold for COM_FAIL_ACT_T first, where Hold can
+                # run (FailsafeBase::clearDelayIfNeeded drops the delay where it cannot)
+                self._delayed = (mode, t_s + delay)
+                self._event("failsafe", reason=why, action=mode.px4_name, hold_first_s=delay)
+                self._set_mode(FlightMode.HOLD, state, why)
+            else:
+                self._event("failsafe", reason=why, action=mode.px4_name)
+                self._set_mode(mode, state, why)
+        if self._delayed is not None and t_s >= self._delayed[1]:
+            mode, self._delayed = self._delayed[0], None
+            self._set_mode(mode, state, "failsafe action after COM_FAIL_ACT_T in Hold")
+        prflt = float(self.params["COM_DISARM_PRFLT"]) if "COM_DISARM_PRFLT" in self.params else 0
+        if (
+            prflt > 0
+            and not self.flew
+            and self._armed_at is not None
+            and t_s - self._armed_at >= prflt
+        ):
+            # Commander::handleAutoDisarm: armed and no take-off for COM_DISARM_PRFLT
+            self._disarm("auto disarm: no take-off")
+            return
         if not self.local_position_valid and self._needs_position() and not self.blind:
             self._event("failsafe", reason="no valid local position", action="Descend")
             self._set_mode(FlightMode.LAND, state, "local position lost")
@@ -302,7 +375,8 @@ class Commander:
             )
         if self.mode is FlightMode.TAKEOFF and self.setpoint is not None:
             if abs(float(state.p_W[2]) - float(self.setpoint.p_W[2])) < TAKEOFF_REACHED_M:
-                self._set_mode(FlightMode.HOLD, state, "take-off altitude reached")
+                # then Hold, which needs a global position; without one PX4 lands
+                self._set_mode(self._fallback(FlightMode.HOLD), state, "take-off altitude reached")
         if on_ground and (self.flew or self.mode is FlightMode.LAND):
             if self._ground_since is None:
                 self._ground_since = t_s

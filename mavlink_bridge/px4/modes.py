@@ -60,6 +60,18 @@ class FlightMode(enum.Enum):
         return None
 
 
+# What each mode needs to run and to be armed in: v1.14's getModeRequirements
+# (src/modules/commander/ModeUtil/mode_requirements.cpp), for the modes flown here; the
+# angular-velocity, attitude and altitude estimates, which this vehicle always has, left out.
+# None of them needs manual control (MANUAL, ALTCTL, POSCTL, ACRO and STAB do, absent here).
+LOCAL_POSITION, GLOBAL_POSITION, OFFBOARD_SIGNAL = "local position", "global position", "offboard"
+MODE_REQUIREMENTS: dict[FlightMode, frozenset[str]] = {
+    FlightMode.OFFBOARD: frozenset({OFFBOARD_SIGNAL}),
+    FlightMode.TAKEOFF: frozenset({LOCAL_POSITION}),
+    FlightMode.HOLD: frozenset({LOCAL_POSITION, GLOBAL_POSITION}),  # AUTO_LOITER
+    FlightMode.LAND: frozenset({LOCAL_POSITION}),
+}
+
 _MAIN_NAMES = {
     MAIN_MANUAL: "MANUAL",
     MAIN_ALTCTL: "ALTCTL",

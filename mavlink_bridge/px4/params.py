@@ -219,6 +219,24 @@ def vehicle_params(
             doc="disarm this long after landing [s]",
         ),
         Param(
+            "COM_DISARM_PRFLT",
+            10.0,
+            REAL32,
+            True,
+            -1.0,
+            20.0,
+            doc="disarm this long after arming without a take-off [s] (0 or less: never)",
+        ),
+        Param(
+            "COM_FAIL_ACT_T",
+            5.0,
+            REAL32,
+            True,
+            0.0,
+            25.0,
+            doc="Hold this long before a failsafe's action [s] (none where Hold cannot run)",
+        ),
+        Param(
             "MIS_TAKEOFF_ALT", 2.5, REAL32, True, 0.5, 100.0, doc="take-off altitude above home [m]"
         ),
         Param("MPC_TKO_SPEED", 1.5, REAL32, True, 0.2, 5.0, doc="take-off climb speed [m/s]"),
@@ -297,7 +315,8 @@ def lab_params(
     :data:`PX4_V1_14_DEFAULTS` holds PX4's stock values of the same parameters."""
     out = [
         Param("COM_RC_IN_MODE", 4, INT32, True, allowed=(0, 1, 2, 3, 4),
-              doc="4: stick input disabled, no RC transmitter in this lab (else arming is denied)"),
+              doc="4: stick input disabled, no RC transmitter in this lab (v1.14 arms in OFFBOARD "
+                  "without one either way; 4 keeps a joystick that appears from taking over)"),
         Param("COM_RCL_EXCEPT", 4, INT32, True, 0, 7,
               doc="bit 2: RC loss does not end OFFBOARD (a second guard; no RC is expected)"),
         Param("NAV_RCL_ACT", 3, INT32, True, allowed=(0, 1, 2, 3, 5, 6),
@@ -364,7 +383,8 @@ def lab_params(
 
 # PX4 v1.14's stock values of the parameters above (commander_params.c, navigator_params.c,
 # mavlink/module.yaml: MAV_x_CONFIG [TEL1, 0, 0], MAV_x_MODE [0, 2, 0], MAV_x_RATE [1200, 0, 0];
-# imu_parameters.c; ekf2 params: vision and its height off, a GPS on; output functions
+# imu_parameters.c; ekf2_params.c: vision fused when it comes (EKF2_EV_CTRL 15), the height
+# from the GPS, a GPS on; output functions
 # unassigned); what ``vehicle --params px4-defaults`` loads
 PX4_V1_14_DEFAULTS: dict[str, float] = {
     "COM_RC_IN_MODE": 3,
@@ -380,7 +400,7 @@ PX4_V1_14_DEFAULTS: dict[str, float] = {
     "SER_TEL2_BAUD": 921600,
     "IMU_INTEG_RATE": 200,
     "EKF2_PREDICT_US": EKF2_PREDICT_US_DEFAULT,
-    "EKF2_EV_CTRL": 0,
+    "EKF2_EV_CTRL": 15,
     "EKF2_HGT_REF": 1,
     "EKF2_GPS_CTRL": 7,
     "EKF2_EV_DELAY": 0.0,
@@ -395,6 +415,8 @@ PX4_V1_14_DEFAULTS: dict[str, float] = {
     "COM_OF_LOSS_T": 1.0,
     "COM_OBL_RC_ACT": 0,
     "COM_DISARM_LAND": 2.0,
+    "COM_DISARM_PRFLT": 10.0,
+    "COM_FAIL_ACT_T": 5.0,
     "MIS_TAKEOFF_ALT": 2.5,
     "MPC_TKO_SPEED": 1.5,
     "MPC_LAND_SPEED": 0.7,

@@ -20,6 +20,8 @@ from mavlink_bridge.px4.params import (
     imu_integ_rate_for,
 )
 
+# what an indoor PX4 v1.14 says of arming in Hold (modeCheck.cpp, check_modes_global_pos)
+HOLD_REFUSAL = "Preflight Fail: No valid global position estimate"
 GEOMETRY_REL = 1e-4  # float32 on the wire, 6 significant digits in a QGroundControl file
 # the largest horizontal position uncertainty (ODOMETRY's pose covariance, PX4's eph) the stack
 # flies on with --state px4 (flightstack.runtime.offboard): PX4's own limit (COM_POS_FS_EPH,
@@ -108,7 +110,9 @@ def checklist(
         "manual control",
         lambda v: v == 4,
         "4",
-        "4: stick input disabled; else arming needs an RC transmitter",
+        "4: stick input disabled; 0-3 arm without RC too, but a transmitter or joystick that "
+        "appears (QGroundControl's virtual one) can take the sticks, and losing it then starts "
+        "NAV_RCL_ACT's failsafe",
     )
     param_check(
         "COM_RCL_EXCEPT",
@@ -222,8 +226,17 @@ def checklist(
             "forward motion capture (`flightstack offboard --mocap LINK`) and let EKF2 fuse it: "
             "EKF2_EV_CTRL = 11, EKF2_HGT_REF = 3, EKF2_EV_DELAY = the capture-to-companion lag",
         ))  # fmt: skip
+    hold_only = [t for t in statustext[-3:] if t.startswith("Preflight Fail")] == [HOLD_REFUSAL]
     if prearm_ok is None:
         out.append(Check("arming", False, "no SYS_STATUS arrived", "see the lines above"))
+    elif not prearm_ok and hold_only:
+        # PX4 judges arming in the current mode (canArm(nav_state)): indoors Hold has no global
+        # position, and the stack arms in OFFBOARD, which needs none (mode_requirements.cpp)
+        out.append(Check(
+            "arming", True,
+            "refused in Hold (no global position: indoors, as on PX4 v1.14); the stack arms in "
+            "OFFBOARD, which needs none",
+        ))  # fmt: skip
     else:
         said = "; ".join(statustext[-3:])
         out.append(Check(

@@ -298,6 +298,7 @@ def main() -> int:
             "udpout:127.0.0.1:14540",
             "--mocap",
             "internal",
+            "--gps",  # outdoors, as PX4 SITL: action.arm() arms in Hold, which needs a GPS
             *extra,
         ],  # fmt: skip
         stdout=(work / "mavsdk_vehicle.log").open("w"),

@@ -13,10 +13,12 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
 from dynamics.vehicle import default_urdf_path, load_vehicle
+from mavlink_bridge import codec
 from mavlink_bridge.link import MavEndpoint, free_udp_port
 from mavlink_bridge.px4.airframe import airframe_values
 from mavlink_bridge.px4.params import vehicle_params
@@ -134,6 +136,7 @@ def test_mavproxy_follows_a_flight_and_flies_the_vehicle(tmp_path):
             "--lockstep",
             "--rate-hz",
             "100",
+            "--gps",  # outdoors: MAVProxy arms in Hold and takes off, which needs a GPS
             "--gcs-link",
             f"udpout:127.0.0.1:{gcs_port}",
             "--tlog",
@@ -205,11 +208,16 @@ class _Client:
         ).open()
         self.pending: list = []
 
-    def vehicle(self, *args: str) -> Proc:
+    def vehicle(self, *args: str, gps: bool = True) -> Proc:
         """A vehicle for this ground station; no companion forwards its motion capture, so
-        the simulated one feeds PX4's estimator itself (``--mocap internal``)."""
+        the simulated one feeds PX4's estimator itself (``--mocap internal``).  ``gps``: an
+        outdoor session, as PX4 SITL's (a ground station arms in Hold, which needs a global
+        position); False: the lab, where PX4 v1.14 refuses to arm in Hold."""
         mocap = [] if "--mocap" in args else ["--mocap", "internal"]
-        veh = Proc("vehicle", "--link", f"udpout:127.0.0.1:{self.ep.local_port}", *mocap, *args)
+        outdoors = ["--gps"] if gps else []
+        veh = Proc(
+            "vehicle", "--link", f"udpout:127.0.0.1:{self.ep.local_port}", *mocap, *outdoors, *args
+        )
         self.wait("HEARTBEAT", 20)
         # as on PX4, arming waits for the estimator: SYS_STATUS says when its checks pass (a
         # vehicle meant to refuse never says so; then this gives up after a few seconds)
@@ -379,7 +387,8 @@ def test_offboard_loss_holds_and_the_stack_says_why(tmp_path):
     off, veh = fly(
         tmp_path,
         ["--task", "nt03", "--rate-hz", "100"],
-        ["--rate-hz", "100", "--loss-action", "hold"],
+        # outdoors: Hold needs a global position (indoors PX4 lands instead: tests/unit)
+        ["--rate-hz", "100", "--loss-action", "hold", "--gps"],
         "hold",
     )
     try:
@@ -495,3 +504,44 @@ def test_a_lockstep_vehicle_slows_its_clock_for_a_slow_host_and_never_jumps_it(t
             assert set(steps) == {period_us}, sorted(set(steps))
         else:
             assert max(steps) >= 0.8 * stall_s * 1e6, max(steps)
+
+
+def test_indoors_px4_refuses_to_arm_in_hold_and_arms_in_offboard_after_its_stream(tmp_path):
+    """The probe put to PX4 v1.14 SITL with vision only and no GPS (issue 35), put to the
+    simulated vehicle: no GLOBAL_POSITION_INT; arming in Hold TEMPORARILY_REJECTED, in PX4's
+    words; with SET_ATTITUDE_TARGET streaming at 20 Hz, OFFBOARD accepted, then arming there
+    accepted (v1.14's mode_requirements.cpp: Hold needs a global position, OFFBOARD only the
+    attitude, the rates and the offboard signal).  No RC either (COM_RC_IN_MODE 3: SITL's)."""
+    params = tmp_path / "rc3.params"
+    subprocess.run(
+        [sys.executable, "-m", "flightstack", "px4-params", "--out", str(params)], check=True
+    )
+    text = params.read_text()
+    params.write_text(re.sub(r"(\tCOM_RC_IN_MODE\t)4(\t)", r"\g<1>3\g<2>", text))
+    assert "\tCOM_RC_IN_MODE\t3\t" in params.read_text()
+    gcs = _Client(255, 190)
+    veh = gcs.vehicle("--params", str(params), gps=False)
+    try:
+        assert gcs.wait("LOCAL_POSITION_NED", 3.0) is not None
+        gcs.drain()
+        assert gcs.wait("GLOBAL_POSITION_INT", 1.5) is None  # no global position indoors
+        gcs.drain()
+        ack = gcs.command(ARM, 1)
+        assert ack is not None and ack.result == mavlink2.MAV_RESULT_TEMPORARILY_REJECTED
+        said = gcs.wait("STATUSTEXT", 2.0, text="Preflight Fail: No valid global position estimate")
+        assert said is not None and not gcs.armed()
+        stop = time.monotonic() + 1.0
+        while time.monotonic() < stop:  # the setpoint stream OFFBOARD needs, 20 Hz
+            gcs.ep.send(
+                codec.encode_attitude_target(np.array([1.0, 0, 0, 0]), np.zeros(3), 0)
+            )
+            gcs.pending = (gcs.pending + gcs.ep.poll(0.05))[-5000:]
+        ack = gcs.command(mavlink2.MAV_CMD_DO_SET_MODE, 1, 6, 0)
+        assert ack is not None and ack.result == mavlink2.MAV_RESULT_ACCEPTED
+        gcs.ep.send(codec.encode_attitude_target(np.array([1.0, 0, 0, 0]), np.zeros(3), 0))
+        ack = gcs.command(ARM, 1)
+        assert ack is not None and ack.result == mavlink2.MAV_RESULT_ACCEPTED
+        assert gcs.armed()
+    finally:
+        veh.kill()
+        gcs.ep.close()

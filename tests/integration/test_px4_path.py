@@ -91,7 +91,7 @@ def test_offboard_is_refused_until_setpoints_stream(tmp_path):
         veh.popen.terminate()
         veh.wait(30)
     events = veh.all_events()
-    assert not any(e["event"] == "offboard_refused" for e in events)  # the stack streamed first
+    assert not any(e["event"] == "mode_refused" for e in events)  # the stack streamed first
     from tests.integration.test_ground_stations import _Client
 
     gcs = _Client(255, 190)

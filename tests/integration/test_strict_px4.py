@@ -98,11 +98,14 @@ def test_preflight_accepts_the_generated_file_and_lists_every_fix_for_stock_valu
         ("ODOMETRY rate", "IMU_INTEG_RATE"),
         ("motor outputs", "PWM_MAIN_FUNC1 = 101"),
         ("external vision", "EKF2_EV_CTRL = 11"),
-        ("local position", "--mocap"),
-        ("arming", ""),
     ):
         assert name in failed and param in failed[name]["fix"], (name, failed.get(name))
-    assert "No manual control input" in failed["arming"]["text"]
+    # v1.14 fuses vision by default (EKF2_EV_CTRL 15): a local position; arming in Hold is
+    # refused for the global position alone, which the stack's OFFBOARD does not need; no RC
+    # is no reason (v1.14 fails only the modes that need sticks)
+    checks = {c["name"]: c for c in report["checks"]}
+    assert "local position" not in failed and "arming" not in failed, failed
+    assert "refused in Hold" in checks["arming"]["text"], checks["arming"]
 
 
 @pytest.mark.parametrize(
@@ -170,11 +173,16 @@ def test_the_stack_refuses_a_task_that_starts_away_from_the_vehicle(params_file,
 
 @pytest.mark.heavy(seconds=25)
 def test_the_stack_refuses_with_px4_s_reasons_and_the_fix(params_file, tmp_path):
-    # no RC and COM_RC_IN_MODE 3: "Arming denied" with PX4's words, and the parameter that lifts it
+    # no RC and COM_RC_IN_MODE 3: PX4 v1.14 arms in OFFBOARD all the same (its SITL did), and
+    # the stack flies; a ground station's link required (NAV_DLL_ACT 2) and none: refused with
+    # PX4's words and the parameter that lifts it
     bad = _changed(params_file, tmp_path / "rc.params", COM_RC_IN_MODE=3)
     rc, err = _stack_against(["--params", str(bad)], tmp_path / "a")
+    assert rc == 0, err
+    bad = _changed(params_file, tmp_path / "dll.params", NAV_DLL_ACT=2)
+    rc, err = _stack_against(["--params", str(bad)], tmp_path / "a2")
     assert rc == 5, err
-    assert "Preflight Fail: No manual control input" in err and "COM_RC_IN_MODE to 4" in err
+    assert "No connection to the ground control station" in err and "NAV_DLL_ACT to 0" in err
     # a 250 Hz stack on EKF2's default 10 ms at IMU_INTEG_RATE 250: EKF2 updates every 2 IMU
     # samples (v1.14's rounding), 125 Hz; refused before arming, naming both parameters.  In
     # lockstep the vehicle's clock keeps its period on a busy host: the rate is exact

@@ -152,8 +152,33 @@ def _cmd(c, command, *p, z=0.0, ground=True):
     return c.command(command, params, _state(z), ground, 0.0)
 
 
+def test_commander_arms_only_where_the_mode_can_run_as_v1_14(table):
+    """PX4 v1.14 arms in the current mode only if it could run there (``canArm``): indoors,
+    on motion capture alone, Hold has no global position and is refused (SITL: TEMPORARILY_
+    REJECTED); OFFBOARD, chosen while disarmed whatever streams, arms with a setpoint stream
+    and is refused without one; no manual control, COM_RC_IN_MODE 3, stops neither (SITL
+    armed in Hold and in OFFBOARD with no RC at all)."""
+    table.set("COM_RC_IN_MODE", 3)
+    c = Commander(table)
+    assert c.mode is FlightMode.HOLD and not c.global_position_valid and not c.manual_control
+    assert _cmd(c, ARM, 1) == m2.MAV_RESULT_TEMPORARILY_REJECTED and not c.armed
+    assert c.refusals[0] == "Preflight Fail: No valid global position estimate"
+    c.offboard_signal = False
+    assert _cmd(c, MODE, 1, 6, 0) == m2.MAV_RESULT_ACCEPTED and c.mode is FlightMode.OFFBOARD
+    assert _cmd(c, ARM, 1) == m2.MAV_RESULT_TEMPORARILY_REJECTED
+    assert c.refusals[0] == "Preflight Fail: No offboard signal"
+    c.offboard_signal = True
+    assert _cmd(c, ARM, 1) == m2.MAV_RESULT_ACCEPTED and c.armed
+    # armed, Hold cannot be entered without a global position (UserModeIntention::change)
+    assert _cmd(c, MODE, 1, 4, 3, z=1.0, ground=False) == m2.MAV_RESULT_TEMPORARILY_REJECTED
+    assert _cmd(c, m2.MAV_CMD_NAV_LOITER_UNLIM) == m2.MAV_RESULT_TEMPORARILY_REJECTED
+    assert c.mode is FlightMode.OFFBOARD
+    assert _cmd(c, m2.MAV_CMD_NAV_LAND, z=1.0, ground=False) == m2.MAV_RESULT_ACCEPTED
+
+
 def test_commander_arming_rules(table):
     c = Commander(table)
+    c.global_position_valid = True  # outdoors, a GPS fused: Hold can run
     assert c.mode is FlightMode.HOLD and not c.armed
     assert c.system_status == m2.MAV_STATE_STANDBY
     assert _cmd(c, ARM, math.nan) == m2.MAV_RESULT_DENIED
@@ -167,6 +192,7 @@ def test_commander_arming_rules(table):
 
 def test_commander_modes_take_off_and_land(table):
     c = Commander(table, home_z_m=0.0, home_alt_amsl_m=488.0)
+    c.global_position_valid = True  # outdoors: take-off ends in Hold
     assert _cmd(c, m2.MAV_CMD_NAV_TAKEOFF) == m2.MAV_RESULT_DENIED  # arm first
     _cmd(c, ARM, 1)
     for main, sub, mode in (
@@ -196,14 +222,31 @@ def test_commander_modes_take_off_and_land(table):
     assert ("disarmed", {"t_s": 4.0, "reason": "landed"}) in c.events
 
 
-@pytest.mark.parametrize(("action", "mode"), [(4, FlightMode.LAND), (5, FlightMode.HOLD)])
-def test_offboard_loss_takes_the_action_com_obl_rc_act_names(hr01_path, action, mode):
+def test_indoors_a_take_off_ends_in_a_landing_where_hold_cannot_run(table):
+    """v1.14: take-off done, the navigator asks for Hold; without a global position Hold
+    cannot run and the mode fallback (``Failsafe::checkModeFallback``) lands."""
+    c = Commander(table, home_z_m=0.0, home_alt_amsl_m=488.0)
+    assert _cmd(c, MODE, 1, 4, 2) == m2.MAV_RESULT_DENIED  # take-off: arm first
+    _cmd(c, MODE, 1, 6, 0)
+    assert _cmd(c, ARM, 1) == m2.MAV_RESULT_ACCEPTED
+    assert _cmd(c, m2.MAV_CMD_NAV_TAKEOFF) == m2.MAV_RESULT_ACCEPTED  # local position enough
+    c.update(1.0, _state(z=2.49), False, None)
+    assert c.mode is FlightMode.LAND and c.setpoint.descend
+
+
+@pytest.mark.parametrize(
+    ("action", "gps", "mode"),
+    [(4, False, FlightMode.LAND), (5, True, FlightMode.HOLD), (5, False, FlightMode.LAND)],
+)
+def test_offboard_loss_takes_the_action_com_obl_rc_act_names(hr01_path, action, gps, mode):
+    """Hold (5) where it can run; indoors, without a global position, PX4 lands instead."""
     table = vehicle_params(airframe_values(load_vehicle(hr01_path)), rate_hz=100, physics_hz=1000)
     table.set("COM_OBL_RC_ACT", action)
     table.set("COM_OF_LOSS_T", 0.8)
     c = Commander(table)
-    _cmd(c, ARM, 1)
+    c.global_position_valid = gps
     _cmd(c, MODE, 1, 6, 0)
+    _cmd(c, ARM, 1)
     c.update(1.0, _state(z=2.0), False, 0.79)  # within COM_OF_LOSS_T: nothing happens
     assert c.mode is FlightMode.OFFBOARD
     c.update(1.1, _state(z=2.0), False, 0.81)

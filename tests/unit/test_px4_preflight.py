@@ -78,12 +78,14 @@ def test_the_link_budget_line_is_the_streams_arithmetic(hr01):
     assert demand_b_s(100, 100) < 46080  # 100 Hz fits even PX4's default half
 
 
-def test_arming_is_denied_in_px4_s_words_without_manual_control(hr01):
+def test_arming_is_denied_in_px4_s_words_without_a_ground_station_and_not_for_rc(hr01):
     t = _table(hr01)
     s = State.at_rest(np.zeros(3), np.array([1.0, 0, 0, 0]))
     c = Commander(t)
+    c.global_position_valid = True  # outdoors: Hold can run
     assert c.arming_checks() == []
-    t.param("COM_RC_IN_MODE").value = 3
+    t.param("COM_RC_IN_MODE").value = 3  # no RC: fails no mode of this vehicle (modeCheck.cpp)
+    assert c.arming_checks() == []
     t.param("NAV_DLL_ACT").value = 2
     assert (
         c.command(m2.MAV_CMD_COMPONENT_ARM_DISARM, [1, 0, 0, 0, 0, 0, 0], s, True, 0.0)
@@ -91,12 +93,10 @@ def test_arming_is_denied_in_px4_s_words_without_manual_control(hr01):
     )
     assert not c.armed
     assert c.refusals == [
-        "Preflight Fail: No manual control input",
         "Preflight Fail: No connection to the ground control station",
         "Arming denied: Resolve system health failures first",
     ]
     c.gcs_connected = True
-    t.param("COM_RC_IN_MODE").value = 4
     assert (
         c.command(m2.MAV_CMD_COMPONENT_ARM_DISARM, [1, 0, 0, 0, 0, 0, 0], s, True, 0.0)
         == m2.MAV_RESULT_ACCEPTED

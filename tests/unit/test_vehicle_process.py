@@ -17,8 +17,10 @@ from mavlink_bridge.vehicle import SimulatedVehicle, VehicleConfig
 
 def _vehicle(hr01, **kw):
     """A vehicle on ground truth (these tests are about its state machine; the estimator's
-    rules have tests of their own below) unless ``odometry`` says otherwise."""
+    rules have tests of their own below) unless ``odometry`` says otherwise, with a GPS
+    (Hold can run: the indoor rules have tests of their own) unless ``gps`` says otherwise."""
     kw.setdefault("odometry", "truth")
+    kw.setdefault("gps", True)
     v = SimulatedVehicle(VehicleConfig(link=f"udpout:127.0.0.1:{free_udp_port()}", **kw), hr01)
     v.ep.open()
     return v
@@ -198,7 +200,9 @@ def test_losing_vision_in_hold_dead_reckons_then_descends_without_a_position(hr0
     v.params.set("EKF2_NOAID_TOUT", 1_000_000)  # 1 s, to keep the test short
     try:
         v.sim.reset(State.at_rest(np.array([0.0, 0.0, 1.5]), np.array([1.0, 0, 0, 0])))
-        for _ in range(8):  # vision fusion starts (it falls a few cm meanwhile)
+        # vision fusion starts once EKF2's horizon (EKF2_GPS_DELAY's 110 ms with the GPS that
+        # lets Hold run) reaches the samples; it falls a few cm meanwhile
+        for _ in range(16):
             v.handle(_vision(v), 0.0)
             v.tick()
         v.handle(_from(codec.arm_command(True)), 0.0)
