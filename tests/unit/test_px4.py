@@ -335,3 +335,35 @@ def test_the_battery_drains_with_rotor_power(hr01_path):
     idle = tm.Battery()
     idle.update(1.0, v, np.zeros(6))
     assert idle.current_a == pytest.approx(5.0 / 25.2, rel=1e-3)  # avionics only
+
+
+def test_armed_without_a_take_off_px4_disarms_after_com_disarm_prflt(table):
+    """Commander::handleAutoDisarm: COM_DISARM_PRFLT (10 s) after arming with no take-off."""
+    c = Commander(table)
+    c.global_position_valid = True
+    assert _cmd(c, ARM, 1) == m2.MAV_RESULT_ACCEPTED
+    c.update(9.99, _state(), True, None)
+    assert c.armed
+    c.update(10.0, _state(), True, None)
+    assert not c.armed and c.events[-1][1]["reason"] == "auto disarm: no take-off"
+    assert _cmd(c, ARM, 1) == m2.MAV_RESULT_ACCEPTED  # a new arming, a new 10 s
+    c.update(10.5, _state(z=0.3), False, None)  # took off: the rule no longer applies
+    c.update(25.0, _state(z=0.3), False, None)
+    assert c.armed
+
+
+def test_outdoors_a_failsafe_holds_for_com_fail_act_t_before_landing(table):
+    """v1.14's failsafe framework: the action waits COM_FAIL_ACT_T (5 s) in Hold where Hold can
+    run; indoors (no global position) it lands at once (the parametrized test above)."""
+    table.set("COM_OBL_RC_ACT", 4)
+    c = Commander(table)
+    c.global_position_valid = True
+    _cmd(c, MODE, 1, 6, 0)
+    _cmd(c, ARM, 1)
+    c.update(1.0, _state(z=2.0), False, 0.6)  # COM_OF_LOSS_T 0.5 s passed
+    assert c.mode is FlightMode.HOLD and c.in_failsafe
+    assert c.events[-2][1]["hold_first_s"] == 5.0
+    c.update(5.99, _state(z=2.0), False, None)
+    assert c.mode is FlightMode.HOLD
+    c.update(6.0, _state(z=2.0), False, None)
+    assert c.mode is FlightMode.LAND and c.setpoint.descend
