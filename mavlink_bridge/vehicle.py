@@ -145,7 +145,9 @@ class VehicleConfig:
     # value, else 0.5 s and land.  Given here, they win over the file.
     command_timeout_s: float | None = None
     loss_action: str | None = None
-    velocity_frame: str = "body_frd"
+    # ODOMETRY's velocity: "local_ned", as v1.14's stream sends EKF2's vehicle_odometry
+    # (velocity_frame NED: child_frame_id MAV_FRAME_LOCAL_NED, ODOMETRY.hpp), or "body_frd"
+    velocity_frame: str = "local_ned"
     max_sim_s: float | None = None
     stats_interval_s: float = 0.0  # > 0: a "stats" event this often (wall clock)
     aero: bool = True  # the motor model's rotor aerodynamics (physics mode)

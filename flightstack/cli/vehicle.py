@@ -183,7 +183,13 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help="offboard-loss failsafe after this command gap (PX4's COM_OF_LOSS_T; default "
         "0.5, or the --params file's)",
     )
-    p.add_argument("--velocity-frame", choices=("body_frd", "local_ned"), default="body_frd")
+    p.add_argument(
+        "--velocity-frame",
+        choices=("body_frd", "local_ned"),
+        default="local_ned",
+        help="ODOMETRY's velocity frame: local_ned, as PX4 v1.14 sends EKF2's (default), or "
+        "body_frd; the stack reads both",
+    )
     p.add_argument(
         "--max-sim-s", type=POSITIVE, default=None, help="stop after this much vehicle time"
     )

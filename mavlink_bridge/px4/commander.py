@@ -12,7 +12,7 @@ Rules (PX4's where PX4 has one):
 * arm in any mode once the arming checks pass (:meth:`Commander.arming_checks`, PX4 v1.14's
   health and arming checks that decide a lab flight: manual control unless COM_RC_IN_MODE is
   4 "stick input disabled" (``rcAndDataLinkChecks.cpp``), a ground station's heartbeat when
-  NAV_DLL_ACT asks for one, a valid rotor geometry); a refusal is TEMPORARILY_REJECTED with
+  NAV_DLL_ACT asks for one); a refusal is TEMPORARILY_REJECTED with
   PX4's words in ``refusals`` ("Preflight Fail: No manual control input", then "Arming denied:
   Resolve system health failures first") for the vehicle to send as STATUSTEXT;
   disarm on the ground, or anywhere with param2 = 21196 (PX4's force magic); a disarm in the
@@ -99,7 +99,6 @@ class Commander:
         # what the arming checks look at, kept up to date by the vehicle
         self.manual_control = False  # no RC transmitter or joystick in this simulation
         self.gcs_connected = False  # a ground station's HEARTBEAT in the last few seconds
-        self.geometry_ok = int(params["CA_ROTOR_COUNT"]) > 0 if "CA_ROTOR_COUNT" in params else True
         self.refusals: list[str] = []  # PX4's words for the last refusal (STATUSTEXT)
         self.local_position_valid = True  # the estimator's xy and z (the vehicle updates it)
         # a global position (EKF2 with a GPS fused; the vehicle updates it): indoors, on
@@ -190,8 +189,6 @@ class Commander:
         dll = int(self.params["NAV_DLL_ACT"]) if "NAV_DLL_ACT" in self.params else 0
         if dll != 0 and not self.gcs_connected:
             fails.append("Preflight Fail: No connection to the ground control station")
-        if not self.geometry_ok:
-            fails.append("Preflight Fail: Invalid rotor geometry (CA_ROTOR_COUNT)")
         # armed in Land, this vehicle holds (PX4 refuses to arm in Land: "Mode not suitable
         # for arming"; here arming there is arming in Hold, judged as Hold)
         mode = FlightMode.HOLD if self.mode is FlightMode.LAND else self.mode

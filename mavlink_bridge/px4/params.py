@@ -349,6 +349,12 @@ def lab_params(
                   "forwards poses, no velocity (4)"),
         Param("EKF2_HGT_REF", 3, INT32, True, allowed=(0, 1, 2, 3),
               doc="3: height from vision (motion capture), not the barometer indoors"),
+        Param("EKF2_BARO_CTRL", 0, INT32, True, allowed=(0, 1),
+              doc="0: the barometer not fused indoors (doors, air conditioning and the rotors' "
+                  "wash move it by decimetres; the height comes from vision)"),
+        Param("EKF2_MAG_TYPE", 5, INT32, True, allowed=(0, 1, 2, 3, 4, 5),
+              doc="5: no magnetometer (a lab's steel and the motors' currents bend the field; "
+                  "yaw comes from vision)"),
         Param("EKF2_GPS_CTRL", 0, INT32, True, 0, 15,
               doc="no GPS indoors (and its 110 ms delay out of EKF2's fusion horizon)"),
         Param("EKF2_EV_DELAY", mocap_latency_ms, REAL32, True, 0.0, 300.0,
@@ -403,6 +409,8 @@ PX4_V1_14_DEFAULTS: dict[str, float] = {
     "EKF2_EV_CTRL": 15,
     "EKF2_HGT_REF": 1,
     "EKF2_GPS_CTRL": 7,
+    "EKF2_BARO_CTRL": 1,
+    "EKF2_MAG_TYPE": 0,
     "EKF2_EV_DELAY": 0.0,
     "EKF2_EVP_NOISE": 0.1,
     "EKF2_EVA_NOISE": 0.1,

@@ -215,6 +215,15 @@ def checklist(
         ))  # fmt: skip
     else:
         out.append(Check("external vision", None, "no EKF2_* parameters reported"))
+    if "EKF2_BARO_CTRL" in values and "EKF2_MAG_TYPE" in values:
+        baro, mag = int(values["EKF2_BARO_CTRL"]), int(values["EKF2_MAG_TYPE"])
+        out.append(Check(
+            "indoor sensors", baro == 0 and mag == 5,
+            f"EKF2_BARO_CTRL = {baro}, EKF2_MAG_TYPE = {mag} (indoors the barometer drifts by "
+            "decimetres and the magnetometer is bent by steel and motor currents; PX4 fuses "
+            "both by default beside vision)",
+            "EKF2_BARO_CTRL = 0, EKF2_MAG_TYPE = 5 (None)",
+        ))  # fmt: skip
     # eph_m: the horizontal uncertainty ODOMETRY's covariance gave; None: none given (no
     # ODOMETRY, which the rate line reports, or a truth-fed simulation's without covariance)
     if eph_m is None:

@@ -52,7 +52,8 @@ def test_stock_values_fail_with_each_fix_named(hr01):
                                            odometry_hz=200.0, prearm_ok=False)}  # fmt: skip
     for name, fix in (("manual control", "COM_RC_IN_MODE = 4"), ("companion port", "MAV_1_CONFIG = 102"),
                       ("estimator rate", "IMU_INTEG_RATE = 250"), ("motor outputs", "PWM_MAIN_FUNC6 = 106"),
-                      ("offboard loss action", "COM_OBL_RC_ACT = 4")):  # fmt: skip
+                      ("offboard loss action", "COM_OBL_RC_ACT = 4"),
+                      ("indoor sensors", "EKF2_BARO_CTRL = 0, EKF2_MAG_TYPE = 5")):  # fmt: skip
         assert checks[name].ok is False and fix in checks[name].fix, checks[name]
         assert "->" in checks[name].line()
     assert checks["geometry"].ok  # PX4's defaults leave the airframe alone

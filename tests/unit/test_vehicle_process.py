@@ -224,3 +224,25 @@ def test_losing_vision_in_hold_dead_reckons_then_descends_without_a_position(hr0
         assert not v.armed
     finally:
         v.ep.close()
+
+
+def test_odometry_carries_the_velocity_in_local_ned_as_v1_14_sends_ekf2_s(hr01):
+    """ODOMETRY.hpp: EKF2's vehicle_odometry has velocity_frame NED, so child_frame_id is
+    MAV_FRAME_LOCAL_NED and vx, vy, vz are north, east, down; body FRD stays an option."""
+    from dynamics.state import State
+
+    for frame, child in (("local_ned", mavlink2.MAV_FRAME_LOCAL_NED), ("body_frd", None)):
+        kw = {} if frame == "local_ned" else {"velocity_frame": frame}
+        v = _vehicle(hr01, **kw)
+        try:
+            east = np.array([1.0, 0.0, 0.0, 0.0])  # level, the nose along ENU x (east)
+            v.sim.reset(State(np.array([0, 0, 1.0]), np.array([1.0, 0.0, 0.5]), east, np.zeros(3)))
+            m = v._odometry_message(0)
+            if child is None:  # ENU (1, 0, 0.5) seen from a body facing east: forward and up
+                assert m.child_frame_id == mavlink2.MAV_FRAME_BODY_FRD
+                assert (m.vx, m.vy, m.vz) == pytest.approx((1.0, 0.0, -0.5), abs=1e-9)
+            else:  # ENU east and up: NED (0, 1, -0.5)
+                assert m.child_frame_id == child
+                assert (m.vx, m.vy, m.vz) == pytest.approx((0.0, 1.0, -0.5), abs=1e-9)
+        finally:
+            v.ep.close()
