@@ -345,10 +345,12 @@ STREAMS_NOT_READ = (ESC_INFO_ID, ESC_STATUS_ID) + tuple(
         "HIGHRES_IMU", "ALTITUDE", "ATTITUDE_TARGET", "RC_CHANNELS",
         "SERVO_OUTPUT_RAW", "VFR_HUD", "NAV_CONTROLLER_OUTPUT", "POSITION_TARGET_LOCAL_NED",
         "POSITION_TARGET_GLOBAL_INT", "WIND_COV", "OPTICAL_FLOW_RAD", "DISTANCE_SENSOR",
-        "OBSTACLE_DISTANCE", "MOUNT_ORIENTATION", "GPS_RAW_INT", "TIMESYNC",
+        "OBSTACLE_DISTANCE", "MOUNT_ORIENTATION", "GPS_RAW_INT",
         "BATTERY_STATUS", "HOME_POSITION",
     )
 )  # fmt: skip
+# (TIMESYNC stays on: PX4's own requests, which the stack answers; its sync turns the stamps
+# of the forwarded vision into PX4's clock after 500 answers, Timesync.cpp)
 
 
 def message_interval_command(

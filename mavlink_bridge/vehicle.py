@@ -117,7 +117,8 @@ RECEIVED_MESSAGES: dict[str, str] = {
     "MISSION_CLEAR_ALL": "MISSION_ACK accepted",
     "PING": "answered with the sender's sequence",
     "FILE_TRANSFER_PROTOCOL": "NAK: no FTP (QGroundControl falls back to the parameter protocol)",
-    "TIMESYNC": "answered from the clock ODOMETRY is stamped with; unanswered in lockstep",
+    "TIMESYNC": "a request answered from the clock ODOMETRY is stamped with (not in lockstep); "
+    "an answer to PX4's own requests (10 Hz on Onboard) counted with its round trip",
 }
 
 
@@ -250,6 +251,7 @@ GCS_TIMEOUT_S = 5.0  # a ground station counts as connected this long after its 
 ARMING_REPORT_S = 2.0  # failing arming checks are reported again this often (STATUSTEXT)
 # lockstep: how long the vehicle polls for the stack's answer before it blocks (link.wait_any)
 LOCKSTEP_SPIN_S = 0.002
+TIMESYNC_MAX_RTT_MS = 10.0  # Timesync.cpp: answers with a longer round trip are not used
 # lockstep: with no answer for this long (wall clock), the last sample is sent again; half the
 # stack's default odometry timeout (0.2 s), so that one lost sample does not stop the stack
 LOCKSTEP_RESEND_S = 0.1
@@ -406,6 +408,9 @@ class SimulatedVehicle:
             "stale_setpoints": 0,  # answers to pre-OFFBOARD samples arriving after it began
             "missed_at_s": [],
         }
+        # PX4's TIMESYNC requests and the companion's answers (Timesync::update's judgement)
+        self.timesync = {"requests": 0, "answered": 0, "used": 0, "rtt_ms_max": 0.0}
+        self.stats["timesync"] = self.timesync
         self._miss_run = 0
         self._last_command_usec = 0
         self._topic_k = -1  # the estimator's last publication (EKF2 update periods)
@@ -555,6 +560,8 @@ class SimulatedVehicle:
             self._answer(rx.ping(msg))
         elif kind == "FILE_TRANSFER_PROTOCOL":
             self._answer(rx.ftp(msg))
+        elif kind == "TIMESYNC" and msg.tc1 != 0:
+            self._timesync_answer(msg)
         elif kind == "TIMESYNC":
             # in lockstep vehicle time is no clock to synchronise with: none is offered
             self._answer(rx.timesync(msg, None if self.cfg.lockstep else self._clock_ns(now)))
@@ -858,6 +865,11 @@ class SimulatedVehicle:
         self.event("allocation", t_s=round(self.sim.t_s, 4), removed=motors)
 
     def _send_telemetry(self, link: _Link, msg_id: int) -> None:
+        if msg_id == m2.MAVLINK_MSG_ID_TIMESYNC:  # PX4's request: tc1 0, ts1 its clock [ns]
+            ts1 = self._px4_clock_ns()
+            self.timesync["requests"] += 1
+            link.ep.send(m2.MAVLink_timesync_message(0, ts1))
+            return
         if msg_id == tm.ODOMETRY:
             t_us = int(round(self.sim.t_s * 1e6))
             link.ep.send(self._odometry_message(t_us))
@@ -1356,6 +1368,24 @@ class SimulatedVehicle:
         elif self.got_command:
             self._miss_run = 0
         self.got_command = False
+
+    def _px4_clock_ns(self) -> int:
+        """PX4's boot clock [ns] (hrt_absolute_time): vehicle time, running with the wall clock
+        between ticks in real time."""
+        if self.cfg.lockstep:
+            return int(round(self.sim.t_s * 1e9))
+        return self._clock_ns(time.monotonic())
+
+    def _timesync_answer(self, msg: Any) -> None:
+        """An answer to one of PX4's TIMESYNC requests (v1.14's ``Timesync::update``): its
+        round trip, the clock now less the request's ts1; used below 10 ms (MAX_RTT_SAMPLE)."""
+        rtt_ms = (self._px4_clock_ns() - int(msg.ts1)) / 1e6
+        if not (0.0 <= rtt_ms < 1e4):
+            return  # not an answer to one of ours
+        ts = self.timesync
+        ts["answered"] += 1
+        ts["used"] += rtt_ms < TIMESYNC_MAX_RTT_MS
+        ts["rtt_ms_max"] = round(max(ts["rtt_ms_max"], rtt_ms), 3)
 
     def _clock_ns(self, now: float) -> int:
         """The vehicle's clock [ns] at wall time ``now`` (a real-time vehicle's): vehicle time,

@@ -318,6 +318,10 @@ class OffboardSession:
             kind = msg.get_type()
             if kind == "TIMESYNC" and msg.tc1 != 0:  # an answer to one of ours
                 self.clock.add(msg.ts1, msg.tc1, time.monotonic_ns())
+            elif kind == "TIMESYNC" and msg.get_srcSystem() == codec.VEHICLE_SYSTEM:
+                # PX4's own request (10 Hz on Onboard): answered with this clock, its ts1
+                # echoed, as MAVSDK and MAVROS answer; PX4 judges the round trip
+                self.ep.send(mavlink2.MAVLink_timesync_message(time.monotonic_ns(), msg.ts1))
             elif kind == "STATUSTEXT" and msg.get_srcComponent() == codec.VEHICLE_COMPONENT:
                 self._statustext(msg)
             elif kind in ("ESC_STATUS", "ESC_INFO") and self.loss is not None and self._flying:

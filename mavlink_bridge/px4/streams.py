@@ -11,7 +11,10 @@ here only the messages this vehicle encodes):
   GLOBAL_POSITION_INT 50 Hz, LOCAL_POSITION_NED and **ODOMETRY 30 Hz**, SYS_STATUS and
   EXTENDED_SYS_STATE 5 Hz, HOME_POSITION and BATTERY_STATUS 0.5 Hz;
 * ESC_INFO and ESC_STATUS 1 Hz on Normal, 10 Hz on Onboard (sent only by a vehicle whose ESCs
-  report; two messages each for six ESCs, four to a message).
+  report; two messages each for six ESCs, four to a message);
+* TIMESYNC 10 Hz on Onboard: PX4's own requests (``streams/TIMESYNC.hpp``), which the
+  companion answers (``MavlinkTimesync::handle_message``, ``Timesync::update``: the answer's
+  round trip, kept below 10 ms, gives the offset).
 
 MAV_CMD_SET_MESSAGE_INTERVAL changes one stream of one link (-1 off, 0 the mode's default).
 
@@ -73,6 +76,9 @@ RATES_HZ: dict[int, dict[int, float]] = {
         ODOMETRY: 30.0,
         ESC_INFO: 10.0,
         ESC_STATUS: 10.0,
+        # PX4 starts the clock exchange itself (streams/TIMESYNC.hpp: tc1 0, ts1 its boot time
+        # in ns) on Onboard links, not on Normal ones
+        m2.MAVLINK_MSG_ID_TIMESYNC: 10.0,
     },
 }
 # every stream a client may turn on or ask for (the union of the modes' streams)

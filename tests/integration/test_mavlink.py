@@ -56,6 +56,11 @@ def test_lockstep_nt03_takes_off_tracks_matches_in_process_and_repeats(tmp_path)
     landed = veh.wait_event("touchdown", 1)
     assert landed["speed_m_s"] < 1.0
     veh.wait_event("disarmed", 1)
+    # PX4's own TIMESYNC requests, 10 Hz of vehicle time on the Onboard link (on past the
+    # flight, through the landing), each of the flight's answered by the stack with its ts1
+    # echoed, within a control period of lockstep vehicle time
+    ts = veh.wait_event("exit", 5)["stats"]["timesync"]
+    assert ts["requests"] >= 600 and ts["answered"] >= 595 and ts["rtt_ms_max"] <= 10.0, ts
     off2, _ = _flight(tmp_path, "b")
     assert (tmp_path / "b" / "offboard.csv").read_text() == csv_a  # lockstep is deterministic
     # the tlog is readable by pymavlink's mavlogdump.py

@@ -172,3 +172,11 @@ def test_px4_params_pairs_the_imu_and_ekf2_rates_to_reach_the_control_rate(rate_
     assert ekf2_update_hz(imu, predict) >= min(rate_hz, max(IMU_INTEG_RATES))
     # EKF2 left at PX4's 100 Hz where that is enough (a Pixhawk's CPU is not spent for nothing)
     assert (predict == 10_000) == (rate_hz <= 100)
+
+
+def test_px4_starts_the_clock_exchange_at_10_hz_on_onboard_links_only():
+    """mavlink_main.cpp: TIMESYNC 10 Hz in Onboard's defaults, none in Normal's."""
+    onboard = _count(st.StreamSet(st.MODE_ONBOARD, topic_hz=250), 0.0, 10.0, 250)
+    normal = _count(st.StreamSet(st.MODE_NORMAL, topic_hz=250), 0.0, 10.0, 250)
+    assert onboard[m2.MAVLINK_MSG_ID_TIMESYNC] in (100, 101)
+    assert m2.MAVLINK_MSG_ID_TIMESYNC not in normal
