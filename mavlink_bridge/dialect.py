@@ -128,7 +128,8 @@ C_TYPES = {"Q": "uint64_t", "I": "uint32_t", "i": "int32_t", "f": "float", "H": 
 
 
 def _message_class(
-    msg_id: int, name: str, fields: list[tuple[str, str, int]], crc_extra: int, instance: str
+    msg_id: int, name: str, fields: list[tuple[str, str, int]], crc_extra: int,
+    instance: str | None,
 ) -> type:
     """A pymavlink message class for a message of ``fields`` (name, struct code, array
     length or 0), in XML order."""
@@ -216,4 +217,67 @@ MAVLink_esc_status_message = _message_class(
     ],
     crc_extra=10,
     instance="index",
+)
+
+
+# --- the events interface: EVENT (#410), CURRENT_EVENT_SEQUENCE (#411), REQUEST_EVENT (#412),
+# RESPONSE_EVENT_ERROR (#413) ------------------------------------------------------------------
+# common.xml's since 2021 (PX4 v1.14 reports its health and arming checks through them:
+# src/modules/mavlink/mavlink_events.cpp), absent from pymavlink 2.4.50's common; built as the
+# ESC messages above, the CRC extras recomputed from the wire order (tests/unit/test_dialect.py).
+
+MAVLINK_MSG_ID_EVENT = 410
+MAVLINK_MSG_ID_CURRENT_EVENT_SEQUENCE = 411
+MAVLINK_MSG_ID_REQUEST_EVENT = 412
+MAVLINK_MSG_ID_RESPONSE_EVENT_ERROR = 413
+MAV_EVENT_CURRENT_SEQUENCE_FLAGS_RESET = 1
+MAV_EVENT_ERROR_REASON_UNAVAILABLE = 0
+EVENT_ARGUMENTS_B = 40
+
+MAVLink_event_message = _message_class(
+    MAVLINK_MSG_ID_EVENT,
+    "EVENT",
+    [
+        ("destination_component", "B", 0),
+        ("destination_system", "B", 0),
+        ("id", "I", 0),
+        ("event_time_boot_ms", "I", 0),
+        ("sequence", "H", 0),
+        ("log_levels", "B", 0),  # internal << 4 | external (libevents' Log)
+        ("arguments", "B", EVENT_ARGUMENTS_B),
+    ],
+    crc_extra=160,
+    instance=None,
+)
+MAVLink_current_event_sequence_message = _message_class(
+    MAVLINK_MSG_ID_CURRENT_EVENT_SEQUENCE,
+    "CURRENT_EVENT_SEQUENCE",
+    [("sequence", "H", 0), ("flags", "B", 0)],
+    crc_extra=106,
+    instance=None,
+)
+MAVLink_request_event_message = _message_class(
+    MAVLINK_MSG_ID_REQUEST_EVENT,
+    "REQUEST_EVENT",
+    [
+        ("target_system", "B", 0),
+        ("target_component", "B", 0),
+        ("first_sequence", "H", 0),
+        ("last_sequence", "H", 0),
+    ],
+    crc_extra=33,
+    instance=None,
+)
+MAVLink_response_event_error_message = _message_class(
+    MAVLINK_MSG_ID_RESPONSE_EVENT_ERROR,
+    "RESPONSE_EVENT_ERROR",
+    [
+        ("target_system", "B", 0),
+        ("target_component", "B", 0),
+        ("sequence", "H", 0),
+        ("sequence_oldest_available", "H", 0),
+        ("reason", "B", 0),
+    ],
+    crc_extra=77,
+    instance=None,
 )

@@ -60,6 +60,7 @@ from mavlink_bridge.clock import GcWatch
 from mavlink_bridge.link import LinkError, MavEndpoint, load_signing_key, parse_link, wait_any
 from mavlink_bridge.mocap import MOCAP_COMPONENT, MOCAP_SYSTEM, MocapConfig, MotionCapture
 from mavlink_bridge.px4 import esc
+from mavlink_bridge.px4 import events as px4_events
 from mavlink_bridge.px4 import mavlink_receiver as rx
 from mavlink_bridge.px4 import streams as px4_streams
 from mavlink_bridge.px4 import telemetry as tm
@@ -117,6 +118,8 @@ RECEIVED_MESSAGES: dict[str, str] = {
     "MISSION_CLEAR_ALL": "MISSION_ACK accepted",
     "PING": "answered with the sender's sequence",
     "FILE_TRANSFER_PROTOCOL": "NAK: no FTP (QGroundControl falls back to the parameter protocol)",
+    "REQUEST_EVENT": "PX4's events again by sequence number (EVENT, or RESPONSE_EVENT_ERROR for "
+    "one no longer among the last 20)",
     "TIMESYNC": "a request answered from the clock ODOMETRY is stamped with (not in lockstep); "
     "an answer to PX4's own requests (10 Hz on Onboard) counted with its round trip",
 }
@@ -413,6 +416,8 @@ class SimulatedVehicle:
         self.stats["timesync"] = self.timesync
         self._miss_run = 0
         self._last_command_usec = 0
+        self.events = px4_events.EventReporter()  # PX4's events interface (.px4.events)
+        self._beats = 0
         self._topic_k = -1  # the estimator's last publication (EKF2 update periods)
         self._ekf2_hz_now = self._ekf2_hz()
         self._max_step_ticks = max(1, int(round(config.rate_hz)))
@@ -558,6 +563,11 @@ class SimulatedVehicle:
             self._answer(rx.mission(msg))
         elif kind == "PING":
             self._answer(rx.ping(msg))
+        elif kind == "REQUEST_EVENT":  # mavlink_events.cpp handle_request_event
+            for m in self.events.request(
+                msg.first_sequence, msg.last_sequence, msg.get_srcSystem(), msg.get_srcComponent()
+            ):
+                self._send(m)
         elif kind == "FILE_TRANSFER_PROTOCOL":
             self._answer(rx.ftp(msg))
         elif kind == "TIMESYNC" and msg.tc1 != 0:
@@ -792,6 +802,14 @@ class SimulatedVehicle:
         if cmd == m2.MAV_CMD_INJECT_FAILURE:
             self._inject_failure(msg, p)
             return
+        if cmd == m2.MAV_CMD_RUN_PREARM_CHECKS:  # Commander: the checks reported, forced
+            self._send(rx.ack(msg, m2.MAV_RESULT_ACCEPTED))
+            self.commander.offboard_signal = self._offboard_signal(time.monotonic())
+            self.commander.global_position_valid = self._global_position_valid()
+            failing = [] if self.armed else self.commander.failing_checks()
+            for m in self.events.checks(failing, time.monotonic(), int(self.sim.t_s * 1000), True):
+                self._send(m)
+            return
         if cmd in COMMANDER_COMMANDS:
             # the flight starts when the vehicle is both in OFFBOARD and armed, whichever
             # command makes it so (indoors the lab arms in OFFBOARD: Hold needs a global position)
@@ -804,10 +822,16 @@ class SimulatedVehicle:
             )
             if result != m2.MAV_RESULT_ACCEPTED:
                 self.stats["rejected_command_long"] += 1
-                for text in self.commander.refusals:  # PX4 says why, as STATUSTEXT
+                # PX4 says why: a mode check through its events only (reported when the
+                # checks change), the others (a mode switch refused, a legacy check) also as
+                # STATUSTEXT
+                for text in self.commander.refusals:
+                    if text.removeprefix("Preflight Fail: ") in px4_events.EVENTS_ONLY:
+                        continue
                     for chunk in codec.statustext(text, m2.MAV_SEVERITY_CRITICAL):
                         self._send(chunk)
                 self.commander.refusals = []
+                self._report_checks(time.monotonic())
             flying = self.offboard and self.armed
             if result == m2.MAV_RESULT_ACCEPTED and flying and not was_offboard:
                 self.last_command_wall = time.monotonic()  # the setpoint timeout runs from here
@@ -901,19 +925,34 @@ class SimulatedVehicle:
         for link in self.links:
             if link.enabled:
                 link.ep.send(hb)
-        # PX4 reports its failing arming checks when they change (HealthAndArmingChecks), so a
-        # ground station shows why it would not arm before anyone tries; here again every
-        # ARMING_REPORT_S while they fail, for a client that connects later
-        fails = [] if self.armed else self.commander.arming_checks()
         now = time.monotonic()
-        if fails != self._reported_fails or (fails and now >= self._report_again):
-            self._reported_fails = fails
+        self._report_checks(now)
+        self._beats += 1
+        if self._beats % int(px4_events.CURRENT_SEQUENCE_S) == 0:  # every 3 s
+            seq = self.events.current_sequence()
+            for link in self.links:
+                if link.enabled and link.ep.has_peer:
+                    link.ep.send(seq)
+
+    def _report_checks(self, now: float) -> None:
+        """PX4's health and arming report (HealthAndArmingChecks::update): every failing
+        check as an event when the result changed (at most every 2 s), on every link; the
+        mode checks send no STATUSTEXT in v1.14, the ground-station one (a legacy check) does,
+        again every ARMING_REPORT_S while it fails."""
+        self.commander.offboard_signal = self._offboard_signal(now)
+        self.commander.global_position_valid = self._global_position_valid()
+        failing = [] if self.armed else self.commander.failing_checks()
+        msgs = self.events.checks(failing, now, t_ms=int(self.sim.t_s * 1000))
+        legacy = [f"Preflight Fail: {t}" for t, _ in failing if t in px4_events.STATUSTEXT_TOO]
+        if legacy != self._reported_fails or (legacy and now >= self._report_again):
+            self._reported_fails = legacy
             self._report_again = now + ARMING_REPORT_S
-            for text in fails:
-                for chunk in codec.statustext(text, m2.MAV_SEVERITY_CRITICAL):
-                    for link in self.links:
-                        if link.enabled and link.ep.has_peer:
-                            link.ep.send(chunk)
+            for text in legacy:
+                msgs += codec.statustext(text, m2.MAV_SEVERITY_CRITICAL)
+        for msg in msgs:
+            for link in self.links:
+                if link.enabled and link.ep.has_peer:
+                    link.ep.send(msg)
 
     def _stream_set(self, i: int, ep: MavEndpoint) -> px4_streams.StreamSet:
         """Link ``i``'s streams: the companion's link (the first) is PX4's MAVLink instance 1

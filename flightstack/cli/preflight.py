@@ -66,6 +66,7 @@ def run(args: argparse.Namespace) -> int:
         checks = checklist(
             r.values, airframe, args.rate_hz,
             odometry_hz=r.odometry_hz, prearm_ok=r.prearm_ok, statustext=r.statustext,
+            px4_checks=r.px4_checks,
             eph_m=r.eph_m,
             file_values=file_values, baud=spec.baud if spec.kind == "serial" else None,
             signing_asked=key is not None, signed=r.signed,

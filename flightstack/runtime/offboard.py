@@ -36,7 +36,7 @@ from flightstack.runtime.runner import RunConfig, RunResult, build_controller
 from flightstack.runtime.setpoints import AttitudePath
 from flightstack.runtime.timesync import ClockSync
 from flightstack.tasks import ReferenceSampler, make_task, reference_row
-from mavlink_bridge import codec
+from mavlink_bridge import codec, dialect
 from mavlink_bridge.clock import GcWatch
 from mavlink_bridge.link import MavEndpoint, load_signing_key
 from mavlink_bridge.px4.modes import FlightMode, mode_name, split_custom_mode
@@ -58,6 +58,7 @@ MAX_START_OFFSET_M = 0.5  # the task's first point may be this far from the vehi
 # motion capture older than this (vehicle time, against PX4's ODOMETRY) is lost: twice
 # EV_MAX_INTERVAL, the gap after which EKF2 no longer starts vision fusion
 MOCAP_TIMEOUT_US = 400_000
+NAV_STATE_OFFBOARD = 14  # vehicle_status.msg: the mode the stack arms in
 MIN_RATE_SHARE = 0.95  # of the control rate, the least ODOMETRY rate the stack flies on
 # a prestream whose samples say less than MIN_RATE_SHARE goes on until they span this much of
 # the vehicle's time or number this many, and is judged on those: a sample a late host skipped
@@ -300,6 +301,9 @@ class OffboardSession:
         self._prestream_counts = (0, 0)
         self.statustext: list[str] = []  # what the vehicle said (PX4's reasons for a refusal)
         self._texts = codec.StatustextJoiner()
+        # PX4's failing checks, from its events (the last report: text -> the modes blocked)
+        self.px4_checks: dict[str, int] = {}
+        self._event_seq: int | None = None
 
     # --- helpers ----------------------------------------------------------------------------
 
@@ -324,6 +328,8 @@ class OffboardSession:
                 self.ep.send(mavlink2.MAVLink_timesync_message(time.monotonic_ns(), msg.ts1))
             elif kind == "STATUSTEXT" and msg.get_srcComponent() == codec.VEHICLE_COMPONENT:
                 self._statustext(msg)
+            elif kind == "EVENT" and msg.get_srcSystem() == codec.VEHICLE_SYSTEM:
+                self._px4_event(msg)
             elif kind in ("ESC_STATUS", "ESC_INFO") and self.loss is not None and self._flying:
                 self.loss.esc_message(msg)
         if not self._flying:
@@ -453,6 +459,34 @@ class OffboardSession:
                 EXIT_START,
             )
 
+    def _px4_event(self, msg: Any) -> None:
+        """PX4's events (:mod:`mavlink_bridge.px4.events`): a check report is a summary, then
+        one event per failing check; a gap in the sequence is asked for again (REQUEST_EVENT)."""
+        from mavlink_bridge.px4 import events
+
+        seq = int(msg.sequence)
+        last = self._event_seq
+        if last is not None and 0 < ((seq - last) & 0xFFFF) < 0x8000:
+            if seq != (last + 1) & 0xFFFF:  # some were lost on the way: ask for them
+                self.ep.send(dialect.MAVLink_request_event_message(
+                    codec.VEHICLE_SYSTEM, codec.VEHICLE_COMPONENT, (last + 1) & 0xFFFF,
+                    (seq - 1) & 0xFFFF,
+                ))  # fmt: skip
+            self._event_seq = seq
+        elif last is None:
+            self._event_seq = seq
+        d = events.decode(msg)
+        if d is None:
+            return
+        if d.modes is None:  # a new report: the checks that follow are the failing ones
+            self.px4_checks = {}
+        else:
+            self.px4_checks[d.text] = d.modes
+
+    def _px4_reasons(self, nav_state: int) -> list[str]:
+        """The failing checks PX4's events named that block ``nav_state``, in PX4's words."""
+        return [f"Preflight Fail: {t}" for t, m in self.px4_checks.items() if m >> nav_state & 1]
+
     def _statustext(self, msg: Any) -> None:
         """Keep the vehicle's texts, a chunked one joined."""
         text = self._texts.add(msg)
@@ -556,7 +590,10 @@ class OffboardSession:
                 EXIT_REFUSED,
             )
         except OffboardError as exc:
-            reasons = list(dict.fromkeys(self.statustext[said:]))  # PX4's words, once each
+            said_now = self.statustext[said:]
+            if msg.command == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM:  # and PX4's events' checks
+                said_now += self._px4_reasons(NAV_STATE_OFFBOARD)
+            reasons = list(dict.fromkeys(said_now))  # PX4's words, once each
             if not reasons:
                 raise
             fixes = [f for f in (REFUSAL_FIXES.get(r) for r in reasons) if f]

@@ -18,6 +18,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from mavlink_bridge import codec
 from mavlink_bridge.link import MavEndpoint
+from mavlink_bridge.px4 import events as px4_events
 from mavlink_bridge.px4.params import decode_value
 from mavlink_bridge.px4.preflight import Check
 from mavlink_bridge.px4.streams import measured_rate_hz
@@ -39,6 +40,9 @@ class Readings:
     interval_ack: int | None = None
     prearm_ok: bool | None = None
     statustext: list[str] = field(default_factory=list)
+    # PX4's failing checks from its events (their text -> the modes each blocks), or None
+    # while no report came (mavlink_bridge.px4.events)
+    px4_checks: dict[str, int] | None = None
     signed: bool | None = None
 
 
@@ -80,6 +84,12 @@ class PreflightSession:
                 text = self._texts.add(m)
                 if text is not None:
                     self.r.statustext.append(text)
+            elif kind == "EVENT":
+                d = px4_events.decode(m)
+                if d is not None and d.modes is None:  # a report starts: its checks follow
+                    self.r.px4_checks = {}
+                elif d is not None and self.r.px4_checks is not None:
+                    self.r.px4_checks[d.text] = d.modes
             elif kind == "ODOMETRY":
                 var = codec.pose_variance(m)
                 self.r.eph_m = None if var is None else math.sqrt(max(0.0, var[0] + var[1]))
@@ -105,8 +115,11 @@ class PreflightSession:
             self._read_params()
             self._measure_odometry()
             self._until(lambda: self.r.prearm_ok is not None, 3.0)
-            if self.r.prearm_ok is False:  # the vehicle says why (PX4 reports failing checks)
-                self._until(lambda: any("Preflight Fail" in t for t in self.r.statustext), 3.0)
+            if self.r.prearm_ok is False:
+                # the vehicle says why: PX4 v1.14 reports its checks as events when they
+                # change, and at once when asked (MAV_CMD_RUN_PREARM_CHECKS, a forced report)
+                self.ep.send(codec.command_long(mavlink2.MAV_CMD_RUN_PREARM_CHECKS))
+                self._until(lambda: self.r.px4_checks is not None, 3.0)
             if self.ep.signed:
                 self.r.signed = self.ep.stats.bad_signature == 0
         finally:

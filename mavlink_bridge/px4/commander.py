@@ -9,12 +9,12 @@ offboard setpoint arrived.  What it decides is readable as ``armed``, ``mode``, 
 
 Rules (PX4's where PX4 has one):
 
-* arm in any mode once the arming checks pass (:meth:`Commander.arming_checks`, PX4 v1.14's
-  health and arming checks that decide a lab flight: manual control unless COM_RC_IN_MODE is
-  4 "stick input disabled" (``rcAndDataLinkChecks.cpp``), a ground station's heartbeat when
-  NAV_DLL_ACT asks for one); a refusal is TEMPORARILY_REJECTED with
-  PX4's words in ``refusals`` ("Preflight Fail: No manual control input", then "Arming denied:
-  Resolve system health failures first") for the vehicle to send as STATUSTEXT;
+* arm only in a mode that could run now (:meth:`Commander.arming_checks`, PX4 v1.14's
+  ``canArm(nav_state)``: the mode's requirements of ``mode_requirements.cpp``, and a ground
+  station's heartbeat when NAV_DLL_ACT asks for one); a refusal is TEMPORARILY_REJECTED with
+  PX4's words in ``refusals`` ("Preflight Fail: No valid global position estimate"), which the
+  vehicle reports as PX4 does (:mod:`.events`; STATUSTEXT for the legacy checks only), and
+  :meth:`Commander.failing_checks` lists every failing check with the modes it blocks;
   disarm on the ground, or anywhere with param2 = 21196 (PX4's force magic); a disarm in the
   air without it is denied;
 * OFFBOARD is refused (TEMPORARILY_REJECTED) unless setpoints already stream (the vehicle
@@ -57,6 +57,13 @@ from mavlink_bridge.px4.modes import (
 from mavlink_bridge.px4.params import ParamTable
 
 FORCE_DISARM_MAGIC = 21196
+# nav_state numbers (vehicle_status.msg) and the modes each requirement blocks
+# (mode_requirements.cpp): a global position Mission (3), Hold (4) and Return (5); a local
+# position those, Take-off (17) and Land (18)
+NAV_STATE_OFFBOARD = 14
+ALL_NAV_STATES = 0xFFFFFFFF
+GLOBAL_POSITION_NAV_STATES = (1 << 3) | (1 << 4) | (1 << 5)
+LOCAL_POSITION_NAV_STATES = GLOBAL_POSITION_NAV_STATES | (1 << 17) | (1 << 18)
 TAKEOFF_REACHED_M = 0.1
 
 ACCEPTED = mavlink2.MAV_RESULT_ACCEPTED
@@ -195,6 +202,22 @@ class Commander:
         fails += [f"Preflight Fail: {p}" for p in self.mode_problems(mode)]
         return fails
 
+    def failing_checks(self) -> list[tuple[str, int]]:
+        """Every failing check as v1.14 reports it, whatever the current mode: its words and
+        the modes it blocks (a bitmask of nav_state bits, navigation_mode_group_t), the
+        arguments of its event (:mod:`.events`)."""
+        out = []
+        dll = int(self.params["NAV_DLL_ACT"]) if "NAV_DLL_ACT" in self.params else 0
+        if dll != 0 and not self.gcs_connected:
+            out.append(("No connection to the ground control station", ALL_NAV_STATES))
+        if not self.local_position_valid:
+            out.append(("No valid local position estimate", LOCAL_POSITION_NAV_STATES))
+        if not self.global_position_valid:
+            out.append(("No valid global position estimate", GLOBAL_POSITION_NAV_STATES))
+        if not self.offboard_signal:
+            out.append(("No offboard signal", 1 << NAV_STATE_OFFBOARD))
+        return out
+
     def mode_problems(self, mode: FlightMode) -> list[str]:
         """Why ``mode`` cannot run now, in v1.14's words (``modeCheck.cpp``); empty: it can."""
         req = MODE_REQUIREMENTS[mode]
@@ -242,7 +265,7 @@ class Commander:
             if round(p[0]) == 1:
                 fails = [] if self.armed else self.arming_checks()
                 if fails:
-                    self.refusals = [*fails, "Arming denied: Resolve system health failures first"]
+                    self.refusals = fails
                     self._event("arming_denied", reasons=fails)
                     return TEMPORARILY_REJECTED
                 if not self.armed:

@@ -20,8 +20,7 @@ from mavlink_bridge.px4.params import (
     imu_integ_rate_for,
 )
 
-# what an indoor PX4 v1.14 says of arming in Hold (modeCheck.cpp, check_modes_global_pos)
-HOLD_REFUSAL = "Preflight Fail: No valid global position estimate"
+NAV_STATE_OFFBOARD = 14  # vehicle_status.msg: the mode the stack arms in
 GEOMETRY_REL = 1e-4  # float32 on the wire, 6 significant digits in a QGroundControl file
 # the largest horizontal position uncertainty (ODOMETRY's pose covariance, PX4's eph) the stack
 # flies on with --state px4 (flightstack.runtime.offboard): PX4's own limit (COM_POS_FS_EPH,
@@ -75,6 +74,7 @@ def checklist(
     odometry_hz: float | None,
     prearm_ok: bool | None,
     statustext: list[str] = (),  # type: ignore[assignment]
+    px4_checks: dict[str, int] | None = None,
     file_values: dict[str, float] | None = None,
     baud: int | None = None,
     signing_asked: bool = False,
@@ -235,19 +235,24 @@ def checklist(
             "forward motion capture (`flightstack offboard --mocap LINK`) and let EKF2 fuse it: "
             "EKF2_EV_CTRL = 11, EKF2_HGT_REF = 3, EKF2_EV_DELAY = the capture-to-companion lag",
         ))  # fmt: skip
-    hold_only = [t for t in statustext[-3:] if t.startswith("Preflight Fail")] == [HOLD_REFUSAL]
+    # PX4 judges arming in the current mode (canArm(nav_state)); its events name each failing
+    # check with the modes it blocks: the stack arms in OFFBOARD, with its stream running
+    checks = px4_checks or {}
+    legacy = [t.removeprefix("Preflight Fail: ") for t in statustext[-3:] if "Preflight Fail" in t]
+    blocking = [t for t, m in checks.items() if m >> NAV_STATE_OFFBOARD & 1
+                and t != "No offboard signal"] + [t for t in legacy if t not in checks]  # fmt: skip
     if prearm_ok is None:
         out.append(Check("arming", False, "no SYS_STATUS arrived", "see the lines above"))
-    elif not prearm_ok and hold_only:
-        # PX4 judges arming in the current mode (canArm(nav_state)): indoors Hold has no global
-        # position, and the stack arms in OFFBOARD, which needs none (mode_requirements.cpp)
+    elif not prearm_ok and px4_checks is not None and not blocking:
+        hold = "No valid global position estimate" in checks
         out.append(Check(
             "arming", True,
-            "refused in Hold (no global position: indoors, as on PX4 v1.14); the stack arms in "
-            "OFFBOARD, which needs none",
+            ("refused in Hold (no global position: indoors, as on PX4 v1.14); " if hold
+             else "refused in the current mode; ")
+            + "the stack arms in OFFBOARD, which none of PX4's failing checks blocks",
         ))  # fmt: skip
     else:
-        said = "; ".join(statustext[-3:])
+        said = "; ".join(blocking or [*legacy, *checks])
         out.append(Check(
             "arming", prearm_ok,
             "the vehicle's arming checks pass (SYS_STATUS)" if prearm_ok

@@ -18,8 +18,9 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
 from dynamics.vehicle import default_urdf_path, load_vehicle
-from mavlink_bridge import codec
-from mavlink_bridge.link import MavEndpoint, free_udp_port
+from mavlink_bridge import codec, dialect
+from mavlink_bridge.link import MavEndpoint, free_udp_port, read_tlog
+from mavlink_bridge.px4 import events as px4_events
 from mavlink_bridge.px4.airframe import airframe_values
 from mavlink_bridge.px4.params import vehicle_params
 from tests.integration.ground import MavProxy
@@ -83,14 +84,30 @@ def _udp_receive_drops() -> int:
     return int(dict(zip(rows[0][1:], rows[1][1:]))["RcvbufErrors"])
 
 
-def _assert_no_loss_but_the_readers(line: str, drops_before: int) -> None:
+def _assert_no_loss_but_the_readers(line: str, drops_before: int, unknown: int = 0) -> None:
     """MAVProxy's ``link`` line shows no message lost but those the kernel dropped because a
     reader fell behind (a ground station is a Python process; on a loaded machine its receive
-    buffer can fill).  The vehicle's own log, checked separately, shows it sent every number."""
+    buffer can fill) and ``unknown`` ones its pymavlink cannot decode (2.4.50's dialects lack
+    PX4's events, EVENT and CURRENT_EVENT_SEQUENCE, and count each one's number as lost, as
+    they would with PX4 v1.14 itself).  The vehicle's own log, checked separately, shows it
+    sent every number."""
     m = re.search(r"\b(\d+) lost, [\d.]+% loss", line)
     assert m, line
     dropped = _udp_receive_drops() - drops_before
-    assert int(m.group(1)) <= dropped, f"{line.strip()} (kernel receive-buffer drops: {dropped})"
+    assert int(m.group(1)) <= dropped + unknown, (
+        f"{line.strip()} (kernel receive-buffer drops: {dropped}, events: {unknown})"
+    )
+
+
+EVENT_IDS = (410, 411, 412, 413)  # EVENT ... RESPONSE_EVENT_ERROR (mavlink_bridge.dialect)
+
+
+def _events_sent(tlog: Path) -> int:
+    """How many of PX4's events messages the vehicle sent on the link of ``tlog``."""
+    return sum(
+        1 for _, m in read_tlog(tlog)
+        if m.get_msgId() in EVENT_IDS and m.get_srcSystem() == 1
+    )  # fmt: skip
 
 
 def test_the_loss_check_sees_a_real_gap_and_only_that(tmp_path):
@@ -166,7 +183,8 @@ def test_mavproxy_follows_a_flight_and_flies_the_vehicle(tmp_path):
         veh.wait_event("disarmed", 60)
         mp.expect("DISARMED", 10)  # from the next 1 Hz heartbeat
         # the whole flight: no message lost on the ground station's link but by a full buffer
-        _assert_no_loss_but_the_readers(mp.command("link", "% loss"), drops)
+        # (judged at the end, with the events the vehicle's log counts)
+        flight_line, flight_drops = mp.command("link", "% loss"), drops
         expected = airframe_values(load_vehicle(default_urdf_path()))["CA_ROTOR0_PX"]
         shown = mp.command("param show CA_ROTOR0_PX", "CA_ROTOR0_PX")
         assert float(shown.split()[-1]) == pytest.approx(expected, abs=1e-6)
@@ -187,16 +205,21 @@ def test_mavproxy_follows_a_flight_and_flies_the_vehicle(tmp_path):
         # auto-disarm on the ground; from a low Hold the landing can end before MAVProxy prints
         # the mode (seen on a slower machine: "DISARMED", then "Mode LAND")
         mp.expect("DISARMED", 30, since=mark)
-        _assert_no_loss_but_the_readers(mp.command("link", "% loss"), drops)
+        end_line = mp.command("link", "% loss")
     finally:
         mp.close()
         off.kill()
         veh.kill()
+    unknown = _events_sent(tmp_path / "vehicle.1.tlog")
+    _assert_no_loss_but_the_readers(flight_line, flight_drops, unknown)
+    _assert_no_loss_but_the_readers(end_line, drops, unknown)
     events = [e["event"] for e in veh.all_events()]
     assert events.count("armed") == 3 and events.count("disarmed") == 3
-    # neither side's own log shows a gap in anyone's sequence numbers
-    assert _loss_lines(tmp_path / "vehicle.tlog") == []
-    assert _loss_lines(tmp_path / "stack" / "offboard.tlog") == []
+    # neither side's own log shows a gap in anyone's sequence numbers but PX4's events, which
+    # mavlogdump's pymavlink cannot decode
+    for log in (tmp_path / "vehicle.tlog", tmp_path / "stack" / "offboard.tlog"):
+        lost = sum(int(line.split()[1]) for line in _loss_lines(log))
+        assert lost <= _events_sent(log), (log.name, _loss_lines(log))
 
 
 class _Client:
@@ -528,8 +551,25 @@ def test_indoors_px4_refuses_to_arm_in_hold_and_arms_in_offboard_after_its_strea
         gcs.drain()
         ack = gcs.command(ARM, 1)
         assert ack is not None and ack.result == mavlink2.MAV_RESULT_TEMPORARILY_REJECTED
-        said = gcs.wait("STATUSTEXT", 2.0, text="Preflight Fail: No valid global position estimate")
-        assert said is not None and not gcs.armed()
+        assert not gcs.armed()
+        # the reason as v1.14 gives it: no STATUSTEXT, the events of its last check report,
+        # which a client that came late asks for by sequence number (here: forced, as
+        # MAV_CMD_RUN_PREARM_CHECKS does, then one asked for again with REQUEST_EVENT)
+        gcs.drain()
+        assert gcs.command(mavlink2.MAV_CMD_RUN_PREARM_CHECKS).result == 0
+        gpos = px4_events.event_id("check_modes_global_pos")
+        event = gcs.wait("EVENT", 2.0, id=gpos)
+        assert event is not None, gcs.pending
+        d = px4_events.decode(event)
+        assert d.text == "No valid global position estimate" and d.modes >> 4 & 1  # Hold's
+        assert not any(
+            m.get_type() == "STATUSTEXT" and "global position" in str(m.text) for m in gcs.pending
+        )
+        gcs.drain()
+        gcs.ep.send(dialect.MAVLink_request_event_message(1, 1, event.sequence, event.sequence))
+        again = gcs.wait("EVENT", 2.0, sequence=event.sequence)
+        assert again is not None and again.id == gpos
+        assert gcs.wait("CURRENT_EVENT_SEQUENCE", 4.0) is not None  # every 3 s
         stop = time.monotonic() + 1.0
         while time.monotonic() < stop:  # the setpoint stream OFFBOARD needs, 20 Hz
             gcs.ep.send(

@@ -49,11 +49,34 @@ def test_the_crc_rule_on_messages_pymavlink_ships(cls, n_base):
     ],
 )  # fmt: skip
 def test_esc_messages_have_the_upstream_crc_and_survive_the_parser(cls, args):
+    _round_trip(cls, args, whole=True)
+
+
+@pytest.mark.parametrize(
+    ("cls", "crc", "args"),
+    [
+        # the CRC extras of the MAVLink C headers (MAVLINK_MSG_ID_EVENT_CRC 160, ...)
+        (dialect.MAVLink_event_message, 160, (0, 0, 0x0198C273, 4321, 65530, 0x33,
+                                              [16, 0, 0, 0, 24] + [0] * 35)),
+        (dialect.MAVLink_current_event_sequence_message, 106, (65535, 1)),
+        (dialect.MAVLink_request_event_message, 33, (1, 1, 65534, 3)),
+        (dialect.MAVLink_response_event_error_message, 77, (255, 190, 12, 20, 0)),
+    ],
+)  # fmt: skip
+def test_the_events_messages_have_the_upstream_crc_and_survive_the_parser(cls, crc, args):
+    assert cls.crc_extra == crc
+    _round_trip(cls, args, whole=False)
+
+
+def _round_trip(cls, args, whole: bool):
+    """Packed and parsed back; ``whole``: no trailing zero bytes, so that MAVLink 2's
+    truncation leaves the whole payload on the wire."""
     assert _crc_extra(cls) == cls.crc_extra
     sender = m2.MAVLink(None, srcSystem=1, srcComponent=1)
     sender.robust_parsing = True
     wire = cls(*args).pack(sender)
-    assert len(wire) == 12 + cls.unpacker.size  # MAVLink 2 framing, the whole payload
+    n = 12 + cls.unpacker.size  # MAVLink 2 framing, the whole payload
+    assert len(wire) == n if whole else len(wire) <= n
     got = m2.MAVLink(None).parse_char(bytearray(wire))
     assert got is not None and got.get_type() == cls.msgname
     for name, value in zip(cls.fieldnames, args):

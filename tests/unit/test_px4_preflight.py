@@ -95,7 +95,6 @@ def test_arming_is_denied_in_px4_s_words_without_a_ground_station_and_not_for_rc
     assert not c.armed
     assert c.refusals == [
         "Preflight Fail: No connection to the ground control station",
-        "Arming denied: Resolve system health failures first",
     ]
     c.gcs_connected = True
     assert (

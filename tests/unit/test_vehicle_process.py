@@ -12,6 +12,7 @@ from dynamics.allocation import Allocation
 from dynamics.frames import quat_to_rot
 from mavlink_bridge import codec
 from mavlink_bridge.link import free_udp_port
+from mavlink_bridge.px4 import events as px4_events
 from mavlink_bridge.vehicle import SimulatedVehicle, VehicleConfig
 
 
@@ -179,8 +180,13 @@ def test_without_external_vision_px4_has_no_position_and_refuses_to_arm(hr01):
         assert not v.estimate.xy_valid
         v.handle(_from(codec.arm_command(True)), 0.0)
         assert not v.armed
+        # v1.14's words as an event (modeCheck.cpp sends no STATUSTEXT), with the modes the
+        # check blocks: Hold (nav_state 4) among them, OFFBOARD (14) not
         texts = [m.text for m in sent if m.get_type() == "STATUSTEXT"]
-        assert "Preflight Fail: No valid local position estimate" in texts
+        assert not any("local position" in t for t in texts), texts
+        said = [px4_events.decode(m) for m in sent if m.get_type() == "EVENT"]
+        local = [d for d in said if d is not None and d.name == "check_modes_local_pos"]
+        assert local and local[0].modes >> 4 & 1 and not local[0].modes >> 14 & 1, said
         for _ in range(30):
             v.handle(_vision(v), 0.0)
             v.tick()
