@@ -84,3 +84,33 @@ def test_an_event_it_does_not_know_is_not_worded():
     msg = dialect.MAVLink_event_message(0, 0, ev.event_id("some_other_event"), 0, 7, 0x66,
                                         [0] * 40)  # fmt: skip
     assert ev.decode(_parsed(msg)) is None
+
+
+def test_the_stack_words_the_checks_that_block_offboard_and_asks_for_what_it_missed():
+    """OffboardSession's reading of PX4's events: the last report's checks, those blocking
+    OFFBOARD (nav_state 14) named in PX4's words, a gap in the numbers asked for again."""
+    from flightstack.runtime.offboard import NAV_STATE_OFFBOARD, OffboardSession
+
+    class Ep:
+        sent: list = []
+
+        def send(self, msg):
+            self.sent.append(msg)
+
+    s = OffboardSession.__new__(OffboardSession)  # only its event handling is exercised
+    s.px4_checks, s._event_seq, s.ep = {}, None, Ep()
+    r = ev.EventReporter()
+    gcs = "No connection to the ground control station"
+    report = r.checks([(GPOS, HOLD), (gcs, ev.ALL_MODES)], 0.0)
+    for m in report:
+        s._px4_event(_parsed(m))
+    assert s._px4_reasons(NAV_STATE_OFFBOARD) == [f"Preflight Fail: {gcs}"]  # not Hold's
+    assert s.ep.sent == []
+    r.checks([], 5.0)  # a report lost on the way (summary only) ...
+    last = r.checks([(GPOS, HOLD)], 10.0)
+    for m in last:
+        s._px4_event(_parsed(m))
+    asked = s.ep.sent[0]  # ... is asked for by number
+    assert asked.get_type() == "REQUEST_EVENT"
+    assert (asked.first_sequence, asked.last_sequence) == (report[-1].sequence + 1,) * 2
+    assert s._px4_reasons(NAV_STATE_OFFBOARD) == []  # the newest report: Hold's check only
