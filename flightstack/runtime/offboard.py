@@ -265,6 +265,7 @@ class OffboardSession:
         self._mocap_lost_said = False
         self.px4_eph_m: float | None = None  # PX4's horizontal uncertainty, last ODOMETRY
         self._idle_p_W: Any = None  # the vehicle's position in the last idle answer
+        self._idle_odo: Any = None  # the sample the last idle setpoint answered
         self._vision_out: list[codec.Odometry] = []  # poses to forward with the next sample
         # a real-time flight's poses (and their arrival stamps) to forward after the setpoint
         self._vision_late: list[tuple[codec.Odometry, int]] = []
@@ -506,6 +507,7 @@ class OffboardSession:
         self.ep.send(self._idle_setpoint(odo))
         self._idle_sent += 1
         self._idle_p_W = odo.state.p_W
+        self._idle_odo = odo
         if len(self._sample_usec) < 10_000:
             self._sample_usec.append(odo.time_usec)
 
@@ -565,6 +567,11 @@ class OffboardSession:
         def send() -> None:
             if stop_stream:
                 self._streaming = False
+                if self._idle_odo is not None:
+                    # one idle setpoint just ahead of each attempt (one socket keeps the
+                    # order): PX4 arms in OFFBOARD only with a setpoint younger than
+                    # COM_OF_LOSS_T, and a resend after a lost ACK must not find it stale
+                    self.ep.send(self._idle_setpoint(self._idle_odo))
             self.ep.send(msg)
 
         def accept(m: Any) -> bool | None:
