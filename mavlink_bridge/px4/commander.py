@@ -222,11 +222,7 @@ class Commander:
         """Why ``mode`` cannot run now, in v1.14's words (``modeCheck.cpp``); empty: it can."""
         req = MODE_REQUIREMENTS[mode]
         out = []
-        if LOCAL_POSITION in req and mode is not FlightMode.OFFBOARD:
-            needs = not (mode is FlightMode.LAND and self.blind)
-        else:  # OFFBOARD: when its setpoints are positions or velocities
-            needs = mode is FlightMode.OFFBOARD and self.offboard_needs_position
-        if needs and not self.local_position_valid:
+        if self._needs_position(mode) and not self.local_position_valid:
             out.append("No valid local position estimate")
         if GLOBAL_POSITION in req and not self.global_position_valid:
             out.append("No valid global position estimate")
@@ -234,13 +230,16 @@ class Commander:
             out.append("No offboard signal")
         return out
 
-    def _needs_position(self) -> bool:
-        """Whether the current mode flies on the local position (v1.14's mode requirements,
-        ``ModeUtil/mode_requirements.cpp``: Hold, take-off and land do; OFFBOARD when its
-        setpoints are positions or velocities)."""
-        if self.mode is FlightMode.OFFBOARD:
+    def _needs_position(self, mode: FlightMode | None = None) -> bool:
+        """Whether ``mode`` (default the current one) flies on the local position (v1.14's
+        mode requirements, ``ModeUtil/mode_requirements.cpp``: Hold, take-off and land do;
+        OFFBOARD when its setpoints are positions or velocities)."""
+        mode = self.mode if mode is None else mode
+        if mode is FlightMode.OFFBOARD:
             return self.offboard_needs_position
-        return not (self.mode is FlightMode.LAND and self.blind)
+        return LOCAL_POSITION in MODE_REQUIREMENTS[mode] and not (
+            mode is FlightMode.LAND and self.blind
+        )
 
     def _fallback(self, mode: FlightMode) -> FlightMode:
         """The mode PX4 flies when ``mode`` cannot run: Hold without a global position is a
