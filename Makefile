@@ -18,19 +18,30 @@ WARM_UP := from flightstack.runtime.runner import warm_up; print('kernels compil
 # uv cannot be had (--native-tls: the system's certificates, as pip uses them;
 # --compile-bytecode: the .pyc files pip writes, without which every process start compiles
 # its imports anew, 1.3 s more; compileall does the same for our own packages, which an
-# editable install leaves in place: Python recompiles a file edited since, without writing);
-# the chatter goes to .venv/install.log, and a failure prints
-# its tail.
+# editable install leaves in place: Python recompiles a file edited since, without writing).
+# A registry connection that breaks mid-download (seen: a 63 MB wheel cut at 15 MB six times
+# over, in 30 s) is retried by each installer (UV_HTTP_RETRIES, pip's --retries and
+# --resume-retries), then the whole install up to INSTALL_ATTEMPTS times, a pause between:
+# what was downloaded stays in the installers' caches. The chatter goes to .venv/install.log,
+# and a failure prints its tail.
+INSTALL_ATTEMPTS ?= 4
+INSTALL_RETRIES ?= 10
+UV_INSTALL = UV_HTTP_RETRIES=$(INSTALL_RETRIES) UV_HTTP_TIMEOUT=120 $(BIN)/uv pip install --native-tls \
+  --compile-bytecode --python $(BIN)/python --upgrade pip -e ".[dev]"
+PIP_INSTALL = $(BIN)/python -m pip install --retries $(INSTALL_RETRIES) --timeout 60 --upgrade pip \
+  && $(BIN)/python -m pip install --retries $(INSTALL_RETRIES) --timeout 60 \
+       --resume-retries $(INSTALL_RETRIES) -e ".[dev]"
 FAILED = { tail -n 30 $(VENV)/install.log; echo "make: $(1) failed; full log: $(VENV)/install.log"; exit 1; }
 $(STAMP): pyproject.toml
 	@echo "make: setting up .venv (first run only; log in $(VENV)/install.log) ..."
 	@$(PYTHON) -m venv $(VENV)
-	@{ { $(BIN)/python -m pip install uv \
-	     && $(BIN)/uv pip install --native-tls --compile-bytecode --python $(BIN)/python \
-	          --upgrade pip -e ".[dev]"; } \
-	   || { echo "make: uv failed; installing with pip"; $(BIN)/python -m pip install --upgrade pip \
-	     && $(BIN)/python -m pip install -e ".[dev]"; }; } \
-	  > $(VENV)/install.log 2>&1 || $(call FAILED,installing the Python environment)
+	@: > $(VENV)/install.log; n=1; \
+	 until { { $(BIN)/python -m pip install --retries $(INSTALL_RETRIES) uv && $(UV_INSTALL); } \
+	         || { echo "make: uv failed; installing with pip"; $(PIP_INSTALL); }; } >> $(VENV)/install.log 2>&1; do \
+	   [ $$n -ge $(INSTALL_ATTEMPTS) ] && $(call FAILED,installing the Python environment ($$n attempts)); \
+	   echo "make: installing failed (attempt $$n of $(INSTALL_ATTEMPTS), the registry's connection?); again in $$((15 * n)) s ..."; \
+	   sleep $$((15 * n)); n=$$((n + 1)); \
+	 done
 	@echo "make: compiling the kernels (Numba, once per machine: ~40 s) ..."
 	@{ $(BIN)/python -c "$(WARM_PX4)" & px4=$$!; $(BIN)/python -c "$(WARM_LAWS)" \
 	   && wait $$px4 && $(BIN)/python -c "$(WARM_UP)"; } >> $(VENV)/install.log 2>&1 \
