@@ -509,8 +509,6 @@ class SimulatedVehicle:
     def _drain_commander_events(self) -> None:
         for name, data in self.commander.events:
             self.event(name, **data)
-            if name == "mode" and data.get("mode") == FlightMode.OFFBOARD.px4_name:
-                self.event("offboard", t_s=data["t_s"])
             if name == "disarmed":
                 self.osp.stop()
                 self.osp.u = np.zeros(self.vehicle.n_rotors)
@@ -840,6 +838,10 @@ class SimulatedVehicle:
                 self._offboard_from_usec = self._last_odometry_usec
             self._send(rx.ack(msg, result))
             self._drain_commander_events()
+            if result == m2.MAV_RESULT_ACCEPTED and flying and not was_offboard:
+                # the flight begins (OFFBOARD and armed, in either order; the "mode" event
+                # says when OFFBOARD alone was entered)
+                self.event("offboard", t_s=self.sim.t_s)
             if flying and not was_offboard and self.cfg.lockstep:
                 self._restart_sensors()
                 self._send_odometry(time.monotonic())  # lockstep: the first sample to answer

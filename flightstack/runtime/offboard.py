@@ -196,6 +196,12 @@ class OffboardConfig:
         )
 
 
+def _result_name(result: int) -> str:
+    """MAV_RESULT's name for a COMMAND_ACK's result (its number when MAVLink has none)."""
+    entry = mavlink2.enums["MAV_RESULT"].get(result)
+    return entry.name if entry is not None else f"MAV_RESULT {result}"
+
+
 class OffboardSession:
     """One offboard flight.  The constructor does no I/O; :meth:`fly` does."""
 
@@ -574,15 +580,20 @@ class OffboardSession:
                     self.ep.send(self._idle_setpoint(self._idle_odo))
             self.ep.send(msg)
 
+        refusals: list[int] = []
+
         def accept(m: Any) -> bool | None:
             if m.get_type() == "COMMAND_ACK" and m.command == msg.command and self._for_us(m):
                 if m.result == mavlink2.MAV_RESULT_TEMPORARILY_REJECTED:
-                    # e.g. OFFBOARD before the stream is seen: stream again until the resend
+                    # e.g. OFFBOARD before the stream is seen, or an arming check that fails
+                    # (PX4 v1.14's Commander answers TEMPORARILY_REJECTED to an arm it
+                    # denies): stream again, and ask again until the time is up
                     self._streaming = self._streaming or stop_stream
+                    refusals.append(m.result)
                     return None
                 if m.result != mavlink2.MAV_RESULT_ACCEPTED:
                     raise OffboardError(
-                        f"the vehicle refused {name} (MAV_RESULT {m.result})", EXIT_REFUSED
+                        f"the vehicle refused {name} ({_result_name(m.result)})", EXIT_REFUSED
                     )
                 return True
             return None
@@ -597,16 +608,23 @@ class OffboardSession:
                 EXIT_REFUSED,
             )
         except OffboardError as exc:
+            if refusals and "no COMMAND_ACK" in str(exc):
+                n = len(refusals)
+                exc = OffboardError(
+                    f"the vehicle refused {name} ({_result_name(refusals[-1])}"
+                    + (f", {n} times in {self.cfg.command_timeout_s:g} s)" if n > 1 else ")"),
+                    EXIT_REFUSED,
+                )
             said_now = self.statustext[said:]
             if msg.command == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM:  # and PX4's events' checks
                 said_now += self._px4_reasons(NAV_STATE_OFFBOARD)
             reasons = list(dict.fromkeys(said_now))  # PX4's words, once each
             if not reasons:
-                raise
+                raise exc from None
             fixes = [f for f in (REFUSAL_FIXES.get(r) for r in reasons) if f]
+            # what happened (a refusal with its MAV_RESULT, or no answer), then PX4's words
             raise OffboardError(
-                f"the vehicle refused {name}: {'; '.join(reasons)}"
-                + (f" ({'; '.join(fixes)})" if fixes else ""),
+                f"{exc}: {'; '.join(reasons)}" + (f" ({'; '.join(fixes)})" if fixes else ""),
                 EXIT_REFUSED,
             ) from exc
 

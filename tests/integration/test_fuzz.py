@@ -179,6 +179,10 @@ def test_hostile_frames_during_a_flight_are_counted_and_change_nothing(tmp_path)
     try:
         veh_port = veh.wait_event("started", 30)["local_port"]
         off_port = off.wait_event("listening", 1)["local_port"]
+        # the flight has begun (OFFBOARD and armed): the fuzzer speaks as the stack (1:191),
+        # and PX4's answer to its bad arm commands, a COMMAND_ACK to 1:191, is the one the
+        # stack would take for its own while it waits for its arm's (MAVLink's ACK names
+        # no request: what signing, `--signing-key`, keeps out)
         veh.wait_event("offboard", 30)
         to_stack, to_vehicle = _Sender(off_port, 1), _Sender(veh_port, 191)
         fuzzer = threading.Thread(target=_fuzz, args=(to_stack, to_vehicle, counts, stop))

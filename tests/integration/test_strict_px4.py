@@ -183,6 +183,8 @@ def test_the_stack_refuses_with_px4_s_reasons_and_the_fix(params_file, tmp_path)
     rc, err = _stack_against(["--params", str(bad)], tmp_path / "a2")
     assert rc == 5, err
     assert "No connection to the ground control station" in err and "NAV_DLL_ACT to 0" in err
+    # as PX4 answers it (Commander: an arm it denies is TEMPORARILY_REJECTED), asked again
+    assert re.search(r"refused arm \(MAV_RESULT_TEMPORARILY_REJECTED, \d+ times in", err), err
     # a 250 Hz stack on EKF2's default 10 ms at IMU_INTEG_RATE 250: EKF2 updates every 2 IMU
     # samples (v1.14's rounding), 125 Hz; refused before arming, naming both parameters.  In
     # lockstep the vehicle's clock keeps its period on a busy host: the rate is exact
