@@ -22,12 +22,14 @@ WARM_UP := from flightstack.runtime.runner import warm_up; print('kernels compil
 # A registry connection that breaks mid-download (seen: a 63 MB wheel cut at 15 MB six times
 # over, in 30 s) is retried by each installer (UV_HTTP_RETRIES, pip's --retries and
 # --resume-retries), then the whole install up to INSTALL_ATTEMPTS times, a pause between:
-# what was downloaded stays in the installers' caches. The chatter goes to .venv/install.log,
-# and a failure prints its tail.
+# what was downloaded stays in the installers' caches. Only pip is upgraded: uv's --upgrade
+# would fetch and unpack every package anew into its cache at each install (2.6 GB each time:
+# 28 clean clones had filled a disk with 73 GB). The chatter goes to .venv/install.log, and a
+# failure prints its tail.
 INSTALL_ATTEMPTS ?= 4
 INSTALL_RETRIES ?= 10
 UV_INSTALL = UV_HTTP_RETRIES=$(INSTALL_RETRIES) UV_HTTP_TIMEOUT=120 $(BIN)/uv pip install --native-tls \
-  --compile-bytecode --python $(BIN)/python --upgrade pip -e ".[dev]"
+  --compile-bytecode --python $(BIN)/python --upgrade-package pip pip -e ".[dev]"
 PIP_INSTALL = $(BIN)/python -m pip install --retries $(INSTALL_RETRIES) --timeout 60 --upgrade pip \
   && $(BIN)/python -m pip install --retries $(INSTALL_RETRIES) --timeout 60 \
        --resume-retries $(INSTALL_RETRIES) -e ".[dev]"
