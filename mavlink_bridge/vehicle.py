@@ -412,7 +412,13 @@ class SimulatedVehicle:
             "missed_at_s": [],
         }
         # PX4's TIMESYNC requests and the companion's answers (Timesync::update's judgement)
-        self.timesync = {"requests": 0, "answered": 0, "used": 0, "rtt_ms_max": 0.0}
+        # rtt_ms_max over every answer; flight_rtt_ms_max over those of the flight (OFFBOARD
+        # and armed: in lockstep the stack's answer comes before the next tick), not the
+        # landing after it, which a lockstep vehicle flies on its own clock
+        self.timesync = {
+            "requests": 0, "answered": 0, "used": 0, "rtt_ms_max": 0.0,
+            "flight_answered": 0, "flight_rtt_ms_max": 0.0,
+        }  # fmt: skip
         self.stats["timesync"] = self.timesync
         self._miss_run = 0
         self._last_command_usec = 0
@@ -1427,6 +1433,9 @@ class SimulatedVehicle:
         ts["answered"] += 1
         ts["used"] += rtt_ms < TIMESYNC_MAX_RTT_MS
         ts["rtt_ms_max"] = round(max(ts["rtt_ms_max"], rtt_ms), 3)
+        if self.offboard and self.armed:
+            ts["flight_answered"] += 1
+            ts["flight_rtt_ms_max"] = round(max(ts["flight_rtt_ms_max"], rtt_ms), 3)
 
     def _clock_ns(self, now: float) -> int:
         """The vehicle's clock [ns] at wall time ``now`` (a real-time vehicle's): vehicle time,

@@ -52,12 +52,18 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     from dynamics.vehicle import load_vehicle
-    from mavlink_bridge.px4.param_files import airframe_file, px4_param_table, qgc_file
+    from mavlink_bridge.px4.param_files import (
+        airframe_file,
+        margins_report,
+        px4_param_table,
+        qgc_file,
+    )
 
     vehicle = load_vehicle(args.urdf, args.rotor_params)  # refuses an under-actuated URDF
     table = px4_param_table(vehicle, args.rate_hz, args.mocap_latency_ms)
     write = qgc_file if args.format == "qgc" else airframe_file
-    text = write(table, vehicle.name, Path(args.urdf).name)
+    margins = margins_report(table, vehicle)
+    text = write(table, vehicle.name, Path(args.urdf).name, margins)
     if args.out is None:
         sys.stdout.write(text)
     else:
@@ -67,4 +73,7 @@ def run(args: argparse.Namespace) -> int:
         tmp.replace(args.out)  # never a half-written file where the user expects one
         n = sum(1 for line in text.splitlines() if line and not line.startswith(("#", ".")))
         print(f"flightstack px4-params: wrote {n} parameters to {args.out}", file=sys.stderr)
+    print("flightstack px4-params: the inner loop's margins with these gains:", file=sys.stderr)
+    for line in margins:
+        print(f"  {line}", file=sys.stderr)
     return 0

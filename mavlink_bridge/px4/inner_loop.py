@@ -10,7 +10,10 @@ Three pure stages, each following one PX4 source file (v1.14, read on GitHub; no
 * :class:`RateControl` - ``src/lib/rate_control/rate_control.cpp``: per axis
   ``P e + I_int - D d(omega)/dt + FF omega_sp`` with the integral grown by
   ``max(0, 1 - (e / 400 deg/s)^2) I e dt``, clamped to MC_*R_INT_LIM and held while the
-  allocator saturates in the error's direction (the saturation feedback PX4 uses);
+  allocator saturates in the error's direction (the saturation feedback PX4 uses); P, I
+  and D times MC_*RATE_K; the rates low-passed by IMU_GYRO_CUTOFF (second-order
+  Butterworth) and the raw rates' derivative by IMU_DGYRO_CUTOFF (first order), as
+  ``src/modules/sensors/vehicle_angular_velocity/VehicleAngularVelocity.cpp`` filters them;
 * :class:`ControlAllocator` - ``src/modules/control_allocator/ControlAllocation/
   ControlAllocationPseudoInverse.cpp`` with ``ActuatorEffectivenessRotors.cpp``: the 6 x n
   effectiveness (rows roll, pitch, yaw torque, then thrust x, y, z; FRD) from the CA_*
@@ -86,7 +89,10 @@ class AttitudeControl:
 
 @dataclass(frozen=True)
 class RateGains:
-    """MC_ROLLRATE_P/I/D/FF, MC_PITCHRATE_*, MC_YAWRATE_* and MC_*R_INT_LIM (PX4's defaults)."""
+    """MC_ROLLRATE_P/I/D/FF/K, MC_PITCHRATE_*, MC_YAWRATE_*, MC_*R_INT_LIM and the gyro's
+    filters (PX4 v1.14's defaults).  ``k`` multiplies P, I and D, not FF
+    (``MulticopterRateControl::parameters_updated``: ``rate_k.emult(...)``), so that a
+    vehicle needing more gain than P's range keeps P, I and D in theirs."""
 
     p: tuple[float, float, float] = (0.15, 0.15, 0.2)
     i: tuple[float, float, float] = (0.2, 0.2, 0.1)
@@ -94,6 +100,14 @@ class RateGains:
     ff: tuple[float, float, float] = (0.0, 0.0, 0.0)
     int_lim: tuple[float, float, float] = (0.3, 0.3, 0.3)
     d_cutoff_hz: float = 30.0  # IMU_DGYRO_CUTOFF: the derivative's low-pass filter
+    k: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    gyro_cutoff_hz: float = 40.0  # IMU_GYRO_CUTOFF: the rates' low-pass filter
+
+    @property
+    def effective(self) -> tuple[Vec, Vec, Vec]:
+        """The gains the controller applies: ``(K P, K I, K D)``."""
+        k = np.array(self.k, dtype=float)
+        return k * np.array(self.p), k * np.array(self.i), k * np.array(self.d)
 
 
 class RateControl:
@@ -101,13 +115,14 @@ class RateControl:
 
     def __init__(self, gains: RateGains) -> None:
         self.g = gains
-        self.p, self.i, self.d = (np.array(x, dtype=float) for x in (gains.p, gains.i, gains.d))
+        self.p, self.i, self.d = gains.effective
         self.ff, self.lim = np.array(gains.ff, dtype=float), np.array(gains.int_lim, dtype=float)
         self.state = np.zeros(kern.RATE_STATE)
         # the kernels' packed gains (kernels.GAINS), the attitude stage's entries left 0
         self._g = np.zeros(kern.GAINS)
         self._g[7:10], self._g[10:13], self._g[13:16] = self.p, self.i, self.d
         self._g[16:19], self._g[19:22], self._g[22] = self.ff, self.lim, gains.d_cutoff_hz
+        self._g[24] = gains.gyro_cutoff_hz
 
     def gains_vector(self, att: AttitudeControl) -> Vec:
         """The packed gains of :func:`~mavlink_bridge.px4.kernels.inner_update`, with the
@@ -253,38 +268,59 @@ def hover_thrust(values: dict[str, float], mass_kg: float, g_m_s2: float = 9.806
     return float(mass_kg * g_m_s2 * ControlAllocator(values).scale[5])
 
 
-def tuned_gains(values: dict[str, float], inertia_kg_m2: Vec, rate_bandwidth_rad_s: float = 60.0):
-    """Attitude and rate gains for a vehicle, by a stated rule (PX4's defaults fit a typical
-    quadrotor, not a 3.5 kg tilted hexarotor).
+# v1.14's metadata maxima of the gains tuned_gains sets (mc_att_control_params.c,
+# mc_rate_control_params.c): MC_ROLL_P, MC_PITCH_P, MC_YAW_P; MC_*RATE_P; MC_ROLLRATE_D
+ATTITUDE_P_MAX = (12.0, 12.0, 5.0)
+RATE_P_MAX = (0.5, 0.6, 0.6)
+ROLLRATE_D_MAX = 0.01
 
-    The rate loop is made a first-order loop of bandwidth ``w_r`` on each axis: a normalised
-    torque ``t_n`` gives the angular acceleration ``t_n / (scale J)``, so ``P = w_r J scale``
-    (``scale`` the allocator's torque normalisation of these CA_* values).  ``I = 2 P`` (an
-    integrator corner well below ``w_r``, as in PX4's defaults), ``D = P / 60`` on roll and
-    pitch (the derivative's share in PX4's defaults), none on yaw; PX4's integral limit 0.3.
-    The attitude loop sits a factor of three below: MC_ROLL_P = MC_PITCH_P = w_r / 3,
-    MC_YAW_P = w_r / 4.5, with PX4's yaw weight 0.4 (tilt first).
 
-    ``w_r = 60 rad/s`` was chosen by flying NT03 in-process through this loop (physics mode:
-    motor lag, saturation, aerodynamics) for w_r in {25, 40, 50, 60, 80} and attitude
-    divisors {3, 4}: the HC, whose desired attitude PX4 must now track, needs w_r >= 50 to
-    keep e_a under 1 deg (25: 11 deg, 40: 1.6 deg, 50: 0.87 deg, 60: 0.78 deg, 80: 0.78 deg);
-    60 stays below the rotors' lag pole (1 / 12.5 ms = 80 rad/s).  FC and GC fly every one
-    of them within 0.05 deg.  A real vehicle's noise and delays will want a check on the
+def tuned_gains(
+    values: dict[str, float],
+    inertia_kg_m2: Vec,
+    rate_bandwidth_rad_s: float = 60.0,
+    yaw_rate_bandwidth_rad_s: float = 30.0,
+) -> tuple[AttitudeGains, RateGains]:
+    """Attitude and rate gains for a vehicle, by a stated rule, inside PX4 v1.14's ranges
+    (PX4's defaults fit a typical quadrotor, not a 3.5 kg tilted hexarotor).
+
+    The rate loop is made a first-order loop of bandwidth ``w_r`` on roll and pitch and
+    ``w_y`` on yaw: a normalised torque ``t_n`` gives the angular acceleration
+    ``t_n / (scale J)``, so the loop's gain is ``w J scale`` (``scale`` the allocator's torque
+    normalisation of these CA_* values).  ``I = 2 P`` (an integrator corner well below the
+    bandwidth, as in PX4's defaults), ``D = P / 60`` on roll and pitch (the derivative's
+    share in PX4's defaults), none on yaw; PX4's integral limit 0.3.  Where that gain is past
+    MC_*RATE_P's range, MC_*RATE_K carries it (K multiplies P, I and D): K is the gain over
+    half the range's maximum, rounded up to a tenth, so that P sits near the middle of its
+    range.  The attitude gains are the ranges' maxima, MC_ROLL_P = MC_PITCH_P = 12 and
+    MC_YAW_P = 5, with PX4's yaw weight 0.4.
+
+    With the rotors' lag and IMU_GYRO_CUTOFF's and IMU_DGYRO_CUTOFF's filters, HR01's margins
+    (:func:`mavlink_bridge.px4.margins.inner_loop_margins`, ``flightstack px4-params``) are
+    about 64 deg and 28 dB on the roll and pitch rate loops, 49 deg and 14 dB on yaw's, and
+    70 / 83 deg on the attitude loops.  ``w_r = 60 rad/s`` was first chosen by flying NT03
+    through this loop without the filters (the HC needs a fast rate loop to track its
+    attitude); ``w_y = 30`` keeps yaw's phase margin above 45 deg once the gyro filter's
+    lag is in (at 60 it is 30 deg).  A real vehicle's noise and delays want a check on the
     bench before flight.
     """
     alloc = ControlAllocator(values)
     J = np.diag(np.asarray(inertia_kg_m2, dtype=float))
-    p = rate_bandwidth_rad_s * J * alloc.scale[:3]
+    band = np.array([rate_bandwidth_rad_s, rate_bandwidth_rad_s, yaw_rate_bandwidth_rad_s])
+    gain = band * J * alloc.scale[:3]
+    k = np.ones(3)
+    for a in range(3):
+        if gain[a] > RATE_P_MAX[a]:
+            k[a] = math.ceil(10.0 * gain[a] / (RATE_P_MAX[a] / 2.0)) / 10.0
+    p = gain / k
     rate = RateGains(
         p=(float(p[0]), float(p[1]), float(p[2])),
         i=(float(2 * p[0]), float(2 * p[1]), float(2 * p[2])),
         d=(float(p[0] / 60.0), float(p[1] / 60.0), 0.0),
+        k=(float(k[0]), float(k[1]), float(k[2])),
     )
     att = AttitudeGains(
-        roll_p=rate_bandwidth_rad_s / 3.0,
-        pitch_p=rate_bandwidth_rad_s / 3.0,
-        yaw_p=rate_bandwidth_rad_s / 4.5,
+        roll_p=ATTITUDE_P_MAX[0], pitch_p=ATTITUDE_P_MAX[1], yaw_p=ATTITUDE_P_MAX[2]
     )
     return att, rate
 

@@ -35,15 +35,15 @@ Vec = NDArray[Any]
 RATE_I_FACTOR_RAD_S = math.radians(400.0)  # rate_control.cpp: integrator shrinks for big errors
 SQRT1_2 = math.sqrt(0.5)
 
-# the rate controller's state vector: integral (3), last rate (3), filtered angular
-# acceleration (3), whether a last rate exists (1)
-RATE_STATE = 10
+# the rate controller's state vector: integral (3), last raw gyro rate (3), filtered angular
+# acceleration (3), whether a last rate exists (1), the gyro low-pass' two delay elements (3 each)
+RATE_STATE = 16
 # the setpoint vector: mode (0 attitude, 1 body rates), q_sp [w, x, y, z] (4), rates_sp (3),
 # yaw-rate feed-forward, thrust (3)
 SETPOINT = 12
 # the gains vector: attitude k (3), yaw weight, rate limits (3), rate P, I, D, FF (3 each),
-# integral limits (3), derivative cut-off [Hz], THR_MDL_FAC
-GAINS = 24
+# integral limits (3), derivative cut-off [Hz], THR_MDL_FAC, gyro low-pass cut-off [Hz]
+GAINS = 25
 
 
 @njit(cache=True)
@@ -108,6 +108,43 @@ def attitude_rates(q: Vec, q_sp: Vec, k: Vec, yaw_w: float, limit: Vec, yawspeed
 
 
 @njit(cache=True)
+def butterworth2(fs: float, fc: float) -> tuple[float, float, float, float, float]:
+    """``(b0, b1, b2, a1, a2)`` of PX4's ``LowPassFilter2p::set_cutoff_frequency``: the
+    second-order Butterworth low-pass of cut-off ``fc`` at sample rate ``fs`` (the bilinear
+    transform, pre-warped); ``(1, 0, 0, 0, 0)``, no filter, at a cut-off of 0 or of half the
+    sample rate and more, as PX4 disables it there."""
+    if fs <= 0.0 or fc <= 0.0 or fc >= fs / 2.0:
+        return 1.0, 0.0, 0.0, 0.0, 0.0
+    ohm = math.tan(math.pi / (fs / max(fc, fs * 0.001)))
+    c = 1.0 + 2.0 * math.cos(math.pi / 4.0) * ohm + ohm * ohm
+    b0 = ohm * ohm / c
+    a2 = (1.0 - 2.0 * math.cos(math.pi / 4.0) * ohm + ohm * ohm) / c
+    return b0, 2.0 * b0, b0, 2.0 * (ohm * ohm - 1.0) / c, a2
+
+
+@njit(cache=True)
+def gyro_lowpass(rate: Vec, dt: float, fc: float, state: Vec) -> Vec:
+    """The gyro rates through IMU_GYRO_CUTOFF's low-pass (:func:`butterworth2` at the loop's
+    rate ``1 / dt``, direct form II as ``LowPassFilter2p::apply``; its delay elements in
+    ``state[10:16]``).  The first sample (``state[9]`` 0) resets the filter to itself
+    (``reset``: the delay elements at ``x / (1 + a1 + a2)``), so a steady rate passes as it
+    is."""
+    b0, b1, b2, a1, a2 = butterworth2(1.0 / dt if dt > 0 else 0.0, fc)
+    out = np.empty(3)
+    for i in range(3):
+        x = rate[i]
+        if state[9] == 0.0:
+            d = x / (1.0 + a1 + a2) if abs(1.0 + a1 + a2) > 1.1920929e-07 else x
+            state[10 + i] = d
+            state[13 + i] = d
+        d0 = x - state[10 + i] * a1 - state[13 + i] * a2
+        out[i] = d0 * b0 + state[10 + i] * b1 + state[13 + i] * b2
+        state[13 + i] = state[10 + i]
+        state[10 + i] = d0
+    return out
+
+
+@njit(cache=True)
 def rate_torque(
     rate: Vec,
     rate_sp: Vec,
@@ -118,18 +155,31 @@ def rate_torque(
     g: Vec,
     state: Vec,
 ) -> Vec:
-    """Normalised torque ``P e + I_int - D d(omega)/dt + FF omega_sp`` per axis; ``state``
-    (:data:`RATE_STATE`) is advanced in place: the derivative's low-pass, the integral grown
-    by ``max(0, 1 - (e / 400 deg/s)^2) I e dt`` (the error cut to 0 in an axis' saturated
+    """Normalised torque ``P e + I_int - D d(omega)/dt + FF omega_sp`` per axis from the raw
+    gyro rates ``rate``, filtered first as v1.14's ``VehicleAngularVelocity`` does:
+
+    * the rates by IMU_GYRO_CUTOFF's second-order Butterworth low-pass (``g[24]``,
+      :func:`gyro_lowpass`), which the error ``e`` and the integral see;
+    * the derivative of the *raw* rates (``FilterAngularAcceleration``) by IMU_DGYRO_CUTOFF's
+      first-order ``AlphaFilter`` (``alpha = dt / (dt + 1 / (2 pi f))``; no filter at a cut-off
+      of 0 or past half the sample rate, as ``setCutoffFreq`` refuses those).
+
+    ``state`` (:data:`RATE_STATE`) is advanced in place: the filters, the integral grown by
+    ``max(0, 1 - (e / 400 deg/s)^2) I e dt`` (the error cut to 0 in an axis' saturated
     direction, nothing on the ground, nothing if not finite) and clamped to its limit.
     ``g`` is the gains vector (:data:`GAINS`)."""
+    raw_rate = rate
+    rate = gyro_lowpass(raw_rate, dt, g[24], state)
     if state[9] != 0.0 and dt > 0:
-        alpha = 1.0 - math.exp(-2.0 * math.pi * g[22] * dt)
+        fc = g[22]
+        alpha = 1.0
+        if 0.0 < fc < 0.5 / dt:
+            alpha = dt / (dt + 1.0 / (2.0 * math.pi * fc))
         for i in range(3):
-            raw = (rate[i] - state[3 + i]) / dt
+            raw = (raw_rate[i] - state[3 + i]) / dt
             state[6 + i] = state[6 + i] + alpha * (raw - state[6 + i])
     for i in range(3):
-        state[3 + i] = rate[i]
+        state[3 + i] = raw_rate[i]
     state[9] = 1.0
     torque = np.empty(3)
     e = np.empty(3)

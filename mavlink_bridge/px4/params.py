@@ -492,10 +492,13 @@ def inner_loop_params(att: Any = None, rate: Any = None) -> list[Param]:
 
     att = att or AttitudeGains()
     rate = rate or RateGains()
+    # the ranges are v1.14's metadata (mc_att_control_params.c, mc_rate_control_params.c,
+    # imu_gyro_parameters.c), which QGroundControl enforces; the firmware's param_set does
+    # not, and this table is the stricter of the two
     out = [
-        Param("MC_ROLL_P", att.roll_p, REAL32, True, 0.0, 50.0, doc="roll attitude gain [1/s]"),
-        Param("MC_PITCH_P", att.pitch_p, REAL32, True, 0.0, 50.0, doc="pitch attitude gain"),
-        Param("MC_YAW_P", att.yaw_p, REAL32, True, 0.0, 50.0, doc="yaw attitude gain"),
+        Param("MC_ROLL_P", att.roll_p, REAL32, True, 0.0, 12.0, doc="roll attitude gain [1/s]"),
+        Param("MC_PITCH_P", att.pitch_p, REAL32, True, 0.0, 12.0, doc="pitch attitude gain"),
+        Param("MC_YAW_P", att.yaw_p, REAL32, True, 0.0, 5.0, doc="yaw attitude gain"),
         Param("MC_YAW_WEIGHT", att.yaw_weight, REAL32, True, 0.0, 1.0, doc="yaw weight"),
         Param(
             "IMU_GYRO_RATEMAX",
@@ -506,15 +509,26 @@ def inner_loop_params(att: Any = None, rate: Any = None) -> list[Param]:
             doc="inner-loop rate [Hz] (must divide the physics rate)",
         ),
         Param(
+            "IMU_GYRO_CUTOFF",
+            rate.gyro_cutoff_hz,
+            REAL32,
+            True,
+            0.0,
+            1000.0,
+            doc="gyro low-pass [Hz] (second-order Butterworth; 0: none)",
+        ),
+        Param(
             "IMU_DGYRO_CUTOFF",
             rate.d_cutoff_hz,
             REAL32,
             True,
-            1.0,
-            200.0,
-            doc="rate derivative low-pass [Hz]",
+            0.0,
+            1000.0,
+            doc="rate derivative low-pass [Hz] (first order; 0: none)",
         ),
     ]
+    # v1.14's ranges per axis: P, D (None: no maximum) and K
+    p_max, d_max, k_min = (0.5, 0.6, 0.6), (0.01, math.inf, math.inf), (0.01, 0.01, 0.0)
     for axis, name, lim_name in ((0, "ROLL", "RR"), (1, "PITCH", "PR"), (2, "YAW", "YR")):
         out += [
             Param(
@@ -522,9 +536,9 @@ def inner_loop_params(att: Any = None, rate: Any = None) -> list[Param]:
                 rate.p[axis],
                 REAL32,
                 True,
-                0.0,
-                5.0,
-                doc=f"{name.lower()} rate P: a first-order loop of bandwidth w_r (tuned_gains)",
+                0.01 if axis < 2 else 0.0,
+                p_max[axis],
+                doc=f"{name.lower()} rate P (times K: tuned_gains)",
             ),
             Param(
                 f"MC_{name}RATE_I",
@@ -532,8 +546,8 @@ def inner_loop_params(att: Any = None, rate: Any = None) -> list[Param]:
                 REAL32,
                 True,
                 0.0,
-                20.0,
-                doc=f"{name.lower()} rate I: twice P (tuned_gains)",
+                math.inf,
+                doc=f"{name.lower()} rate I (times K)",
             ),
             Param(
                 f"MC_{name}RATE_D",
@@ -541,8 +555,8 @@ def inner_loop_params(att: Any = None, rate: Any = None) -> list[Param]:
                 REAL32,
                 True,
                 0.0,
-                1.0,
-                doc=f"{name.lower()} rate D: P/60 on roll and pitch, none on yaw (tuned_gains)",
+                d_max[axis],
+                doc=f"{name.lower()} rate D (times K)",
             ),
             Param(
                 f"MC_{name}RATE_FF",
@@ -550,8 +564,17 @@ def inner_loop_params(att: Any = None, rate: Any = None) -> list[Param]:
                 REAL32,
                 True,
                 0.0,
-                5.0,
+                math.inf,
                 doc=f"{name.lower()} rate feed-forward (PX4's default)",
+            ),
+            Param(
+                f"MC_{name}RATE_K",
+                rate.k[axis],
+                REAL32,
+                True,
+                k_min[axis],
+                5.0,
+                doc=f"{name.lower()} rate gain K: multiplies P, I and D (tuned_gains)",
             ),
             Param(
                 f"MC_{lim_name}_INT_LIM",
@@ -559,7 +582,7 @@ def inner_loop_params(att: Any = None, rate: Any = None) -> list[Param]:
                 REAL32,
                 True,
                 0.0,
-                1.0,
+                math.inf,
                 doc="rate integral limit",
             ),
             Param(
@@ -594,5 +617,7 @@ def inner_loop_gains(table: ParamTable) -> tuple[Any, Any]:
         ff=tuple(table[f"MC_{n}RATE_FF"] for n in names),  # type: ignore[arg-type]
         int_lim=tuple(table[f"MC_{k}_INT_LIM"] for k in ("RR", "PR", "YR")),  # type: ignore[arg-type]
         d_cutoff_hz=table["IMU_DGYRO_CUTOFF"],
+        k=tuple(table[f"MC_{n}RATE_K"] for n in names),  # type: ignore[arg-type]
+        gyro_cutoff_hz=table["IMU_GYRO_CUTOFF"],
     )
     return att, rate

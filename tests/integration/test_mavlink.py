@@ -58,9 +58,11 @@ def test_lockstep_nt03_takes_off_tracks_matches_in_process_and_repeats(tmp_path)
     veh.wait_event("disarmed", 1)
     # PX4's own TIMESYNC requests, 10 Hz of vehicle time on the Onboard link (on past the
     # flight, through the landing), each of the flight's answered by the stack with its ts1
-    # echoed, within a control period of lockstep vehicle time
+    # echoed, within a control period of lockstep vehicle time (the landing's, on the
+    # vehicle's own clock, may take longer on a busy host: a loaded run saw 100 ms)
     ts = veh.wait_event("exit", 5)["stats"]["timesync"]
-    assert ts["requests"] >= 600 and ts["answered"] >= 595 and ts["rtt_ms_max"] <= 10.0, ts
+    assert ts["requests"] >= 600 and ts["answered"] >= 595, ts
+    assert ts["flight_answered"] >= 590 and ts["flight_rtt_ms_max"] <= 10.0, ts
     off2, _ = _flight(tmp_path, "b")
     assert (tmp_path / "b" / "offboard.csv").read_text() == csv_a  # lockstep is deterministic
     # the tlog is readable by pymavlink's mavlogdump.py

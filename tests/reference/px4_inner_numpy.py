@@ -1,7 +1,9 @@
 """PX4's inner loop in vector NumPy: the independent copy the kernels of
 :mod:`mavlink_bridge.px4.kernels` are tested against.  It was the vehicle's implementation
 before the kernels; only the per-update arithmetic is here (the gains, the effectiveness and
-its normalisation come from the product's classes).
+its normalisation come from the product's classes).  The gyro's low-pass is SciPy's
+Butterworth design (``scipy.signal.butter``) run as ``lfilter`` from its steady state
+(``lfilter_zi``), not PX4's formula.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy import signal
 
 from dynamics.frames import quat_mul
 
@@ -58,16 +61,41 @@ def attitude_rates(q: Vec, q_sp: Vec, k: Vec, yaw_w: float, limit: Vec, ff: floa
     return np.clip(rate_sp, -limit, limit)
 
 
+class GyroLowPass:
+    """IMU_GYRO_CUTOFF's second-order Butterworth on three axes (none at a cut-off of 0 or
+    of half the sample rate and more)."""
+
+    def __init__(self, cutoff_hz: float) -> None:
+        self.cutoff, self.zi, self.ba = cutoff_hz, None, None
+
+    def __call__(self, x: Vec, dt: float) -> Vec:
+        fs = 1.0 / dt
+        if not (0.0 < self.cutoff < fs / 2.0):
+            return x
+        if self.ba is None or self.ba[2] != fs:
+            b, a = signal.butter(2, self.cutoff, fs=fs)
+            self.ba = (b, a, fs)
+        b, a, _ = self.ba
+        if self.zi is None:  # from rest at the first sample
+            self.zi = np.outer(signal.lfilter_zi(b, a), x)
+        y, self.zi = signal.lfilter(b, a, x[None, :], axis=0, zi=self.zi)
+        return y[0]
+
+
 class RateControl:
-    def __init__(self, p: Vec, i: Vec, d: Vec, ff: Vec, lim: Vec, cutoff_hz: float) -> None:
+    def __init__(self, p: Vec, i: Vec, d: Vec, ff: Vec, lim: Vec, cutoff_hz: float,
+                 gyro_cutoff_hz: float = 0.0) -> None:  # fmt: skip
         self.p, self.i, self.d, self.ff, self.lim, self.cutoff = p, i, d, ff, lim, cutoff_hz
         self.integral, self.last, self.accel = np.zeros(3), None, np.zeros(3)
+        self.lowpass = GyroLowPass(gyro_cutoff_hz)
 
     def update(self, rate: Vec, rate_sp: Vec, dt: float, landed: bool, pos: Vec, neg: Vec) -> Vec:
         if self.last is not None and dt > 0:
-            alpha = 1.0 - math.exp(-2.0 * math.pi * self.cutoff * dt)
+            tau = 1.0 / (2.0 * math.pi * self.cutoff) if self.cutoff > 0 else 0.0
+            alpha = dt / (dt + tau) if 0 < self.cutoff < 0.5 / dt else 1.0  # PX4's AlphaFilter
             self.accel = self.accel + alpha * ((rate - self.last) / dt - self.accel)
         self.last = rate
+        rate = self.lowpass(np.asarray(rate, dtype=float), dt)
         e = rate_sp - rate
         torque = self.p * e + self.integral - self.d * self.accel + self.ff * rate_sp
         if not landed:
@@ -104,9 +132,11 @@ class InnerLoop:
         self.k = np.array([a.roll_p, a.pitch_p, a.yaw_p / min(max(a.yaw_weight, 0.0), 1.0)])
         self.yaw_w = min(max(a.yaw_weight, 0.0), 1.0)
         self.limit = np.array(a.rate_max_rad_s)
+        kp, ki, kd = (np.array(r.k) * np.array(x, dtype=float) for x in (r.p, r.i, r.d))
         self.rate = RateControl(
-            *(np.array(x, dtype=float) for x in (r.p, r.i, r.d, r.ff, r.int_lim)), r.d_cutoff_hz
-        )
+            kp, ki, kd, np.array(r.ff, dtype=float), np.array(r.int_lim, dtype=float),
+            r.d_cutoff_hz, r.gyro_cutoff_hz,
+        )  # fmt: skip
         self.mix, self.f = loop.alloc.mix, loop.alloc.thr_mdl_fac
         self.w_max = np.asarray(loop.w_max, dtype=float)
         self.sat = (np.zeros(3, bool), np.zeros(3, bool))

@@ -200,10 +200,11 @@ def test_rate_kernel_matches_the_numpy_law_through_saturation_and_landing():
 
     rng = np.random.default_rng(12)
     gains = RateGains(p=(0.3, 0.25, 0.2), i=(0.6, 0.5, 0.1), d=(0.005, 0.004, 0.001),
-                      ff=(0.01, 0.02, 0.03), int_lim=(0.3, 0.2, 0.1))  # fmt: skip
+                      ff=(0.01, 0.02, 0.03), int_lim=(0.3, 0.2, 0.1), k=(1.5, 0.8, 1.0))  # fmt: skip
     rc = RateControl(gains)
-    ref = Ref(*(np.array(x, dtype=float) for x in (gains.p, gains.i, gains.d, gains.ff, gains.int_lim)),
-              gains.d_cutoff_hz)  # fmt: skip
+    kp, ki, kd = (np.array(gains.k) * np.array(x) for x in (gains.p, gains.i, gains.d))
+    ref = Ref(kp, ki, kd, np.array(gains.ff), np.array(gains.int_lim), gains.d_cutoff_hz,
+              gains.gyro_cutoff_hz)  # fmt: skip
     clamped = 0
     for k in range(2000):
         rate = rng.normal(0, 3, 3)
