@@ -355,6 +355,8 @@ class SimulatedVehicle:
             )
             self.commander.local_position_valid = False
         self._imu_prev = (q_enu_flu_to_ned_frd(start.q_WB), enu_to_ned(start.v_W))
+        self._truth_imu = Imu(None, np.random.default_rng(0))  # HIGHRES_IMU's, on the truth
+        self._last_imu: Any = None  # the last period's IMU sample (HIGHRES_IMU)
         self.mocap = (
             MotionCapture(
                 MocapConfig(config.mocap_rate_hz, config.mocap_latency_ms),
@@ -502,14 +504,35 @@ class SimulatedVehicle:
         self.event("param", param=name, value=value)
 
     def _snapshot(self) -> tm.Snapshot:
+        c, osp, chain, ground = self.commander, self.osp, self.chain, self.sim.on_ground
+        attitude_sp = position_sp = None
+        if chain.drives_inner(c, osp, ground) and chain.inner.sp[0] == 0.0:
+            attitude_sp = (chain.inner.sp[1:5].copy(), chain.inner.sp[9:12].copy())
+        sp = chain.position_setpoint(c, osp, ground)
+        if sp is not None:
+            nan3 = np.full(3, np.nan)
+            p = enu_to_ned(sp.p_W) if sp.hold_position else nan3
+            v = enu_to_ned(sp.v_W) if sp.v_W is not None else nan3
+            position_sp = (p, v, math.pi / 2 - sp.yaw_rad)  # ENU yaw -> NED
+        w_max = self.vehicle.max_speed_hz
+        outputs = np.sqrt(np.maximum(self.u_applied, 0.0)) / w_max
+        est = self.estimate
         return tm.Snapshot(
             self.sim.t_s,
             self.sim.state,
             self.armed,
-            self.commander.landed_state(self.sim.on_ground),
+            c.landed_state(ground),
             self.battery,
             self.load,
-            prearm_ok=self.armed or not self.commander.arming_checks(),
+            prearm_ok=self.armed or not c.arming_checks(),
+            imu=self._last_imu,
+            outputs=outputs,
+            attitude_sp=attitude_sp,
+            position_sp=position_sp,
+            xy_valid=True if est is None else bool(est.xy_valid),
+            z_valid=True if est is None else bool(est.z_valid),
+            gps=self._global_position_valid(),
+            time_unix_s=time.time(),
         )
 
     def _drain_commander_events(self) -> None:
@@ -687,16 +710,22 @@ class SimulatedVehicle:
             for i, (t_us, _, taken) in enumerate(line):
                 line[i] = (t_us, self._odometry_message(t_us), taken)
 
-    def _estimate_tick(self) -> None:
-        """The IMU's sample of the period just flown, into the estimator."""
-        assert self.estimator is not None
+    def _imu_tick(self) -> Any:
+        """The IMU's sample of the period just flown (noisy for the estimator; without an
+        estimator, noise-free, for HIGHRES_IMU alone)."""
         s = self.sim.state
         q1, v1 = q_enu_flu_to_ned_frd(s.q_WB), enu_to_ned(s.v_W)
         q0, v0 = self._imu_prev
         self._imu_prev = (q1, v1)
         t_us = int(round(self.sim.t_s * 1e6))
-        imu = self.imu.sample(t_us, 1.0 / self.cfg.rate_hz, q0, q1, v0, v1)
-        self.estimate = self.estimator.predict(imu)
+        imu = self.imu if self.estimator is not None else self._truth_imu
+        self._last_imu = imu.sample(t_us, 1.0 / self.cfg.rate_hz, q0, q1, v0, v1)
+        return self._last_imu
+
+    def _estimate_tick(self) -> None:
+        """The IMU's sample of the period just flown, into the estimator."""
+        assert self.estimator is not None
+        self.estimate = self.estimator.predict(self._imu_tick())
         self.commander.local_position_valid = self.estimate.xy_valid and self.estimate.z_valid
         self.commander.offboard_needs_position = self.osp.kind == "position"
 
@@ -1089,6 +1118,8 @@ class SimulatedVehicle:
         period = 1.0 / self.cfg.rate_hz
         if self.estimator is not None:
             self._estimate_tick()
+        else:
+            self._imu_tick()
         if self.mocap is not None:
             stop = self.cfg.mocap_stop_s
             if stop is not None and self.sim.t_s >= stop and not self.mocap.paused:

@@ -14,7 +14,15 @@ here only the messages this vehicle encodes):
   report; two messages each for six ESCs, four to a message);
 * TIMESYNC 10 Hz on Onboard: PX4's own requests (``streams/TIMESYNC.hpp``), which the
   companion answers (``MavlinkTimesync::handle_message``, ``Timesync::update``: the answer's
-  round trip, kept below 10 ms, gives the offset).
+  round trip, kept below 10 ms, gives the offset);
+* the further streams whose topics this vehicle publishes (Normal / Onboard, Hz):
+  HIGHRES_IMU - / 50, ALTITUDE 1 / 10, ATTITUDE_TARGET 2 / 10, POSITION_TARGET_LOCAL_NED
+  1.5 / 10, SERVO_OUTPUT_RAW 1 / 10, VFR_HUD 4 / 10, ESTIMATOR_STATUS 0.5 / 1, SCALED_PRESSURE
+  1 / 1, GPS_GLOBAL_ORIGIN 1 / 1, SYSTEM_TIME - / 1, PING 0.1 / 1, VIBRATION 0.1 / 0.5.  A
+  stream whose topic is not published sends nothing, as PX4's (no attitude setpoint before
+  the inner loop flies, no position setpoint but in the position modes, no origin nor clock
+  indoors); the rest of v1.14's lists (distance sensor, RC, gimbal, ADS-B, ...) have no topic
+  here.
 
 MAV_CMD_SET_MESSAGE_INTERVAL changes one stream of one link (-1 off, 0 the mode's default).
 
@@ -63,6 +71,16 @@ RATES_HZ: dict[int, dict[int, float]] = {
         m2.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,
         ESC_INFO: 1.0,
         ESC_STATUS: 1.0,
+        m2.MAVLINK_MSG_ID_ALTITUDE: 1.0,
+        m2.MAVLINK_MSG_ID_ATTITUDE_TARGET: 2.0,
+        m2.MAVLINK_MSG_ID_ESTIMATOR_STATUS: 0.5,
+        m2.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: 1.0,
+        m2.MAVLINK_MSG_ID_PING: 0.1,
+        m2.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: 1.5,
+        m2.MAVLINK_MSG_ID_SCALED_PRESSURE: 1.0,
+        m2.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 1.0,
+        m2.MAVLINK_MSG_ID_VFR_HUD: 4.0,
+        m2.MAVLINK_MSG_ID_VIBRATION: 0.1,
     },
     MODE_ONBOARD: {
         m2.MAVLINK_MSG_ID_SYS_STATUS: 5.0,
@@ -79,6 +97,18 @@ RATES_HZ: dict[int, dict[int, float]] = {
         # PX4 starts the clock exchange itself (streams/TIMESYNC.hpp: tc1 0, ts1 its boot time
         # in ns) on Onboard links, not on Normal ones
         m2.MAVLINK_MSG_ID_TIMESYNC: 10.0,
+        m2.MAVLINK_MSG_ID_HIGHRES_IMU: 50.0,
+        m2.MAVLINK_MSG_ID_ALTITUDE: 10.0,
+        m2.MAVLINK_MSG_ID_ATTITUDE_TARGET: 10.0,
+        m2.MAVLINK_MSG_ID_ESTIMATOR_STATUS: 1.0,
+        m2.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: 1.0,
+        m2.MAVLINK_MSG_ID_PING: 1.0,
+        m2.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: 10.0,
+        m2.MAVLINK_MSG_ID_SCALED_PRESSURE: 1.0,
+        m2.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 10.0,
+        m2.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
+        m2.MAVLINK_MSG_ID_VFR_HUD: 10.0,
+        m2.MAVLINK_MSG_ID_VIBRATION: 0.5,
     },
 }
 # every stream a client may turn on or ask for (the union of the modes' streams)

@@ -138,6 +138,15 @@ class Snapshot:
     battery: Battery
     load: float = 0.0  # share of the control period the vehicle spends computing
     prearm_ok: bool = True  # the arming checks pass (SYS_STATUS' PREARM_CHECK health bit)
+    # what the streams of v1.14's further topics read (None: the topic is not published)
+    imu: Any = None  # the last IMU sample (.estimator.ImuSample): HIGHRES_IMU
+    outputs: Any = None  # each motor's output in [0, 1] (actuator_outputs): SERVO_OUTPUT_RAW
+    attitude_sp: Any = None  # (q body -> NED, thrust FRD (3,)): ATTITUDE_TARGET
+    position_sp: Any = None  # (position NED (3,), velocity NED (3,), yaw): POSITION_TARGET_*
+    xy_valid: bool = True  # the estimator's local position validity (ESTIMATOR_STATUS)
+    z_valid: bool = True
+    gps: bool = False  # a GPS fused: a global position, an origin and a set clock
+    time_unix_s: float = 0.0  # the host's clock when the vehicle's is set (SYSTEM_TIME)
 
 
 class Geodetic:
@@ -151,6 +160,29 @@ class Geodetic:
         d = np.asarray(p_enu, dtype=float) - self.home_enu
         lat, lon, alt = pymap3d.enu2geodetic(d[0], d[1], d[2], self.lat0, self.lon0, self.alt0)
         return float(lat), float(lon), float(alt)
+
+
+# the magnetic field at PX4 SITL's home (Zurich; WMM: 0.21 G north, 0.01 G east, 0.43 G down)
+MAG_NED_GAUSS = np.array([0.21, 0.01, 0.43])
+# HIGHRES_IMU's fields_updated: accelerometer, gyro, magnetometer (9 bits) and the
+# barometer's absolute pressure, pressure altitude and temperature (HIGHRES_IMU.hpp)
+HIGHRES_FIELDS = 0x1FF | (1 << 9) | (1 << 11) | (1 << 12)
+PWM_MIN, PWM_MAX, PWM_DISARMED = 1000, 2000, 900
+
+
+def isa_pressure_hpa(altitude_m: float) -> float:
+    """The ISA troposphere's pressure at ``altitude_m`` [hPa] (1013.25 at sea level)."""
+    return 1013.25 * (1.0 - 2.25577e-5 * altitude_m) ** 5.25588
+
+
+def _rot_ned_frd(q: np.ndarray) -> np.ndarray:
+    """The rotation matrix of a body FRD -> NED quaternion ``[w, x, y, z]``."""
+    w, x, y, z = (float(c) for c in q)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])
 
 
 def _ms(t_s: float) -> int:
@@ -168,6 +200,7 @@ class Encoder:
         self.vehicle = vehicle
         self.geo = geo
         self.uid = uid
+        self._ping_seq = -1
 
     def message(self, msg_id: int, s: Snapshot) -> Any | None:
         build = {
@@ -180,6 +213,18 @@ class Encoder:
             m2.MAVLINK_MSG_ID_HOME_POSITION: self.home_position,
             m2.MAVLINK_MSG_ID_BATTERY_STATUS: self.battery_status,
             m2.MAVLINK_MSG_ID_AUTOPILOT_VERSION: lambda _s: self.autopilot_version(),
+            m2.MAVLINK_MSG_ID_HIGHRES_IMU: self.highres_imu,
+            m2.MAVLINK_MSG_ID_ALTITUDE: self.altitude,
+            m2.MAVLINK_MSG_ID_ATTITUDE_TARGET: self.attitude_target,
+            m2.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: self.position_target_local_ned,
+            m2.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: self.servo_output_raw,
+            m2.MAVLINK_MSG_ID_VFR_HUD: self.vfr_hud,
+            m2.MAVLINK_MSG_ID_ESTIMATOR_STATUS: self.estimator_status,
+            m2.MAVLINK_MSG_ID_VIBRATION: self.vibration,
+            m2.MAVLINK_MSG_ID_PING: self.ping,
+            m2.MAVLINK_MSG_ID_SYSTEM_TIME: self.system_time,
+            m2.MAVLINK_MSG_ID_SCALED_PRESSURE: self.scaled_pressure,
+            m2.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: self.gps_global_origin,
         }.get(msg_id)
         return None if build is None else build(s)
 
@@ -294,6 +339,148 @@ class Encoder:
             0,
             0,
         )
+
+    # --- the further streams of v1.14 (src/modules/mavlink/streams/<NAME>.hpp): each sends
+    # only when its topic is published, as PX4's ``send()`` returns false without an update
+
+    def _altitudes(self, s: Snapshot) -> tuple[float, float, float]:
+        """AMSL, local (up from the origin) and above home [m]: ALTITUDE's and VFR_HUD's."""
+        up = float(s.state.p_W[2])
+        return self.geo.alt0 + up - float(self.geo.home_enu[2]), up, up - float(self.geo.home_enu[2])
+
+    def highres_imu(self, s: Snapshot) -> Any:
+        """HIGHRES_IMU.hpp: the IMU's specific force [m/s^2] and rates [rad/s] (FRD), the
+        magnetometer in the body frame [gauss] (a fixed field, PX4 SITL's home's) and the
+        barometer (ISA pressure at the altitude)."""
+        imu = s.imu
+        if imu is None or imu.dt_s <= 0.0:
+            return None
+        acc, gyro = imu.delta_velocity / imu.dt_s, imu.delta_angle / imu.dt_s
+        q, _ = self._frd(s)
+        mag = _rot_ned_frd(q).T @ MAG_NED_GAUSS
+        amsl = self._altitudes(s)[0]
+        return m2.MAVLink_highres_imu_message(
+            int(s.t_s * 1e6), *(float(x) for x in acc), *(float(x) for x in gyro),
+            *(float(x) for x in mag), isa_pressure_hpa(amsl), 0.0, float(amsl), 25.0,
+            HIGHRES_FIELDS, 0,
+        )  # fmt: skip
+
+    def altitude(self, s: Snapshot) -> Any:
+        """ALTITUDE.hpp: the barometer's altitude as monotonic, the local position's (valid z)
+        as AMSL, local and relative; no distance sensor (NaN)."""
+        baro, local, rel = self._altitudes(s)
+        nan = float("nan")
+        amsl = baro
+        if not s.z_valid:
+            amsl, local, rel = nan, nan, nan
+        return m2.MAVLink_altitude_message(
+            int(s.t_s * 1e6), float(baro), float(amsl), float(local), float(rel), nan, nan
+        )
+
+    def attitude_target(self, s: Snapshot) -> Any:
+        """ATTITUDE_TARGET.hpp: vehicle_attitude_setpoint's q and thrust magnitude (no body
+        rates published with it here: the mask says so)."""
+        if s.attitude_sp is None:
+            return None
+        q, thrust = s.attitude_sp
+        mask = (
+            m2.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
+            | m2.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
+            | m2.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
+        )
+        return m2.MAVLink_attitude_target_message(
+            _ms(s.t_s), mask, [float(x) for x in q], 0.0, 0.0, 0.0,
+            float(np.linalg.norm(thrust)),
+        )  # fmt: skip
+
+    def position_target_local_ned(self, s: Snapshot) -> Any:
+        """POSITION_TARGET_LOCAL_NED.hpp: vehicle_local_position_setpoint (NaN: not set)."""
+        if s.position_sp is None:
+            return None
+        p, v, yaw = s.position_sp
+        nan = float("nan")
+        return m2.MAVLink_position_target_local_ned_message(
+            _ms(s.t_s), m2.MAV_FRAME_LOCAL_NED, 0, *(float(x) for x in p), *(float(x) for x in v),
+            nan, nan, nan, float(yaw), nan,
+        )  # fmt: skip
+
+    def servo_output_raw(self, s: Snapshot) -> Any:
+        """SERVO_OUTPUT_RAW.hpp (port 0): actuator_outputs in PWM, v1.14's defaults
+        PWM_MAIN_MINn 1000, PWM_MAIN_MAXn 2000 and PWM_MAIN_DISn 900 when disarmed."""
+        if s.outputs is None:
+            return None
+        pwm = [PWM_DISARMED] * len(s.outputs)
+        if s.armed:
+            pwm = [int(round(PWM_MIN + (PWM_MAX - PWM_MIN) * min(max(float(x), 0.0), 1.0)))
+                   for x in s.outputs]  # fmt: skip
+        pwm = (pwm + [0] * 16)[:16]
+        return m2.MAVLink_servo_output_raw_message(
+            int(s.t_s * 1e6) & 0xFFFFFFFF, 0, *pwm[:8], *pwm[8:16]
+        )
+
+    def vfr_hud(self, s: Snapshot) -> Any:
+        """VFR_HUD.hpp: no airspeed sensor (0), the ground speed, the heading [deg], the
+        throttle (the thrust setpoint's magnitude, %, armed), the AMSL altitude, the climb."""
+        v = enu_to_ned(s.state.v_W)
+        q, _ = self._frd(s)
+        heading = int(round(math.degrees(float(euler_zyx_from_quat(q)[2])) % 360.0)) % 360
+        throttle = 0
+        if s.armed and s.attitude_sp is not None:
+            throttle = int(round(100.0 * min(1.0, float(np.linalg.norm(s.attitude_sp[1])))))
+        return m2.MAVLink_vfr_hud_message(
+            0.0, float(math.hypot(v[0], v[1])), heading, throttle, float(self._altitudes(s)[0]),
+            float(-v[2]),
+        )  # fmt: skip
+
+    def estimator_status(self, s: Snapshot) -> Any:
+        """ESTIMATOR_STATUS.hpp: the solution's flags from the local position's validity (with
+        a GPS, the absolute horizontal ones too); test ratios and accuracies nominal."""
+        f = m2.ESTIMATOR_ATTITUDE
+        if s.xy_valid:
+            f |= m2.ESTIMATOR_VELOCITY_HORIZ | m2.ESTIMATOR_POS_HORIZ_REL
+            f |= m2.ESTIMATOR_PRED_POS_HORIZ_REL
+            if s.gps:
+                f |= m2.ESTIMATOR_POS_HORIZ_ABS | m2.ESTIMATOR_PRED_POS_HORIZ_ABS
+        if s.z_valid:
+            f |= m2.ESTIMATOR_VELOCITY_VERT | m2.ESTIMATOR_POS_VERT_ABS
+        return m2.MAVLink_estimator_status_message(
+            int(s.t_s * 1e6), f, 0.1, 0.1, 0.1, 0.0, 0.0, 0.0, 0.05, 0.05
+        )
+
+    @staticmethod
+    def vibration(s: Snapshot) -> Any:
+        """VIBRATION.hpp: no vibration is simulated (the IMU has white noise only), no
+        clipping."""
+        return m2.MAVLink_vibration_message(int(s.t_s * 1e6), 0.0, 0.0, 0.0, 0, 0, 0)
+
+    def ping(self, s: Snapshot) -> Any:
+        """PING.hpp: a request to every system, numbered (PX4 measures the answers' round
+        trips; nothing depends on them)."""
+        self._ping_seq = (self._ping_seq + 1) & 0xFFFFFFFF
+        return m2.MAVLink_ping_message(int(s.t_s * 1e6), self._ping_seq, 0, 0)
+
+    @staticmethod
+    def system_time(s: Snapshot) -> Any:
+        """SYSTEM_TIME.hpp: sent only once the clock is set (after 2001): a Pixhawk's is set
+        by its GPS, so indoors none is sent."""
+        if not s.gps or s.time_unix_s < 978307200.0:
+            return None
+        return m2.MAVLink_system_time_message(int(s.time_unix_s * 1e6), _ms(s.t_s))
+
+    def scaled_pressure(self, s: Snapshot) -> Any:
+        """SCALED_PRESSURE.hpp: the barometer (ISA pressure at the altitude, 25 C), fused or
+        not (indoors EKF2_BARO_CTRL 0 leaves it unused, not unread)."""
+        p = isa_pressure_hpa(self._altitudes(s)[0])
+        return m2.MAVLink_scaled_pressure_message(_ms(s.t_s), float(p), 0.0, 2500, 0)
+
+    def gps_global_origin(self, s: Snapshot) -> Any:
+        """GPS_GLOBAL_ORIGIN.hpp: the estimator's origin, which indoors (no GPS) it lacks."""
+        if not s.gps:
+            return None
+        return m2.MAVLink_gps_global_origin_message(
+            int(round(self.geo.lat0 * 1e7)), int(round(self.geo.lon0 * 1e7)),
+            int(round(self.geo.alt0 * 1000)), int(s.t_s * 1e6),
+        )  # fmt: skip
 
     def autopilot_version(self) -> Any:
         return m2.MAVLink_autopilot_version_message(

@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 
 import pytest
+from pymavlink.dialects.v20 import common as mavlink2
 
 from flightstack.runtime.runner import physics_nt03, run_closed_loop
 from mavlink_bridge import codec
@@ -50,8 +51,11 @@ def test_nt03_through_the_emulated_px4_meets_the_gazebo_figures(tmp_path, contro
     # what the stack sent: SET_ATTITUDE_TARGET with bit 32, never HIL_ACTUATOR_CONTROLS
     kinds: dict[str, int] = {}
     bit32 = 0
+    heard: set[str] = set()  # what the vehicle sent once the flight's setpoints flowed
     for _, m in read_tlog(tmp_path / controller / "offboard.tlog"):
         if m.get_srcComponent() != 191:
+            if bit32 and m.get_srcComponent() == codec.VEHICLE_COMPONENT:
+                heard.add(m.get_type())
             continue
         kinds[m.get_type()] = kinds.get(m.get_type(), 0) + 1
         if m.get_type() == "SET_ATTITUDE_TARGET":
@@ -61,6 +65,11 @@ def test_nt03_through_the_emulated_px4_meets_the_gazebo_figures(tmp_path, contro
     # every message the stack sent is one PX4 v1.14+ takes from an offboard computer (TIMESYNC:
     # the clock exchange PX4's mavlink module answers, mavlink_timesync.cpp)
     assert set(kinds) <= {"HEARTBEAT", "COMMAND_LONG", "SET_ATTITUDE_TARGET", "TIMESYNC"}, kinds
+    # the v1.14 Onboard streams it does not read were turned off before the flight
+    off_ids = {
+        mavlink2.mavlink_map[i].msgname for i in codec.STREAMS_NOT_READ if i in mavlink2.mavlink_map
+    }
+    assert "HIGHRES_IMU" in off_ids and heard and not heard & off_ids, heard & off_ids
     assert veh.wait_event("descent", 1)["reason"] == "land commanded"
 
 

@@ -63,21 +63,23 @@ def test_odometry_goes_no_faster_than_the_estimator_publishes():
 
 
 def test_a_uart_budget_slows_every_stream_but_the_heartbeat():
-    """921600 baud, MAV_1_RATE 0: 46 080 B/s (baud / 20).  Onboard's streams and ODOMETRY at
-    250 Hz ask ~72 kB/s, so PX4 slows them all by one factor; with MAV_1_RATE 92160 they fit."""
+    """921600 baud, MAV_1_RATE 0: 46 080 B/s (baud / 20).  Onboard's streams (v1.14's list,
+    as far as this vehicle publishes their topics) and ODOMETRY at 250 Hz ask ~80 kB/s, so
+    PX4 slows them all by one factor; with MAV_1_RATE 92160 they fit."""
     half = st.default_datarate(921600, 0)
     assert half == 46080.0 and st.default_datarate(None, 0) is None
     s = st.StreamSet(st.MODE_ONBOARD, topic_hz=250, datarate_b_s=half)
     assert s.rate_mult == 1.0
     s.set_interval(st.ODOMETRY, 4000)
     demand = s.demand_b_s()
-    assert 70_000 < demand < 75_000
+    assert 78_000 < demand < 82_000
     assert s.rate_mult == pytest.approx((half - st.HEARTBEAT_B) / (demand - st.HEARTBEAT_B))
-    assert 150 < s.effective_hz(st.ODOMETRY) < 170
-    # what goes out is coarser still: on the estimator's 4-ms grid, an interval of 6.2 ms
-    # (less the slack) is met by every second sample only, as PX4's stream update has it
+    assert 140 < s.effective_hz(st.ODOMETRY) < 150
+    # what goes out is coarser still: on the estimator's 4-ms grid an interval of 6.9 ms (less
+    # the slack) is met mostly by every second sample, the grid kept until a send is more
+    # than half an interval late (PX4's stream update): 134.6 Hz, between 125 and 144
     sent = _count(s, 0.0, 10.0, 250)[st.ODOMETRY]
-    assert sent == pytest.approx(1250, abs=2)
+    assert sent == pytest.approx(1346, abs=2)
     full = st.StreamSet(
         st.MODE_ONBOARD, topic_hz=250, datarate_b_s=st.default_datarate(921600, 92160)
     )
