@@ -68,11 +68,12 @@ def test_a_geometry_from_another_urdf_is_caught(hr01):
 
 
 def test_the_link_budget_line_is_the_streams_arithmetic(hr01):
-    """Onboard's streams + ODOMETRY at 250 Hz ask ~72 kB/s: over half a 921600-baud UART."""
+    """Onboard's streams (v1.14's, as far as their topics exist here) + ODOMETRY at 250 Hz ask
+    ~80 kB/s: over half a 921600-baud UART."""
     t = _table(hr01)
     t.param("MAV_1_RATE").value = 0
     need = demand_b_s(250, 250)
-    assert 70e3 < need < 75e3
+    assert 78e3 < need < 82e3
     line = {c.name: c for c in checklist(t.values(), dict(airframe_values(hr01)), 250,
                                          odometry_hz=250.0, prearm_ok=True)}["link budget"]  # fmt: skip
     assert line.ok is False and "MAV_1_RATE = 92160" in line.fix
