@@ -21,7 +21,13 @@ import numpy as np
 import pymap3d
 from pymavlink.dialects.v20 import common as mavlink2
 
-from dynamics.frames import enu_to_ned, euler_zyx_from_quat, flu_to_frd, q_enu_flu_to_ned_frd
+from dynamics.frames import (
+    enu_to_ned,
+    euler_zyx_from_quat,
+    flu_to_frd,
+    q_enu_flu_to_ned_frd,
+    quat_to_rot,
+)
 from dynamics.model import VehicleModel
 from dynamics.state import State
 from mavlink_bridge.px4.streams import STREAMABLE
@@ -173,16 +179,6 @@ PWM_MIN, PWM_MAX, PWM_DISARMED = 1000, 2000, 900
 def isa_pressure_hpa(altitude_m: float) -> float:
     """The ISA troposphere's pressure at ``altitude_m`` [hPa] (1013.25 at sea level)."""
     return 1013.25 * (1.0 - 2.25577e-5 * altitude_m) ** 5.25588
-
-
-def _rot_ned_frd(q: np.ndarray) -> np.ndarray:
-    """The rotation matrix of a body FRD -> NED quaternion ``[w, x, y, z]``."""
-    w, x, y, z = (float(c) for c in q)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
 
 
 def _ms(t_s: float) -> int:
@@ -357,7 +353,7 @@ class Encoder:
             return None
         acc, gyro = imu.delta_velocity / imu.dt_s, imu.delta_angle / imu.dt_s
         q, _ = self._frd(s)
-        mag = _rot_ned_frd(q).T @ MAG_NED_GAUSS
+        mag = quat_to_rot(q).T @ MAG_NED_GAUSS
         amsl = self._altitudes(s)[0]
         return m2.MAVLink_highres_imu_message(
             int(s.t_s * 1e6), *(float(x) for x in acc), *(float(x) for x in gyro),
